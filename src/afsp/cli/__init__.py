@@ -1,0 +1,1 @@
+"""The ``afsp`` command-line interface (typer). Commands parse options, call library functions and print."""

@@ -1,0 +1,14 @@
+"""Entry point of the ``afsp`` command: importing the command modules registers their commands."""
+
+from __future__ import annotations
+
+from afsp.cli import scenarios  # noqa: F401  (registers commands)
+from afsp.cli.app import app
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()
