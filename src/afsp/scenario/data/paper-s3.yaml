@@ -13,8 +13,8 @@ obstacles:
   - {category: vehicle, x: 22.0, lane: 1, length: 4.5, width: 1.8}
   - {category: vehicle, x: 49.0, lane: 1, length: 4.5, width: 1.8}
   - {category: vehicle, x: 70.0, lane: 2, length: 4.5, width: 1.8}
-  - {category: traffic_cone, x: 14.0, y: 7.3, radius: 0.3}
-  - {category: traffic_cone, x: 31.0, y: 7.3, radius: 0.3}
-  - {category: barrier, x: 40.0, y: 7.2, radius: 0.45}
-  - {category: traffic_warning, x: 58.0, y: 7.2, radius: 0.45}
+  - {category: traffic_cone, x: 14.0, y: 7.45, radius: 0.3}
+  - {category: traffic_cone, x: 31.0, y: 7.45, radius: 0.3}
+  - {category: barrier, x: 40.0, y: 7.45, radius: 0.3}
+  - {category: traffic_warning, x: 58.0, y: 7.45, radius: 0.3}
 perturbation: {map_shift: [1.0, 1.5], radius_scale: 1.3, static_inflation: 0.5}

@@ -1,0 +1,183 @@
+"""The lane grid the planner searches (DESIGN §4), built from a scenario as the planner believes it.
+
+Row i runs along x (cell length Δx), column j is lane j (cell width = lane width). The planner's map is the
+scenario's map shifted by ``perturbation.map_shift``: cell (i, j) has its centre at
+``(ego.x + dx + i·Δx, dy + j·W)`` in the world, while the obstacles stay where they are in the world. That is how
+a map misalignment reaches the planner.
+
+Blocking. Obstacles are inflated as in the paper (vehicles ×1.1 in length and width, small static and dynamic
+objects get their enlarged radius ``r·radius_scale + static_inflation``; ``radius_scale`` also scales vehicles)
+and widened by the ego half-width, which turns the ego into its centre point (configuration space). A cell is
+blocked when that inflated shape overlaps the cell's drivable line: the segment of the lane centre inside the
+cell, where the ego centre drives. Testing the whole 3 m × 3 m cell rectangle instead would let a lane-centred
+car block three lanes (0.99 m half-width + 1.0 m ego half-width > 1.5 m half-lane), leaving no lane to pass in.
+Touching is not overlapping.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from afsp.scenario.categories import ObjectKind
+from afsp.scenario.model import Obstacle, Scenario
+
+VEHICLE_INFLATION = 1.1
+"""Scale of a vehicle's length and width in the planner (the paper's ×1.1)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Footprint:
+    """An obstacle's shape in the world: a box (half_length, half_width, heading) or a circle (radius)."""
+
+    index: int
+    category: str
+    x: float
+    y: float
+    heading: float = 0.0
+    half_length: float = 0.0
+    half_width: float = 0.0
+    radius: float | None = None
+
+    def distance(self, px: float, py: float) -> float:
+        """Distance [m] from a point to the shape's boundary; 0 inside."""
+        if self.radius is not None:
+            return max(math.hypot(px - self.x, py - self.y) - self.radius, 0.0)
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        dx, dy = px - self.x, py - self.y
+        lx, ly = c * dx + s * dy, -s * dx + c * dy
+        ex, ey = max(abs(lx) - self.half_length, 0.0), max(abs(ly) - self.half_width, 0.0)
+        return math.hypot(ex, ey)
+
+    def overlaps_segment(self, x0: float, x1: float, y: float, margin: float) -> bool:
+        """Whether the shape grown by ``margin`` overlaps the horizontal segment [x0, x1] × {y} (touching is not).
+
+        Boxes are grown as rectangles (corners not rounded): a slight over-approximation on the safe side.
+        """
+        if self.radius is not None:
+            nearest_x = min(max(self.x, x0), x1)
+            return math.hypot(nearest_x - self.x, y - self.y) < self.radius + margin
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        hx, hy = self.half_length + margin, self.half_width + margin
+        # Liang–Barsky clip of the segment in the box frame against the open rectangle |lx| < hx, |ly| < hy.
+        ax, ay = c * (x0 - self.x) + s * (y - self.y), -s * (x0 - self.x) + c * (y - self.y)
+        bx, by = c * (x1 - self.x) + s * (y - self.y), -s * (x1 - self.x) + c * (y - self.y)
+        t0, t1 = 0.0, 1.0
+        for p, q in ((-(bx - ax), ax + hx), (bx - ax, hx - ax), (-(by - ay), ay + hy), (by - ay, hy - ay)):
+            if p == 0.0:
+                if q <= 0.0:
+                    return False
+                continue
+            t = q / p
+            if p < 0.0:
+                t0 = max(t0, t)
+            else:
+                t1 = min(t1, t)
+        return t0 < t1
+
+
+def true_footprint(index: int, obstacle: Obstacle, lane_width: float) -> Footprint:
+    """Where the obstacle is in the world, uninflated."""
+    half_length, half_width = obstacle.half_extents()
+    return Footprint(index, obstacle.category, obstacle.x, obstacle.y_world(lane_width), obstacle.heading,
+                     half_length, half_width, obstacle.radius)
+
+
+def planner_footprint(index: int, obstacle: Obstacle, scenario: Scenario) -> Footprint:
+    """The obstacle as the planner inflates it (before the ego half-width margin)."""
+    perturbation = scenario.perturbation
+    base = true_footprint(index, obstacle, scenario.road.lane_width)
+    if obstacle.radius is None:
+        scale = (VEHICLE_INFLATION if obstacle.kind is ObjectKind.VEHICLE else 1.0) * perturbation.radius_scale
+        return Footprint(index, base.category, base.x, base.y, base.heading,
+                         base.half_length * scale, base.half_width * scale)
+    radius = obstacle.radius * perturbation.radius_scale + perturbation.static_inflation
+    return Footprint(index, base.category, base.x, base.y, base.heading, radius=radius)
+
+
+@dataclass(frozen=True)
+class LaneGrid:
+    """The planner's lane grid: geometry in the world frame, blocked cells, start, goal and obstacle shapes."""
+
+    rows: int
+    lanes: int
+    cell_length: float
+    lane_width: float
+    origin_x: float
+    """World x [m] of the centre of row 0 (the believed start)."""
+    lateral_offset: float
+    """World y [m] of the centre of lane 0 as the planner believes it (the lateral map shift)."""
+    start: tuple[int, int]
+    goal: tuple[int, int]
+    blocked: np.ndarray
+    """(rows, lanes) bool."""
+    obstacles: tuple[Footprint, ...]
+    """True world footprints, for clearances."""
+    inflated: tuple[Footprint, ...]
+    """Planner footprints (inflated, before the ego margin)."""
+    ego_half_width: float
+    blocked_by: dict[tuple[int, int], tuple[int, ...]] = field(default_factory=dict)
+    """Obstacle indices blocking each blocked cell."""
+    cell_clearance: np.ndarray = field(default_factory=lambda: np.empty((0, 0)))
+    """(rows, lanes) clearance [m] from each cell centre to the nearest true obstacle footprint."""
+    cache: dict = field(default_factory=dict, compare=False, repr=False)
+    """Search tables derived from this (immutable) grid, keyed by the parameters they depend on."""
+
+    def cell_center(self, i: int, j: int) -> tuple[float, float]:
+        """World position [m] of a cell centre."""
+        return self.origin_x + i * self.cell_length, self.lateral_offset + j * self.lane_width
+
+    def lane_y(self, j: float) -> float:
+        return self.lateral_offset + j * self.lane_width
+
+    @property
+    def route_lane(self) -> int:
+        return self.goal[1]
+
+    def clearance(self, x: float, y: float) -> float:
+        """Distance [m] from a world point to the nearest true obstacle footprint (inf when there is none)."""
+        return min((o.distance(x, y) for o in self.obstacles), default=math.inf)
+
+    def blocked_cells(self) -> list[tuple[int, int]]:
+        return [(int(i), int(j)) for i, j in zip(*np.nonzero(self.blocked), strict=True)]
+
+    def to_json(self) -> dict:
+        return {"rows": self.rows, "lanes": self.lanes, "cell_length": self.cell_length,
+                "lane_width": self.lane_width, "origin": [self.origin_x, self.lateral_offset],
+                "start": list(self.start), "goal": list(self.goal),
+                "blocked": [list(c) for c in self.blocked_cells()]}
+
+
+def build_grid(scenario: Scenario) -> LaneGrid:
+    """The lane grid of a scenario with its planner-side perturbation applied (see the module docstring)."""
+    dx, dy = scenario.perturbation.map_shift
+    cell_length = scenario.grid.cell_length
+    lane_width = scenario.road.lane_width
+    goal_row = max(1, round((scenario.goal.x - scenario.ego.x) / cell_length))
+    rows, lanes = goal_row + 1, scenario.road.lanes
+    origin_x = scenario.ego.x + dx
+    margin = 0.5 * scenario.ego.width
+    true_shapes = tuple(true_footprint(k, o, lane_width) for k, o in enumerate(scenario.obstacles))
+    inflated = tuple(planner_footprint(k, o, scenario) for k, o in enumerate(scenario.obstacles))
+    blocked = np.zeros((rows, lanes), dtype=bool)
+    blocked_by: dict[tuple[int, int], tuple[int, ...]] = {}
+    for i in range(rows):
+        cx = origin_x + i * cell_length
+        x0, x1 = cx - 0.5 * cell_length, cx + 0.5 * cell_length
+        for j in range(lanes):
+            y = dy + j * lane_width
+            hits = tuple(f.index for f in inflated if f.overlaps_segment(x0, x1, y, margin))
+            if hits:
+                blocked[i, j] = True
+                blocked_by[(i, j)] = hits
+    clearance = np.full((rows, lanes), np.inf)
+    for i in range(rows):
+        for j in range(lanes):
+            clearance[i, j] = min((f.distance(origin_x + i * cell_length, dy + j * lane_width)
+                                   for f in true_shapes), default=np.inf)
+    return LaneGrid(rows=rows, lanes=lanes, cell_length=cell_length, lane_width=lane_width, origin_x=origin_x,
+                    lateral_offset=dy, start=(0, scenario.ego.lane), goal=(goal_row, scenario.goal.lane),
+                    blocked=blocked, obstacles=true_shapes, inflated=inflated, ego_half_width=margin,
+                    blocked_by=blocked_by, cell_clearance=clearance)
