@@ -2,6 +2,8 @@
 reference trajectories."""
 
 from afsp.planning.grid import Footprint, LaneGrid, build_grid
+from afsp.planning.reference import ReferenceParams, ReferenceTrajectory, lane_sequence_reference, reference_from_cells
+from afsp.planning.scenario_plan import ScenarioPlan, parse_guide, plan_scenario
 from afsp.planning.semantic_astar import (
     DEFAULT_COSTS,
     Category,
@@ -17,5 +19,6 @@ from afsp.planning.semantic_astar import (
 
 __all__ = [
     "DEFAULT_COSTS", "Category", "Footprint", "LaneGrid", "Move", "PlanResult", "PlannerParams", "Realization",
-    "SemanticCosts", "build_grid", "plan_path", "translate", "vanilla_astar",
+    "ReferenceParams", "ReferenceTrajectory", "ScenarioPlan", "SemanticCosts", "lane_sequence_reference",
+    "parse_guide", "plan_scenario", "reference_from_cells", "build_grid", "plan_path", "translate", "vanilla_astar",
 ]

@@ -205,22 +205,23 @@ def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> 
 
 
 @functools.lru_cache(maxsize=256)
-def _semantic_table(directives: tuple[Directive, ...], costs: SemanticCosts) -> list[list[list[tuple]]]:
-    """step[k][m_prev][m] = (semantic cost, k after the move, state offset of (m, k') within a cell), from Φ."""
+def _semantic_table(directives: tuple[Directive, ...], costs: SemanticCosts
+                    ) -> tuple[list[list[list[tuple]]], list[list[list[tuple[Category, bool]]]]]:
+    """From Φ, for every k, previous move and move: the search's (semantic cost, k after the move, state offset
+    of (move, k') within a cell), and the (category, advances) pair for tracing a path."""
     layers = len(directives) + 1
-    table = []
+    search, trace = [], []
     for k in range(layers):
         directive = directives[k] if k < len(directives) else None
-        per_previous = []
+        search_k, trace_k = [], []
         for previous in Move:
-            per_move = []
-            for move in Move:
-                category, advances = translate(directive, move, previous)
-                k2 = k + int(advances)
-                per_move.append((costs.of(category), k2, int(move) * layers + k2))
-            per_previous.append(per_move)
-        table.append(per_previous)
-    return table
+            outcomes = [translate(directive, move, previous) for move in Move]
+            trace_k.append(outcomes)
+            search_k.append([(costs.of(category), k + int(advances), int(move) * layers + k + int(advances))
+                             for move, (category, advances) in zip(Move, outcomes, strict=True)])
+        search.append(search_k)
+        trace.append(trace_k)
+    return search, trace
 
 
 def plan_path(
@@ -263,7 +264,7 @@ def plan_path(
     # A state is an integer: ((cell · 3) + previous move) · (T + 1) + k. Without semantic costs the previous
     # move changes no cost, so vanilla search keeps it at 0 and its state space is just the cells.
     semantic = costs is not None
-    step = _semantic_table(directives, costs) if semantic else None
+    step = _semantic_table(directives, costs)[0] if semantic else None
     layers = total + 1
     stride = 3 * layers
     start_cell, goal_cell = si * lanes + sj, gi * lanes + gj
@@ -337,31 +338,27 @@ def plan_path(
         s, m = divmod(parent[s], 3)
         path_moves.append(_MOVES[m])
     path_moves.reverse()
-    return _trace(grid, directives, costs, path_moves, params, result, expansions, complete, reason)
+    return _trace(grid, directives, costs, path_moves, g_score[goal_state], result, expansions, complete, reason)
 
 
 _MOVES = tuple(Move)
 
 
-def _trace(grid, directives, costs, path_moves, params, result, expansions, complete, reason) -> PlanResult:
-    """Replay a move sequence through Φ to recover cells, categories, total cost and realization markers."""
-    lanes = grid.lanes
+def _trace(grid, directives, costs, path_moves, cost, result, expansions, complete, reason) -> PlanResult:
+    """Replay a move sequence through Φ to recover cells, categories and realization markers."""
     i, j = grid.start
     cells = [(i, j)]
     categories: list[Category] = []
     realized: list[Realization] = []
-    successors = _successors(grid, params, "none")
-    previous, k, total_cost = Move.F, 0, 0.0
+    outcomes = _semantic_table(directives, costs)[1] if costs is not None else None
+    previous, k = Move.F, 0
     for index, move in enumerate(path_moves):
-        base = next(cost for m, _, cost, _ in successors[i * lanes + j] if m == move)
         i, j = i + 1, j + LANE_DELTA[move]
         cells.append((i, j))
         if costs is None:
-            category, semantic_cost, advances = Category.NEUTRAL, 0.0, False
-        else:
-            category, advances = translate(directives[k] if k < len(directives) else None, move, previous)
-            semantic_cost = costs.of(category)
-        total_cost += max(base + semantic_cost, params.eps)
+            categories.append(Category.NEUTRAL)
+            continue
+        category, advances = outcomes[k][previous][move]  # type: ignore[index]
         categories.append(category)
         if advances:
             xy = grid.cell_center(i, j)
@@ -369,7 +366,7 @@ def _trace(grid, directives, costs, path_moves, params, result, expansions, comp
             k += 1
         previous = move
     return result(found=True, complete=complete, reason=reason, cells=tuple(cells), moves=tuple(path_moves),
-                  categories=tuple(categories), cost=total_cost, realized=tuple(realized), expansions=expansions)
+                  categories=tuple(categories), cost=cost, realized=tuple(realized), expansions=expansions)
 
 
 def vanilla_astar(grid: LaneGrid, heuristic: Heuristic = "default", params: PlannerParams = PlannerParams()

@@ -1,0 +1,57 @@
+"""``afsp plan``: run the Semantic-Guided A* (or vanilla A*) on a scenario."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from afsp.cli.app import app, print_json, user_errors
+from afsp.planning import SemanticCosts, parse_guide, plan_scenario
+from afsp.scenario import load_scenario
+
+
+@app.command()
+@user_errors
+def plan(
+    scenario: str = typer.Option(..., "--scenario", "-s", help="Built-in scenario name or YAML file."),
+    guide: str | None = typer.Option(None, "--guide", help="Directives, e.g. right,keep,left (default: the "
+                                     "scenario's guide)."),
+    theta: str | None = typer.Option(None, "--theta", help="C_CORR,C_DELAY,C_WRONG,C_OVER (default -5,1,5,0.8)."),
+    heuristic: str = typer.Option("default", "--heuristic", help="default (distance + repulsive potential) or "
+                                  "none (Dijkstra: exact minimum cost)."),
+    vanilla: bool = typer.Option(False, "--vanilla", help="Vanilla A*: no directives, no semantic costs."),
+    plot: Path | None = typer.Option(None, "--plot", help="Write a figure of the grid, obstacles and path."),
+    json_out: bool = typer.Option(False, "--json", help="Print the plan as JSON (DESIGN §9)."),
+) -> None:
+    """Plan a path through the scenario's lane grid that realizes the directives in order."""
+    if heuristic not in ("default", "none"):
+        raise ValueError(f"--heuristic: expected default or none, got {heuristic!r}")
+    loaded = load_scenario(scenario)
+    costs = SemanticCosts.parse(theta) if theta else SemanticCosts()
+    directives = parse_guide(guide) if guide else None
+    planned = plan_scenario(loaded, directives, costs, vanilla=vanilla, heuristic=heuristic)  # type: ignore[arg-type]
+    result = planned.result
+    if plot is not None:
+        from afsp.experiments.plots import PlanDrawing, save_plan_figure
+
+        label = "vanilla A*" if not result.directives else "guided " + ",".join(d.value for d in result.directives)
+        save_plan_figure(plot, planned.grid, [PlanDrawing(label, result, planned.reference)],
+                         title=f"{loaded.name}: {label}", road_lanes=loaded.road.lanes)
+    if json_out:
+        print_json(planned.to_json())
+        return
+    directives_text = ",".join(d.value for d in result.directives) or "(vanilla)"
+    typer.echo(f"scenario {loaded.name}  directives {directives_text}  heuristic {heuristic}")
+    typer.echo(f"found {result.found}  complete {result.complete}  cost {result.cost:.3f}  "
+               f"expansions {result.expansions}  time {result.time_ms:.3f} ms")
+    if result.reason:
+        typer.echo(f"reason: {result.reason}")
+    if result.found:
+        typer.echo("lanes  " + " ".join(str(j) for _, j in result.cells))
+        typer.echo("moves  " + " ".join(m.name for m in result.moves))
+        for r in result.realized:
+            typer.echo(f"  {r.directive.value:<5} at step {r.index:>3} cell {r.cell} xy ({r.xy[0]:.1f}, {r.xy[1]:.1f}) "
+                       f"clearance {r.clearance:.2f} m")
+    if plot is not None:
+        typer.echo(f"wrote {plot}")

@@ -1,0 +1,772 @@
+"""Linear time-varying MPC for the kinematic bicycle, solved with OSQP on a fixed sparsity pattern.
+
+Each call of :meth:`LTVMPC.solve`:
+
+1. picks the horizon's reference points by projecting the ego onto the reference path and advancing along
+   it by ``v_ref * dt`` per step;
+2. builds a nominal trajectory: the previous plan's inputs shifted by the time elapsed since it was made
+   (or, on a cold start, zero acceleration and the steering that matches the reference curvature), rolled
+   out from the current state through :func:`~afsp.control.vehicle.bicycle_step`;
+3. linearises the bicycle around that nominal trajectory (explicit Euler, step ``dt``) and the obstacle
+   clearance constraints around the nominal positions of the ego's footprint discs;
+4. writes the new numbers into the QP (``update(q, l, u, Px, Ax)`` only; the pattern never changes) and
+   solves it, warm-started at the nominal. The QP's unknowns are deviations from the nominal, so their size
+   and OSQP's tolerances do not depend on where the car is on the map.
+
+Decision vector: ``[z_0 .. z_H, u_0 .. u_{H-1}, s_(1,1) .. s_(H,M)]`` with ``z = (x, y, psi, v)``,
+``u = (a, delta)`` and one slack per obstacle slot and step. Costs: ``w_s`` on the lateral (and, scaled by
+``longitudinal_factor``, the longitudinal) position error in the reference's frame, ``w_psi`` on the
+heading error, ``w_u`` on the speed error, input magnitudes (steering relative to the curvature
+feed-forward), input rates (the first relative to the previous command) and slacks (linear + quadratic, an
+exact penalty). Input bounds and rate limits are hard. Each obstacle slot and step is one half-space
+``n . (c_k - o_k) >= r_o + r_e + d0 - s`` where ``c_k`` is the ego footprint disc (radius ``r_e``) nearest
+to the obstacle at the nominal, ``o_k`` the obstacle predicted at constant velocity and ``n`` the unit
+normal from ``o_k`` to that disc's nominal position; any such half-space lies outside the inflated disc,
+so the linearisation is conservative.
+
+Failure policy: OSQP statuses ``solved`` and ``solved inaccurate`` (the latter only with a finite
+solution; counted in ``inaccurate``) are accepted; anything else, an exception, a non-finite input or a
+wall time over ``time_limit`` triggers the fallback: the last accepted plan shifted by the time elapsed
+since it was made, and once that plan is used up, or when there is none, a jerk-limited stop at
+``VehicleParams.comfort_decel`` with the steering straightened. Inputs are always projected onto the hard
+bounds and rate limits before they are returned.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from afsp.control.vehicle import VehicleParams, bicycle_step, steer_for_curvature
+from afsp.scenario.state import Control, VehicleState
+
+logger = logging.getLogger(__name__)
+
+_INF = np.inf
+_NX = 4
+_NU = 2
+_ACCEPTED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+
+
+@dataclass(frozen=True, slots=True)
+class MPCConfig:
+    """Tuning of :class:`LTVMPC`. Weights are per horizon step; errors in SI units (m, rad, m/s)."""
+
+    horizon: int = 15
+    """Number of prediction steps H."""
+    dt: float = 0.2
+    """Prediction step [s]."""
+    control_period: float = 0.1
+    """Expected time between two calls of ``solve`` [s]; used to shift the previous plan."""
+    w_s: float = 0.37
+    """Path-following weight on the squared lateral error [1/m^2] (paper value)."""
+    longitudinal_factor: float = 0.2
+    """Longitudinal position error weight as a fraction of ``w_s`` (progress is mostly priced by ``w_u``)."""
+    w_psi: float = 0.5
+    """Weight on the squared heading error [1/rad^2]."""
+    w_u: float = 0.2
+    """Speed-following weight on the squared speed error [s^2/m^2] (paper value)."""
+    w_accel: float = 0.02
+    """Weight on the squared acceleration."""
+    w_steer: float = 0.1
+    """Weight on the squared steering deviation from the curvature feed-forward."""
+    w_accel_rate: float = 0.1
+    """Weight on the squared change of acceleration between steps."""
+    w_steer_rate: float = 3.0
+    """Weight on the squared change of steering between steps."""
+    terminal_factor: float = 2.0
+    """Multiplier of the state weights at the last step."""
+    safety_distance: float = 0.5
+    """Safety distance d0 added to the obstacle and ego disc radii [m]."""
+    slack_weight: float = 1000.0
+    """Linear penalty on each obstacle slack [1/m]; large so the constraints hold whenever they can."""
+    slack_quadratic: float = 100.0
+    """Quadratic penalty on each obstacle slack [1/m^2]."""
+    max_obstacles: int = 10
+    """Number of obstacle constraint slots per step; extra obstacles beyond it are dropped, farthest first."""
+    ego_circles: int = 3
+    """Number of discs covering the ego's footprint in the clearance constraints."""
+    eps_abs: float = 1e-4
+    """OSQP absolute tolerance."""
+    eps_rel: float = 1e-4
+    """OSQP relative tolerance."""
+    max_iter: int = 4000
+    """OSQP iteration limit."""
+    check_termination: int = 10
+    """OSQP checks convergence every this many iterations (its default, 25, wastes easy steps' time)."""
+    time_limit: float = 0.05
+    """Wall-time budget of one solve (data update + OSQP) [s]; over it the fallback is used."""
+    cold_start_iterations: int = 2
+    """Linearisation passes when there is no previous plan (later calls use one)."""
+
+    def __post_init__(self) -> None:
+        if self.horizon < 2:
+            raise ValueError("MPCConfig.horizon: expected an integer >= 2")
+        if self.dt <= 0 or self.control_period <= 0:
+            raise ValueError("MPCConfig.dt/control_period: expected positive seconds")
+        if self.max_obstacles < 0 or self.ego_circles < 1:
+            raise ValueError(
+                "MPCConfig.max_obstacles/ego_circles: expected max_obstacles >= 0 and ego_circles >= 1"
+            )
+        if self.time_limit <= 0 or self.max_iter < 1:
+            raise ValueError("MPCConfig.time_limit/max_iter: expected positive values")
+        if self.cold_start_iterations < 1:
+            raise ValueError("MPCConfig.cold_start_iterations: expected an integer >= 1")
+
+
+@dataclass(frozen=True, slots=True)
+class ObstacleCircle:
+    """An obstacle disc as the MPC perceives it: centre [m], radius [m], velocity [m/s] (world frame)."""
+
+    x: float
+    y: float
+    radius: float
+    vx: float = 0.0
+    vy: float = 0.0
+
+
+def circles_for_box(
+    x: float, y: float, heading: float, length: float, width: float, inflate: float = 1.0,
+    speed: float = 0.0,
+) -> list[ObstacleCircle]:
+    """Cover a box (centre [m], heading [rad], length/width [m], scaled by ``inflate``) with 1-3 equal discs.
+
+    The discs sit on the box's long axis; their count is ceil(long side / short side) capped at 3, so a car
+    (4.5 x 1.8) gets three discs of radius ~1.17 m. ``speed`` [m/s] along ``heading`` is each disc's velocity.
+    """
+    if length <= 0 or width <= 0 or inflate <= 0:
+        raise ValueError("circles_for_box: expected positive length, width and inflate")
+    lng, sht = length * inflate, width * inflate
+    axis = heading
+    if sht > lng:
+        lng, sht = sht, lng
+        axis = heading + math.pi / 2
+    count = max(1, min(3, math.ceil(lng / sht - 1e-9)))
+    seg = lng / count
+    radius = math.hypot(seg / 2.0, sht / 2.0)
+    ca, sa = math.cos(axis), math.sin(axis)
+    vx, vy = speed * math.cos(heading), speed * math.sin(heading)
+    out = []
+    for i in range(count):
+        off = -lng / 2.0 + seg * (i + 0.5)
+        out.append(ObstacleCircle(x + off * ca, y + off * sa, radius, vx, vy))
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class MPCSolution:
+    """Result of one MPC call. ``accel``/``steer`` are the command to apply now."""
+
+    accel: float
+    """Acceleration to apply now [m/s^2]."""
+    steer: float
+    """Steering to apply now [rad], positive left."""
+    predicted: np.ndarray
+    """(H+1, 4) states [x, y, psi, v] predicted by the nonlinear model under ``inputs``."""
+    inputs: np.ndarray
+    """(H, 2) planned inputs [accel, steer], within the hard bounds and rate limits."""
+    status: str
+    """OSQP status text, or ``fallback-plan`` / ``fallback-stop``."""
+    solve_ms: float
+    """Wall time of building the QP data, the OSQP update and the solve [ms]."""
+    used_fallback: bool
+    reason: str = ""
+    """Why the fallback was used (empty otherwise), or a note such as an accepted inaccurate solve."""
+    iterations: int = 0
+    """OSQP iterations of the last pass."""
+    total_ms: float = 0.0
+    """Wall time of the whole ``solve`` call [ms]."""
+    reference: np.ndarray = field(default_factory=lambda: np.zeros((0, 5)))
+    """(H+1, 5) horizon reference [x, y, psi, kappa, v] used."""
+
+    @property
+    def control(self) -> Control:
+        return Control(accel=self.accel, steer=self.steer)
+
+
+# ----------------------------------------------------------------------------------------------- reference
+
+
+def _validate_reference(reference: np.ndarray) -> np.ndarray:
+    ref = np.asarray(reference, dtype=float)
+    if ref.ndim != 2 or ref.shape[1] != 5 or ref.shape[0] < 2:
+        raise ValueError(
+            f"reference: expected an (N >= 2, 5) array of [x, y, psi, kappa, v], got shape {ref.shape}"
+        )
+    return ref
+
+
+def horizon_reference(state: VehicleState, reference: np.ndarray, horizon: int, dt: float) -> np.ndarray:
+    """Sample ``horizon + 1`` reference points: the ego's projection on the path, then ``v_ref * dt`` steps.
+
+    Past the path's end the last point is extended along its heading. Headings are unwrapped and shifted by a
+    multiple of 2 pi so that the first one lies within pi of the ego's heading.
+    """
+    ref = _validate_reference(reference)
+    seg = np.diff(ref[:, :2], axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    keep = np.concatenate(([True], seg_len > 1e-9))
+    if not keep.all():
+        ref = ref[keep]
+        seg = np.diff(ref[:, :2], axis=0)
+        seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    if ref.shape[0] < 2:
+        raise ValueError("reference: expected at least two distinct points")
+    s_nodes = np.concatenate(([0.0], np.cumsum(seg_len)))
+    rel = np.array([state.x, state.y]) - ref[:-1, :2]
+    t = np.clip(np.einsum("ij,ij->i", rel, seg) / seg_len**2, 0.0, 1.0)
+    foot = ref[:-1, :2] + seg * t[:, None]
+    d2 = np.sum((foot - np.array([state.x, state.y])) ** 2, axis=1)
+    i = int(np.argmin(d2))
+    s = s_nodes[i] + t[i] * seg_len[i]
+
+    psi_nodes = np.unwrap(ref[:, 2])
+    s_end = s_nodes[-1]
+    s_k = np.empty(horizon + 1)
+    s_k[0] = s
+    for k in range(horizon):
+        v_here = float(np.interp(s_k[k], s_nodes, ref[:, 4]))
+        s_k[k + 1] = s_k[k] + max(v_here, 0.0) * dt
+    out = np.empty((horizon + 1, 5))
+    for col, values in ((0, ref[:, 0]), (1, ref[:, 1]), (2, psi_nodes), (3, ref[:, 3]), (4, ref[:, 4])):
+        out[:, col] = np.interp(s_k, s_nodes, values)
+    beyond = np.maximum(s_k - s_end, 0.0)
+    out[:, 0] += beyond * math.cos(psi_nodes[-1])
+    out[:, 1] += beyond * math.sin(psi_nodes[-1])
+    out[:, 2] += 2 * math.pi * round((state.psi - out[0, 2]) / (2 * math.pi))
+    return out
+
+
+# ----------------------------------------------------------------------------------------------- pattern
+
+
+class _Pattern:
+    """Registry of the nonzeros of a sparse matrix in a fixed order, mapped onto its CSC data array."""
+
+    def __init__(self, shape: tuple[int, int], upper: bool = False) -> None:
+        self.shape = shape
+        self.upper = upper
+        self._rows: list[np.ndarray] = []
+        self._cols: list[np.ndarray] = []
+        self.groups: dict[str, slice] = {}
+        self._n = 0
+
+    def add(self, name: str, rows: np.ndarray, cols: np.ndarray) -> None:
+        rows = np.asarray(rows, dtype=np.int64).ravel()
+        cols = np.asarray(cols, dtype=np.int64).ravel()
+        if self.upper and np.any(cols < rows):
+            raise AssertionError(f"pattern group {name}: entries below the diagonal")
+        self.groups[name] = slice(self._n, self._n + rows.size)
+        self._rows.append(rows)
+        self._cols.append(cols)
+        self._n += rows.size
+
+    def build(self) -> tuple[sp.csc_matrix, np.ndarray]:
+        """Return the CSC matrix (dummy nonzero data) and ``order`` with ``csc.data = values[order]``."""
+        rows = np.concatenate(self._rows)
+        cols = np.concatenate(self._cols)
+        tags = np.arange(1, self._n + 1, dtype=float)  # distinct nonzeros: nothing can be pruned or merged
+        mat = sp.coo_matrix((tags, (rows, cols)), shape=self.shape).tocsc()
+        mat.sort_indices()
+        if mat.nnz != self._n:
+            raise AssertionError("pattern: duplicate entries")
+        order = mat.data.astype(np.int64) - 1
+        return mat, order
+
+    @property
+    def size(self) -> int:
+        return self._n
+
+
+# ----------------------------------------------------------------------------------------------- the MPC
+
+
+class LTVMPC:
+    """Linear time-varying MPC around the kinematic bicycle (see the module docstring for the formulation).
+
+    Stateful: it keeps the OSQP workspace, the last accepted plan (for the shift and the fallback) and
+    counters (``solves``, ``failures``, ``inaccurate``, ``fallbacks``).
+    """
+
+    def __init__(self, params: VehicleParams | None = None, config: MPCConfig | None = None) -> None:
+        self.params = params if params is not None else VehicleParams()
+        self.config = config if config is not None else MPCConfig()
+        cfg = self.config
+        h, m = cfg.horizon, cfg.max_obstacles
+        self._h, self._m = h, m
+        self._disc_offsets, self._disc_radius = self.params.footprint_circles(cfg.ego_circles)
+
+        # variable layout
+        self._nz = _NX * (h + 1)
+        self._iu = self._nz
+        self._is = self._nz + _NU * h
+        self._nvar = self._is + h * m
+        # row layout
+        self._r_dyn = _NX
+        self._r_inp = _NX + _NX * h
+        self._r_rate = self._r_inp + _NU * h
+        self._r_obs = self._r_rate + _NU * (h - 1)
+        self._r_slk = self._r_obs + h * m
+        self._ncon = self._r_slk + h * m
+
+        self._build_pattern()
+        # setup data: nonzero everywhere (so no entry can be pruned) and P diagonally dominant (so it is
+        # convex); the real values arrive with the first update
+        self._A0.data[:] = 1.0
+        p_cols = np.repeat(np.arange(self._nvar), np.diff(self._P0.indptr))
+        self._P0.data[:] = np.where(self._P0.indices == p_cols, 1.0, 1e-3)
+        self._P_work = self._P0.copy()
+        self._A_work = self._A0.copy()
+        self._p_diag_pos = np.flatnonzero(self._P0.indices == p_cols)
+        self._p_diag_col = p_cols[self._p_diag_pos]
+        self._xbar = np.zeros(self._nvar)
+        self._solver = osqp.OSQP()
+        self._solver.setup(
+            self._P0, np.zeros(self._nvar), self._A0, self._l0, self._u0,
+            eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter, time_limit=cfg.time_limit,
+            check_termination=cfg.check_termination,
+            warm_starting=True, polishing=False, verbose=False,
+        )
+
+        self._plan_inputs: np.ndarray | None = None
+        self._plan_age = 0
+        self._last_command: Control | None = None
+        self.solves = 0
+        self.failures = 0
+        self.inaccurate = 0
+        self.fallbacks = 0
+        self._warned_obstacles = False
+
+    # -- indices
+    def _z(self, k: np.ndarray | int, i: int) -> np.ndarray:
+        return _NX * np.asarray(k) + i
+
+    def _u(self, k: np.ndarray | int, j: int) -> np.ndarray:
+        return self._iu + _NU * np.asarray(k) + j
+
+    def _s(self, k: np.ndarray, m: np.ndarray) -> np.ndarray:
+        # k in 1..H, m in 0..M-1
+        return self._is + (np.asarray(k) - 1) * self._m + np.asarray(m)
+
+    def _build_pattern(self) -> None:
+        h, m = self._h, self._m
+        ks = np.arange(h)
+        k1 = np.arange(1, h + 1)
+
+        pa = _Pattern((self._ncon, self._nvar))
+        pa.add("init", np.arange(_NX), np.arange(_NX))
+        rd = self._r_dyn + _NX * ks
+        for i in range(_NX):
+            pa.add(f"next{i}", rd + i, self._z(ks + 1, i))
+            pa.add(f"diag{i}", rd + i, self._z(ks, i))
+        pa.add("x_psi", rd, self._z(ks, 2))
+        pa.add("x_v", rd, self._z(ks, 3))
+        pa.add("x_d", rd, self._u(ks, 1))
+        pa.add("y_psi", rd + 1, self._z(ks, 2))
+        pa.add("y_v", rd + 1, self._z(ks, 3))
+        pa.add("y_d", rd + 1, self._u(ks, 1))
+        pa.add("psi_v", rd + 2, self._z(ks, 3))
+        pa.add("psi_d", rd + 2, self._u(ks, 1))
+        pa.add("v_a", rd + 3, self._u(ks, 0))
+        pa.add("inp", self._r_inp + np.arange(_NU * h), self._iu + np.arange(_NU * h))
+        kr = np.arange(1, h)
+        rr = self._r_rate + _NU * (kr - 1)
+        for j in range(_NU):
+            pa.add(f"rate_now{j}", rr + j, self._u(kr, j))
+            pa.add(f"rate_prev{j}", rr + j, self._u(kr - 1, j))
+        if m > 0:
+            kk, mm = np.meshgrid(k1, np.arange(m), indexing="ij")  # (H, M), row-major = slack order
+            ro = self._r_obs + (kk - 1) * m + mm
+            pa.add("obs_x", ro, self._z(kk, 0))
+            pa.add("obs_y", ro, self._z(kk, 1))
+            pa.add("obs_psi", ro, self._z(kk, 2))
+            pa.add("obs_s", ro, self._s(kk, mm))
+            pa.add("slack", self._r_slk + np.arange(h * m), self._is + np.arange(h * m))
+        self._pa = pa
+        self._A0, self._a_order = pa.build()
+
+        pp = _Pattern((self._nvar, self._nvar), upper=True)
+        pp.add("xx", self._z(k1, 0), self._z(k1, 0))
+        pp.add("xy", self._z(k1, 0), self._z(k1, 1))
+        pp.add("yy", self._z(k1, 1), self._z(k1, 1))
+        pp.add("pp", self._z(k1, 2), self._z(k1, 2))
+        pp.add("vv", self._z(k1, 3), self._z(k1, 3))
+        for j in range(_NU):
+            pp.add(f"u{j}", self._u(ks, j), self._u(ks, j))
+            pp.add(f"u{j}_off", self._u(kr - 1, j), self._u(kr, j))
+        if m > 0:
+            pp.add("ss", self._is + np.arange(h * m), self._is + np.arange(h * m))
+        self._pp = pp
+        self._P0, self._p_order = pp.build()
+
+        # constant parts of the value arrays
+        av = np.zeros(pa.size)
+        g = pa.groups
+        av[g["init"]] = 1.0
+        for i in range(_NX):
+            av[g[f"next{i}"]] = 1.0
+            av[g[f"diag{i}"]] = -1.0
+        av[g["v_a"]] = -self.config.dt
+        av[g["inp"]] = 1.0
+        for j in range(_NU):
+            av[g[f"rate_now{j}"]] = 1.0
+            av[g[f"rate_prev{j}"]] = -1.0
+        if m > 0:
+            av[g["obs_s"]] = 1.0
+            av[g["slack"]] = 1.0
+        self._a_const = av
+
+        self._l0 = np.full(self._ncon, -_INF)
+        self._u0 = np.full(self._ncon, _INF)
+        self._l0[: self._r_inp] = 0.0
+        self._u0[: self._r_inp] = 0.0
+        prm, dt = self.params, self.config.dt
+        lo = np.tile([prm.accel_min, -prm.steer_max], h)
+        hi = np.tile([prm.accel_max, prm.steer_max], h)
+        self._l0[self._r_inp : self._r_rate] = lo
+        self._u0[self._r_inp : self._r_rate] = hi
+        rate = np.tile([prm.jerk_max * dt, prm.steer_rate_max * dt], h - 1)
+        self._l0[self._r_rate : self._r_obs] = -rate
+        self._u0[self._r_rate : self._r_obs] = rate
+        self._l0[self._r_slk :] = 0.0
+
+    # -- public API
+    @property
+    def pattern_nnz(self) -> tuple[int, int]:
+        """Structural nonzeros (P upper triangle, A), fixed at construction."""
+        return self._P0.nnz, self._A0.nnz
+
+    def stats(self) -> dict[str, int]:
+        """Counters since construction."""
+        return {"solves": self.solves, "failures": self.failures, "inaccurate": self.inaccurate,
+                "fallbacks": self.fallbacks}
+
+    def reset(self) -> None:
+        """Forget the previous plan and command (e.g. at the start of a new episode)."""
+        self._plan_inputs = None
+        self._plan_age = 0
+        self._last_command = None
+
+    def solve(
+        self,
+        state: VehicleState,
+        reference: np.ndarray,
+        obstacles: Sequence[ObstacleCircle] = (),
+        previous_control: Control | None = None,
+    ) -> MPCSolution:
+        """The command for ``state`` tracking ``reference`` ((N, 5): x, y, psi, kappa, v) among obstacles.
+
+        ``previous_control`` is the command applied during the last control period (it anchors the first rate
+        limit); when None the last command this object returned is used. Never raises on solver failure;
+        raises ValueError only for a reference of the wrong shape.
+        """
+        t_start = time.perf_counter()
+        self.solves += 1
+        if self._plan_inputs is not None:
+            self._plan_age += 1
+        u_prev = previous_control if previous_control is not None else self._last_command
+        if u_prev is not None:
+            u_prev = Control(
+                accel=float(np.clip(u_prev.accel, self.params.accel_min, self.params.accel_max)),
+                steer=float(np.clip(u_prev.steer, -self.params.steer_max, self.params.steer_max)),
+            )
+        ref = _validate_reference(reference)
+        st = np.array([state.x, state.y, state.psi, state.v], dtype=float)
+        if not np.all(np.isfinite(st)) or not np.all(np.isfinite(ref)):
+            return self._fallback(state, u_prev, "non-finite state or reference", t_start, 0.0)
+        try:
+            href = horizon_reference(state, ref, self._h, self.config.dt)
+            obs = self._select_obstacles(state, obstacles)
+            passes = 1 if self._plan_inputs is not None else self.config.cold_start_iterations
+            t_qp = time.perf_counter()
+            ubar = self._nominal_inputs(href)
+            status, status_val, iters, x = "", None, 0, None
+            for _ in range(passes):
+                zbar = self._rollout(state, ubar)
+                self._update_qp(st, zbar, ubar, href, obs, u_prev)
+                res = self._solver.solve(raise_error=False)
+                status, status_val, iters = res.info.status, res.info.status_val, res.info.iter
+                x = None if res.x is None else res.x + self._xbar
+                if status_val not in _ACCEPTED:
+                    break
+                if x is None or not np.all(np.isfinite(x)):
+                    break
+                ubar = x[self._iu : self._is].reshape(self._h, _NU).copy()
+            solve_ms = (time.perf_counter() - t_qp) * 1e3
+        except Exception as exc:  # noqa: BLE001 - the control loop must never see a solver exception
+            self.failures += 1
+            logger.warning("MPC solve raised, using fallback", extra={"error": repr(exc)})
+            return self._fallback(state, u_prev, f"exception: {exc!r}", t_start, 0.0)
+
+        accepted = status_val in _ACCEPTED
+        reason = ""
+        if not accepted:
+            reason = f"osqp status: {status}"
+        elif x is None or not np.all(np.isfinite(x)):
+            reason = "osqp returned a non-finite solution"
+        elif solve_ms > self.config.time_limit * 1e3:
+            reason = f"time limit exceeded ({solve_ms:.2f} ms)"
+        if reason:
+            self.failures += 1
+            logger.warning("MPC failure, using fallback", extra={"reason": reason, "failures": self.failures})
+            return self._fallback(state, u_prev, reason, t_start, solve_ms, status)
+        if status_val == osqp.SolverStatus.OSQP_SOLVED_INACCURATE:
+            self.inaccurate += 1
+            reason = "accepted solved inaccurate"
+
+        inputs = self._project_inputs(x[self._iu : self._is].reshape(self._h, _NU), u_prev)
+        self._plan_inputs = inputs
+        self._plan_age = 0
+        cmd = Control(accel=float(inputs[0, 0]), steer=float(inputs[0, 1]))
+        self._last_command = cmd
+        return MPCSolution(
+            accel=cmd.accel, steer=cmd.steer, predicted=self._rollout(state, inputs), inputs=inputs,
+            status=status, solve_ms=solve_ms, used_fallback=False, reason=reason, iterations=int(iters),
+            total_ms=(time.perf_counter() - t_start) * 1e3, reference=href,
+        )
+
+    # -- internals
+    def _select_obstacles(self, state: VehicleState, obstacles: Sequence[ObstacleCircle]) -> np.ndarray:
+        if self._m == 0 or len(obstacles) == 0:
+            return np.zeros((0, 5))
+        arr = np.array([[o.x, o.y, o.radius, o.vx, o.vy] for o in obstacles], dtype=float)
+        arr = arr[np.all(np.isfinite(arr), axis=1)]
+        if arr.shape[0] > self._m:
+            if not self._warned_obstacles:
+                logger.warning("more obstacles than MPC slots; keeping the nearest",
+                               extra={"obstacles": arr.shape[0], "slots": self._m})
+                self._warned_obstacles = True
+            gap = np.hypot(arr[:, 0] - state.x, arr[:, 1] - state.y) - arr[:, 2]
+            arr = arr[np.argsort(gap, kind="stable")[: self._m]]
+        return arr
+
+    def _nominal_inputs(self, href: np.ndarray) -> np.ndarray:
+        h, dt = self._h, self.config.dt
+        if self._plan_inputs is None:
+            ubar = np.zeros((h, _NU))
+            ubar[:, 1] = [steer_for_curvature(float(kp), self.params) for kp in href[:h, 3]]
+            return ubar
+        # the previous plan is piecewise constant on [k dt, (k+1) dt); sample it at the shifted step midpoints
+        elapsed = self._plan_age * self.config.control_period
+        idx = np.minimum(((elapsed + np.arange(h) * dt) / dt + 1e-9).astype(int), h - 1)
+        return self._plan_inputs[idx].copy()
+
+    def _rollout(self, state: VehicleState, inputs: np.ndarray) -> np.ndarray:
+        out = np.empty((inputs.shape[0] + 1, _NX))
+        cur = state
+        out[0] = (cur.x, cur.y, cur.psi, cur.v)
+        for k in range(inputs.shape[0]):
+            cur = bicycle_step(cur, Control(float(inputs[k, 0]), float(inputs[k, 1])), self.config.dt,
+                               self.params)
+            out[k + 1] = (cur.x, cur.y, cur.psi, cur.v)
+        return out
+
+    def _update_qp(self, st: np.ndarray, zbar: np.ndarray, ubar: np.ndarray, href: np.ndarray,
+                   obs: np.ndarray, u_prev: Control | None) -> None:
+        cfg, prm = self.config, self.params
+        h, m, dt, lr = self._h, self._m, cfg.dt, prm.lr
+        # --- dynamics linearisation (explicit Euler)
+        psi, v = zbar[:h, 2], zbar[:h, 3]
+        a, d = ubar[:, 0], ubar[:, 1]
+        tan_d = np.tan(d)
+        beta = np.arctan(0.5 * tan_d)
+        cp, spn = np.cos(psi + beta), np.sin(psi + beta)
+        sb, cb = np.sin(beta), np.cos(beta)
+        dbeta = 0.5 / np.cos(d) ** 2 / (1.0 + 0.25 * tan_d**2)
+        f = np.stack([v * cp, v * spn, v * sb / lr, a], axis=1)
+        jz = np.zeros((h, _NX, _NX))
+        jz[:, 0, 2], jz[:, 0, 3] = -v * spn, cp
+        jz[:, 1, 2], jz[:, 1, 3] = v * cp, spn
+        jz[:, 2, 3] = sb / lr
+        ju = np.zeros((h, _NX, _NU))
+        ju[:, 0, 1], ju[:, 1, 1] = -v * spn * dbeta, v * cp * dbeta
+        ju[:, 2, 1], ju[:, 3, 0] = v * cb / lr * dbeta, 1.0
+        # z_{k+1} - (I + dt Jz) z_k - dt Ju u_k = zbar_k + dt f - (I + dt Jz) zbar_k - dt Ju ubar_k
+        c = dt * (f - np.einsum("kij,kj->ki", jz, zbar[:h]) - np.einsum("kij,kj->ki", ju, ubar))
+
+        av = self._a_const.copy()
+        g = self._pa.groups
+        av[g["x_psi"]], av[g["x_v"]], av[g["x_d"]] = -dt * jz[:, 0, 2], -dt * jz[:, 0, 3], -dt * ju[:, 0, 1]
+        av[g["y_psi"]], av[g["y_v"]], av[g["y_d"]] = -dt * jz[:, 1, 2], -dt * jz[:, 1, 3], -dt * ju[:, 1, 1]
+        av[g["psi_v"]], av[g["psi_d"]] = -dt * jz[:, 2, 3], -dt * ju[:, 2, 1]
+
+        lo, up = self._l0.copy(), self._u0.copy()
+        lo[:_NX] = up[:_NX] = st
+        lo[self._r_dyn : self._r_inp] = up[self._r_dyn : self._r_inp] = c.ravel()
+        if u_prev is not None:
+            tc = cfg.control_period
+            r = self._r_inp
+            lo[r] = max(prm.accel_min, u_prev.accel - prm.jerk_max * tc)
+            up[r] = min(prm.accel_max, u_prev.accel + prm.jerk_max * tc)
+            lo[r + 1] = max(-prm.steer_max, u_prev.steer - prm.steer_rate_max * tc)
+            up[r + 1] = min(prm.steer_max, u_prev.steer + prm.steer_rate_max * tc)
+
+        # --- obstacles
+        if m > 0 and obs.shape[0] > 0:
+            n_obs = obs.shape[0]
+            tk = dt * np.arange(1, h + 1)
+            ox = obs[None, :, 0] + obs[None, :, 3] * tk[:, None]  # (H, n)
+            oy = obs[None, :, 1] + obs[None, :, 4] * tk[:, None]
+            pz = zbar[1:]  # (H, 4)
+            ca, sa = np.cos(pz[:, 2]), np.sin(pz[:, 2])
+            dx_disc = pz[:, None, 0] + self._disc_offsets[None, :] * ca[:, None]  # (H, J)
+            dy_disc = pz[:, None, 1] + self._disc_offsets[None, :] * sa[:, None]
+            rx = dx_disc[:, None, :] - ox[:, :, None]  # (H, n, J)
+            ry = dy_disc[:, None, :] - oy[:, :, None]
+            dist = np.hypot(rx, ry)
+            j = np.argmin(dist, axis=2)  # nearest ego disc per (step, obstacle)
+            sel = np.take_along_axis
+            rxs = sel(rx, j[..., None], 2)[..., 0]
+            rys = sel(ry, j[..., None], 2)[..., 0]
+            dn = sel(dist, j[..., None], 2)[..., 0]
+            off = self._disc_offsets[j]
+            degenerate = dn < 1e-6
+            if np.any(degenerate):  # disc centred on the obstacle: push back along the heading
+                rxs = np.where(degenerate, -ca[:, None], rxs)
+                rys = np.where(degenerate, -sa[:, None], rys)
+                dn = np.where(degenerate, 1.0, dn)
+            nx, ny = rxs / dn, rys / dn
+            # disc centre c = p + off * e(psi) ~ cbar + (p - pbar) + off * t(psibar) * (psi - psibar)
+            nt = off * (-nx * sa[:, None] + ny * ca[:, None])
+            ne = off * (nx * ca[:, None] + ny * sa[:, None])
+            rhs = (obs[None, :, 2] + self._disc_radius + cfg.safety_distance + nx * ox + ny * oy - ne
+                   + nt * pz[:, None, 2])
+            cx = np.zeros((h, m))
+            cy = np.zeros((h, m))
+            cpsi = np.zeros((h, m))
+            lb = np.full((h, m), -_INF)
+            cx[:, :n_obs], cy[:, :n_obs], cpsi[:, :n_obs], lb[:, :n_obs] = nx, ny, nt, rhs
+            av[g["obs_x"]], av[g["obs_y"]], av[g["obs_psi"]] = cx.ravel(), cy.ravel(), cpsi.ravel()
+            lo[self._r_obs : self._r_slk] = lb.ravel()
+
+        # --- cost
+        pv = np.zeros(self._pp.size)
+        gp = self._pp.groups
+        q = np.zeros(self._nvar)
+        wk = np.ones(h)
+        wk[-1] = cfg.terminal_factor
+        pr = href[1:]
+        c_r, s_r = np.cos(pr[:, 2]), np.sin(pr[:, 2])
+        w_lat = cfg.w_s * wk
+        w_lon = cfg.w_s * cfg.longitudinal_factor * wk
+        qxx = w_lon * c_r**2 + w_lat * s_r**2
+        qxy = (w_lon - w_lat) * c_r * s_r
+        qyy = w_lon * s_r**2 + w_lat * c_r**2
+        pv[gp["xx"]], pv[gp["xy"]], pv[gp["yy"]] = 2 * qxx, 2 * qxy, 2 * qyy
+        pv[gp["pp"]] = 2 * cfg.w_psi * wk
+        pv[gp["vv"]] = 2 * cfg.w_u * wk
+        k1 = np.arange(1, h + 1)
+        q[self._z(k1, 0)] = -2 * (qxx * pr[:, 0] + qxy * pr[:, 1])
+        q[self._z(k1, 1)] = -2 * (qxy * pr[:, 0] + qyy * pr[:, 1])
+        q[self._z(k1, 2)] = -2 * cfg.w_psi * wk * pr[:, 2]
+        q[self._z(k1, 3)] = -2 * cfg.w_u * wk * pr[:, 4]
+        steer_ff = np.array([steer_for_curvature(float(kp), prm) for kp in href[:h, 3]])
+        ks = np.arange(h)
+        pairs = ((cfg.w_accel, cfg.w_accel_rate), (cfg.w_steer, cfg.w_steer_rate))
+        for jn, (w_mag, w_rate) in enumerate(pairs):
+            diag = np.full(h, 2 * (w_mag + 2 * w_rate))
+            diag[-1] -= 2 * w_rate  # the last input has only one rate term
+            if u_prev is None:
+                diag[0] -= 2 * w_rate
+            pv[gp[f"u{jn}"]] = diag
+            pv[gp[f"u{jn}_off"]] = -2 * w_rate
+            target = steer_ff if jn == 1 else np.zeros(h)
+            q[self._u(ks, jn)] = -2 * w_mag * target
+            if u_prev is not None:
+                q[self._u(0, jn)] += -2 * w_rate * (u_prev.accel if jn == 0 else u_prev.steer)
+        if m > 0:
+            pv[gp["ss"]] = 2 * cfg.slack_quadratic
+            q[self._is :] = cfg.slack_weight
+
+        # The QP is solved in deviations d = x - xbar from the nominal (slacks: xbar = 0), so every variable
+        # is O(1) wherever the car is on the map: 0.5 d'Pd + (q + P xbar)'d, l - A xbar <= A d <= u - A xbar.
+        xbar = self._xbar
+        xbar[: self._nz] = zbar.ravel()
+        xbar[self._iu : self._is] = ubar.ravel()
+        px, ax = pv[self._p_order], av[self._a_order]
+        self._P_work.data[:] = px
+        self._A_work.data[:] = ax
+        p_xbar = self._P_work @ xbar + self._P_work.T @ xbar
+        p_xbar[self._p_diag_col] -= px[self._p_diag_pos] * xbar[self._p_diag_col]
+        a_xbar = self._A_work @ xbar
+        self._solver.update(q=q + p_xbar, l=lo - a_xbar, u=up - a_xbar, Px=px, Ax=ax)
+        self._solver.warm_start(x=np.zeros(self._nvar))
+
+    def _project_inputs(self, raw: np.ndarray, u_prev: Control | None) -> np.ndarray:
+        """Clip the plan into the hard bounds and rate limits (removes OSQP's ~eps_abs residuals)."""
+        prm, cfg = self.params, self.config
+        lo = np.array([prm.accel_min, -prm.steer_max])
+        hi = np.array([prm.accel_max, prm.steer_max])
+        rate = np.array([prm.jerk_max, prm.steer_rate_max])
+        out = np.empty_like(raw)
+        prev = None if u_prev is None else np.array([u_prev.accel, u_prev.steer])
+        for k in range(raw.shape[0]):
+            lo_k, hi_k = lo, hi
+            if prev is not None:
+                step = rate * (cfg.control_period if k == 0 else cfg.dt)
+                lo_k, hi_k = np.maximum(lo, prev - step), np.minimum(hi, prev + step)
+            out[k] = np.clip(raw[k], lo_k, hi_k)
+            prev = out[k]
+        return out
+
+    def _fallback(self, state: VehicleState, u_prev: Control | None, reason: str, t_start: float,
+                  solve_ms: float, status: str = "") -> MPCSolution:
+        self.fallbacks += 1
+        cfg, prm = self.config, self.params
+        h, dt = self._h, cfg.dt
+        inputs: np.ndarray | None = None
+        kind = "fallback-stop"
+        if self._plan_inputs is not None:
+            elapsed = self._plan_age * cfg.control_period
+            if elapsed < h * dt - 1e-9:
+                idx = ((elapsed + np.arange(h) * dt) / dt + 1e-9).astype(int)
+                valid = idx < h
+                shifted = self._plan_inputs[np.minimum(idx, h - 1)].copy()
+                if not valid.all():  # the plan ran out: brake for the rest of the horizon
+                    shifted[~valid] = [-prm.comfort_decel, 0.0]
+                inputs = self._project_inputs(shifted, u_prev)
+                kind = "fallback-plan"
+        v_now = state.v if math.isfinite(state.v) else 0.0
+        if inputs is None:
+            inputs = self._brake_inputs(v_now, u_prev)
+        # never command reversing from a stop (relaxes the jerk bound only at standstill)
+        if v_now + inputs[0, 0] * cfg.control_period < 0.0:
+            inputs[0, 0] = min(0.0, -v_now / cfg.control_period)
+        cmd = Control(accel=float(inputs[0, 0]), steer=float(inputs[0, 1]))
+        self._last_command = cmd
+        if all(math.isfinite(val) for val in (state.x, state.y, state.psi, state.v)):
+            predicted = self._rollout(state, inputs)
+        else:
+            predicted = np.full((h + 1, _NX), np.nan)
+        logger.info("MPC fallback", extra={"kind": kind, "reason": reason})
+        return MPCSolution(
+            accel=cmd.accel, steer=cmd.steer, predicted=predicted, inputs=inputs,
+            status=f"{kind} ({status})" if status else kind, solve_ms=solve_ms, used_fallback=True,
+            reason=reason, total_ms=(time.perf_counter() - t_start) * 1e3,
+        )
+
+    def _brake_inputs(self, v_now: float, u_prev: Control | None) -> np.ndarray:
+        """Jerk- and steer-rate-limited stop at the comfortable deceleration, steering towards straight."""
+        prm, cfg = self.params, self.config
+        out = np.empty((self._h, _NU))
+        prev = np.array([0.0, 0.0]) if u_prev is None else np.array([u_prev.accel, u_prev.steer])
+        v = v_now
+        for k in range(self._h):
+            period = cfg.control_period if k == 0 else cfg.dt
+            target_a = -prm.comfort_decel if v > 0 else 0.0
+            if v > 0:
+                target_a = max(target_a, -v / period)
+            a = float(np.clip(target_a, prev[0] - prm.jerk_max * period, prev[0] + prm.jerk_max * period))
+            dmax = prm.steer_rate_max * period
+            d = float(np.clip(0.0, prev[1] - dmax, prev[1] + dmax))
+            out[k] = (a, d)
+            prev = out[k]
+            v = v + a * cfg.dt  # each planned input is held for one prediction step
+        return out

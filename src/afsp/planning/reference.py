@@ -1,0 +1,161 @@
+"""Reference trajectories from lane-grid paths (DESIGN §5: the x, y, ψ, κ, v samples the MPC tracks).
+
+Method. A grid path is a lane index per row. Every lane change between rows i and i+1 becomes a quintic
+smoothstep of the lateral position, ``W·S((x - x_c)/D + 1/2)`` with ``S(ξ) = 10ξ³ - 15ξ⁴ + 6ξ⁵`` on [0, 1],
+centred on the move's midpoint ``x_c`` and ``D`` metres long; the lateral profile y(x) is the sum of these
+steps over the start lane. S has zero slope and curvature at both ends, so the path is C² and the steps join
+smoothly. One step peaks at ``|y''| = (10/√3)·W/D²``, so ``D₀ = sqrt((10/√3)·W/κ_max)`` meets the curvature
+bound for an isolated change; where steps overlap (consecutive lane changes) D grows by 10 % until the sampled
+curvature ``κ = y''/(1 + y'²)^{3/2}`` is within the bound everywhere. The bound is
+``κ_max = min(a_lat,max / v², κ_vehicle)``: at the target speed the lateral acceleration stays under
+``a_lat,max`` (default 2 m/s²) and the curve stays within the vehicle's turning ability. Heading is
+ψ = atan(y'); the speed is the target speed, capped by ``sqrt(a_lat,max/|κ|)``. Samples are equally spaced in
+arc length, at most ``spacing`` (default 0.5 m) apart, from ``lead_in`` behind the start to ``tail`` beyond the
+goal so that the MPC horizon never runs off the end.
+
+A step never begins before the start: a change the grid makes in its first rows is pushed forward until it
+fits, since no vehicle can change lanes within one 3 m cell. When a lane change is followed by the opposite
+one less than D later (a short visit to a lane, typically to pass an obstacle), the two would overlap and cancel, and the path would never reach the visited lane; they are
+moved apart to D about their midpoint so the excursion is complete. Because a step spans more than one cell,
+the smooth path still cuts the corners of the grid path: it leaves a lane up to D/2 before the grid move.
+Keeping clear of obstacles at that scale is the MPC's job.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from afsp.planning.grid import LaneGrid
+
+SMOOTHSTEP_PEAK_CURVATURE = 10.0 / math.sqrt(3.0)
+"""max |S''(ξ)| of the quintic smoothstep."""
+
+
+@dataclass(frozen=True)
+class ReferenceParams:
+    max_lateral_accel: float = 2.0
+    """Lateral acceleration bound at the target speed [m/s²]."""
+    vehicle_max_curvature: float = 0.2
+    """Tightest curvature the vehicle should be asked to drive [1/m]."""
+    spacing: float = 0.5
+    """Largest arc-length distance between samples [m]."""
+    lead_in: float = 5.0
+    """Length of reference behind the start [m]."""
+    tail: float = 30.0
+    """Length of reference beyond the goal [m]."""
+
+
+@dataclass(frozen=True)
+class ReferenceTrajectory:
+    """Samples (N, 5) with columns x [m], y [m], ψ [rad], κ [1/m], v [m/s] in the world frame."""
+
+    samples: np.ndarray
+    max_curvature: float
+    """The curvature bound the path was built to [1/m]."""
+    transition_length: float
+    """Length D of each lane-change step [m]."""
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.samples[:, 0]
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.samples[:, 1]
+
+    def to_json(self, decimals: int = 4) -> list[list[float]]:
+        return np.round(self.samples, decimals).tolist()
+
+
+def _smoothstep(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """S, S', S'' of the quintic smoothstep, clamped outside [0, 1]."""
+    t = np.clip(xi, 0.0, 1.0)
+    inside = (xi > 0.0) & (xi < 1.0)
+    s = t**3 * (10.0 - 15.0 * t + 6.0 * t**2)
+    ds = np.where(inside, 30.0 * t**2 * (1.0 - t) ** 2, 0.0)
+    dds = np.where(inside, 60.0 * t * (1.0 - t) * (1.0 - 2.0 * t), 0.0)
+    return s, ds, dds
+
+
+def _lateral_profile(x: np.ndarray, y0: float, changes: Sequence[tuple[float, float]], length: float
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    y, dy, ddy = np.full_like(x, y0), np.zeros_like(x), np.zeros_like(x)
+    for center, offset in changes:
+        s, ds, dds = _smoothstep((x - center) / length + 0.5)
+        y += offset * s
+        dy += offset * ds / length
+        ddy += offset * dds / length**2
+    return y, dy, ddy
+
+
+def _place_changes(changes: Sequence[tuple[float, float]], length: float, start: float) -> list[tuple[float, float]]:
+    """Where the lane-change steps go, left to right: none begins before ``start`` (the ego cannot change lanes
+    behind itself), order is kept, and a change followed by the opposite one less than ``length`` later is
+    spread to ``length`` about their midpoint, as far as the steps before it allow."""
+    placed: list[tuple[float, float]] = []
+
+    def earliest(n: int) -> float:
+        bound = start + 0.5 * length
+        if n > 0:
+            before_x, before_offset = placed[n - 1]
+            bound = max(bound, before_x + (length if before_offset * placed[n][1] < 0 else 0.0))
+        return bound
+
+    for x, offset in changes:
+        x = max(x, start + 0.5 * length, placed[-1][0] if placed else -math.inf)
+        if placed and placed[-1][1] * offset < 0 and x - placed[-1][0] < length:
+            previous = max(0.5 * (placed[-1][0] + x) - 0.5 * length, earliest(len(placed) - 1))
+            placed[-1] = (previous, placed[-1][1])
+            x = previous + length
+        placed.append((x, offset))
+    return placed
+
+
+def lane_sequence_reference(
+    grid: LaneGrid,
+    lanes: Sequence[int],
+    speed: float,
+    params: ReferenceParams = ReferenceParams(),
+) -> ReferenceTrajectory:
+    """The smooth reference of a path given as one lane index per grid row (row 0 = the start row)."""
+    if len(lanes) < 2:
+        raise ValueError("a reference needs a path of at least two rows")
+    if speed <= 0:
+        raise ValueError(f"speed: expected a positive target speed [m/s], got {speed}")
+    kappa_max = min(params.max_lateral_accel / speed**2, params.vehicle_max_curvature)
+    changes = [(grid.origin_x + (i + 0.5) * grid.cell_length, (lanes[i + 1] - lanes[i]) * grid.lane_width)
+               for i in range(len(lanes) - 1) if lanes[i + 1] != lanes[i]]
+    x_start = grid.origin_x - params.lead_in
+    x_end = grid.origin_x + (len(lanes) - 1) * grid.cell_length + params.tail
+    y0 = grid.lane_y(lanes[0])
+    length = math.sqrt(SMOOTHSTEP_PEAK_CURVATURE * grid.lane_width / kappa_max)
+    for _ in range(60):
+        placed = _place_changes(changes, length, grid.origin_x)
+        # Placement can push the last step forward; the tail runs beyond wherever it ends.
+        end = max(x_end, placed[-1][0] + 0.5 * length + params.tail) if placed else x_end
+        dense = np.arange(x_start, end + 1e-9, 0.05)
+        y, dy, ddy = _lateral_profile(dense, y0, placed, length)
+        kappa = ddy / (1.0 + dy**2) ** 1.5
+        if not changes or np.max(np.abs(kappa)) <= kappa_max * (1.0 + 1e-9):
+            break
+        length *= 1.1
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(dense), np.diff(y)))])
+    count = int(math.ceil(arc[-1] / params.spacing)) + 1
+    s = np.linspace(0.0, arc[-1], count)
+    x = np.interp(s, arc, dense)
+    y, dy, ddy = _lateral_profile(x, y0, placed, length)
+    kappa = ddy / (1.0 + dy**2) ** 1.5
+    psi = np.arctan(dy)
+    with np.errstate(divide="ignore"):
+        v = np.minimum(speed, np.sqrt(params.max_lateral_accel / np.maximum(np.abs(kappa), 1e-12)))
+    return ReferenceTrajectory(np.column_stack([x, y, psi, kappa, v]), kappa_max, length)
+
+
+def reference_from_cells(grid: LaneGrid, cells: Sequence[tuple[int, int]], speed: float,
+                         params: ReferenceParams = ReferenceParams()) -> ReferenceTrajectory:
+    """The smooth reference of a grid path given as cells (one per row, as the planner returns them)."""
+    return lane_sequence_reference(grid, [j for _, j in cells], speed, params)

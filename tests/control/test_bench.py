@@ -1,0 +1,25 @@
+"""The MPC benchmark runs a closed-loop-like sequence and reports the agreed keys."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from afsp.control import bench_mpc
+
+
+def test_bench_reports_timings_without_failures():
+    out = bench_mpc(solves=40, horizon=15, obstacles=7, seed=1)
+    for key in ("median_ms", "p99_ms", "solves", "horizon", "obstacles", "failures"):
+        assert key in out
+    assert out["solves"] == 40 and out["horizon"] == 15 and out["obstacles"] == 7
+    assert out["failures"] == 0
+    assert 0.0 < out["median_ms"] <= out["p99_ms"] <= out["max_ms"]
+
+
+def test_bench_script_prints_json():
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_mpc.py"
+    proc = subprocess.run([sys.executable, str(script), "--solves", "20"], capture_output=True, text=True,
+                          timeout=60, check=True)
+    data = json.loads(proc.stdout)
+    assert data["solves"] == 20 and data["median_ms"] > 0

@@ -1,0 +1,74 @@
+"""Lane grid construction: blocking with inflation, and the planner-side perturbation."""
+
+import math
+
+import pytest
+
+from afsp.planning import build_grid
+from afsp.planning.grid import Footprint
+from afsp.scenario import Scenario
+
+BASE = {
+    "name": "g",
+    "road": {"length": 60.0, "lanes": 3, "lane_width": 3.0},
+    "ego": {"lane": 1, "x": 0.0, "speed": 4.0},
+    "goal": {"lane": 1, "x": 30.0},
+    "target_speed": 4.0,
+}
+
+
+def scenario(*obstacles: dict, **perturbation: object) -> Scenario:
+    return Scenario.model_validate(BASE | {"obstacles": list(obstacles), "perturbation": perturbation or {}})
+
+
+def test_geometry_rows_start_goal():
+    grid = build_grid(scenario())
+    assert (grid.rows, grid.lanes) == (11, 3)
+    assert grid.start == (0, 1) and grid.goal == (10, 1)
+    assert grid.cell_center(2, 0) == (6.0, 0.0) and grid.cell_center(0, 2) == (0.0, 6.0)
+    assert not grid.blocked.any()
+
+
+def test_a_lane_centred_vehicle_blocks_its_lane_only_over_its_inflated_length():
+    # 4.5 m x 1.1 = 4.95 m long -> half 2.475 m, plus 1.0 m ego half-width -> x in (16.525, 23.475).
+    grid = build_grid(scenario({"category": "vehicle", "x": 20.0, "lane": 1, "length": 4.5, "width": 1.8}))
+    blocked = set(grid.blocked_cells())
+    # Cells span [3i - 1.5, 3i + 1.5]: rows 6 (16.5-19.5), 7 (19.5-22.5) and 8 (22.5-25.5) overlap.
+    assert blocked == {(6, 1), (7, 1), (8, 1)}
+    assert grid.blocked_by[(7, 1)] == (0,)
+
+
+def test_a_cone_blocks_a_lane_when_its_enlarged_radius_plus_half_width_reaches_the_centre_line():
+    cone = {"category": "traffic_cone", "x": 15.0, "y": 4.4, "radius": 0.3}
+    # Distance to lane 1 centre (y = 3) is 1.4 m; 0.3 + 1.0 = 1.3 < 1.4: free.
+    assert not build_grid(scenario(cone)).blocked.any()
+    # Enlarged: 0.3 * 1.5 + 0 = 0.45, + 1.0 = 1.45 > 1.4: blocks lane 1 at row 5 (13.5-16.5) only.
+    assert set(build_grid(scenario(cone, radius_scale=1.5)).blocked_cells()) == {(5, 1)}
+    assert set(build_grid(scenario(cone, static_inflation=0.2)).blocked_cells()) == {(5, 1)}
+
+
+def test_the_map_shift_moves_the_grid_but_not_the_obstacles():
+    car = {"category": "vehicle", "x": 20.0, "lane": 2, "length": 4.5, "width": 1.8}
+    nominal = build_grid(scenario(car))
+    shifted = build_grid(scenario(car, map_shift=(1.0, 2.0)))
+    assert shifted.cell_center(0, 1) == (1.0, 5.0)
+    assert shifted.obstacles == nominal.obstacles
+    assert {j for _, j in nominal.blocked_cells()} == {2}
+    # After the shift the planner's lane 2 line (y = 8) is 2 m from the car centre, beyond its inflated
+    # half-width 0.99 + 1.0; its lane 1 line (y = 5) is 1 m away: the car now blocks the planner's lane 1.
+    assert {j for _, j in shifted.blocked_cells()} == {1}
+
+
+def test_footprint_distance_and_segment_overlap():
+    box = Footprint(0, "vehicle", 0.0, 0.0, heading=0.0, half_length=2.0, half_width=1.0)
+    assert box.distance(5.0, 0.0) == pytest.approx(3.0)
+    assert box.distance(5.0, 5.0) == pytest.approx(math.hypot(3.0, 4.0))
+    assert box.distance(0.5, 0.5) == 0.0
+    assert box.overlaps_segment(-10.0, 10.0, 1.9, margin=1.0)
+    assert not box.overlaps_segment(-10.0, 10.0, 2.0, margin=1.0)  # touching is not overlapping
+    assert not box.overlaps_segment(3.5, 10.0, 0.0, margin=1.0)
+    turned = Footprint(0, "vehicle", 0.0, 0.0, heading=math.pi / 2, half_length=2.0, half_width=1.0)
+    assert turned.overlaps_segment(-10.0, 10.0, 1.5, margin=0.0) and not box.overlaps_segment(-10.0, 10.0, 1.5, 0.0)
+    circle = Footprint(1, "traffic_cone", 0.0, 0.0, radius=0.5)
+    assert circle.distance(3.0, 4.0) == pytest.approx(4.5)
+    assert circle.overlaps_segment(0.0, 1.0, 1.2, margin=1.0) and not circle.overlaps_segment(2.0, 3.0, 1.2, 1.0)

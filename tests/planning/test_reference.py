@@ -1,0 +1,72 @@
+"""Reference trajectories: curvature bound, sample spacing, lanes reached, continuity."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from afsp.planning import LaneGrid, ReferenceParams, lane_sequence_reference
+
+
+def grid(rows: int = 30, lanes: int = 4, offset: float = 0.0) -> LaneGrid:
+    return LaneGrid(rows=rows, lanes=lanes, cell_length=3.0, lane_width=3.0, origin_x=0.0, lateral_offset=offset,
+                    start=(0, 1), goal=(rows - 1, 1), blocked=np.zeros((rows, lanes), dtype=bool), obstacles=(),
+                    inflated=(), ego_half_width=1.0, cell_clearance=np.full((rows, lanes), 5.0))
+
+
+def numeric_curvature(samples: np.ndarray) -> np.ndarray:
+    x, y = samples[:, 0], samples[:, 1]
+    dx, dy = np.gradient(x), np.gradient(y)
+    ddx, ddy = np.gradient(dx), np.gradient(dy)
+    return (dx * ddy - dy * ddx) / (dx**2 + dy**2) ** 1.5
+
+
+def test_a_straight_path_is_the_lane_centre_at_the_target_speed():
+    ref = lane_sequence_reference(grid(offset=0.5), [1] * 30, speed=4.2)
+    assert np.allclose(ref.y, 3.5) and np.allclose(ref.samples[:, 2:4], 0.0) and np.allclose(ref.samples[:, 4], 4.2)
+    assert ref.x[0] == pytest.approx(-5.0) and ref.x[-1] == pytest.approx(87.0 + 30.0)
+
+
+def test_a_lane_change_reaches_the_new_lane_within_the_curvature_bound():
+    lanes = [1] * 10 + [2] * 20
+    ref = lane_sequence_reference(grid(), lanes, speed=4.2)
+    bound = min(2.0 / 4.2**2, 0.2)
+    assert ref.max_curvature == pytest.approx(bound)
+    assert np.max(np.abs(ref.samples[:, 3])) <= bound * (1 + 1e-6)
+    interior = slice(2, -2)
+    assert np.max(np.abs(numeric_curvature(ref.samples)[interior])) <= bound * 1.05
+    # The change is centred on the grid move between x = 27 and x = 30.
+    centre = 28.5
+    assert ref.y[ref.x < centre - ref.transition_length / 2].max() == pytest.approx(3.0)
+    assert ref.y[ref.x > centre + ref.transition_length / 2].min() == pytest.approx(6.0)
+    assert np.interp(centre, ref.x, ref.y) == pytest.approx(4.5, abs=1e-3)
+
+
+def test_a_short_visit_to_a_lane_still_reaches_its_centre():
+    lanes = [1] * 8 + [2] * 2 + [1] * 20
+    ref = lane_sequence_reference(grid(), lanes, speed=4.2)
+    assert ref.y.max() == pytest.approx(6.0, abs=1e-3)
+    assert np.max(np.abs(ref.samples[:, 3])) <= ref.max_curvature * (1 + 1e-6)
+
+
+@given(st.lists(st.sampled_from([-1, 0, 0, 0, 1]), min_size=5, max_size=40), st.floats(2.0, 12.0))
+def test_any_lane_sequence_gives_a_bounded_smooth_densely_sampled_path(steps, speed):
+    lanes = [1]
+    for step in steps:
+        lanes.append(min(3, max(0, lanes[-1] + step)))
+    params = ReferenceParams()
+    ref = lane_sequence_reference(grid(rows=len(lanes)), lanes, speed=speed, params=params)
+    spacing = np.hypot(np.diff(ref.x), np.diff(ref.y))
+    assert spacing.max() <= params.spacing + 1e-9
+    assert np.all(np.diff(ref.x) > 0)
+    assert np.max(np.abs(ref.samples[:, 3])) <= ref.max_curvature * (1 + 1e-6)
+    assert np.all(np.abs(np.diff(ref.samples[:, 2])) < 0.1)
+    assert np.all(ref.samples[:, 4] <= speed + 1e-9)
+    assert ref.y[0] == pytest.approx(3.0) and ref.y[-1] == pytest.approx(3.0 * lanes[-1])
+
+
+def test_bad_inputs_are_rejected():
+    with pytest.raises(ValueError, match="speed"):
+        lane_sequence_reference(grid(), [1, 1, 1], speed=0.0)
+    with pytest.raises(ValueError, match="two rows"):
+        lane_sequence_reference(grid(), [1], speed=4.0)
