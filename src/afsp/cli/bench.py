@@ -40,3 +40,48 @@ def bench_planner_command(
                       f"vanilla/networkx {ratio['vanilla_over_networkx']:.2f}x")
     for name, met in result["targets"].items():
         console.print(f"target {name}: {'met' if met else 'NOT met'}")
+
+
+@bench_app.command("mpc")
+@user_errors
+def bench_mpc_command(
+    solves: int = typer.Option(500, "--solves", min=10, help="MPC solves to time."),
+    horizon: int = typer.Option(15, "--horizon", min=2, help="Prediction horizon H."),
+    obstacles: int = typer.Option(7, "--obstacles", min=0, help="Obstacles around the lane change."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the obstacle layout."),
+    json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
+) -> None:
+    """OSQP solve time of the LTV-MPC along a closed-loop lane change with obstacles nearby."""
+    from afsp.control import bench_mpc
+
+    result = bench_mpc(solves=solves, horizon=horizon, obstacles=obstacles, seed=seed)
+    if json_out:
+        print_json(result)
+        return
+    for key, value in result.items():
+        typer.echo(f"{key:<24} {value:.3f}" if isinstance(value, float) else f"{key:<24} {value}")
+
+
+@bench_app.command("closed-loop")
+@user_errors
+def bench_closed_loop_command(
+    repeats: int = typer.Option(10, "--repeats", min=1, help="Runs per scenario and method (10 = the full sweep)."),
+    workers: int = typer.Option(0, "--workers", min=0, help="Worker processes (0: one per CPU)."),
+    json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
+) -> None:
+    """Wall time and real-time factor of the Experiment-3 sweep (3 scenarios x 3 stacks x repeats)."""
+    import os
+
+    from afsp.experiments.exp3 import run_exp3
+
+    result = run_exp3(repeats=repeats, workers=workers or None)
+    data = {"runs": len(result.records), "workers": workers or os.cpu_count(), "wall_s": result.wall_s,
+            "sim_s": result.sim_s, "real_time_factor": result.real_time_factor,
+            "run_wall_s_median": sorted(r["wall_s"] for r in result.records)[len(result.records) // 2],
+            "mpc_ms_median": sorted(r["mpc_ms_median"] or 0.0 for r in result.records)[len(result.records) // 2],
+            "target_le_60s": result.wall_s <= 60.0}
+    if json_out:
+        print_json(data)
+        return
+    for key, value in data.items():
+        typer.echo(f"{key:<20} {value:.3f}" if isinstance(value, float) else f"{key:<20} {value}")

@@ -7,6 +7,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -109,3 +111,71 @@ def save_plan_figure(path: Path, grid: LaneGrid, drawings: Sequence[PlanDrawing]
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path
+
+
+METHOD_COLORS = {"mpc": "#d62728", "astar": "#1f77b4", "afsp": "#2ca02c"}
+METHOD_NAMES = {"mpc": "MPC", "astar": "A*-MPC", "afsp": "AFSP"}
+
+
+def save_trajectory_figure(path: Path, scenario, runs: Sequence[dict]) -> Path:
+    """The driven paths of the stacks over the true obstacles and lanes (like the paper's scenario figure)."""
+    from afsp.planning.grid import build_grid
+
+    grid = build_grid(scenario)
+    fig, ax = plt.subplots(figsize=(12, 3.4))
+    road = scenario.road
+    for j in range(road.lanes + 1):
+        y = (j - 0.5) * road.lane_width
+        ax.plot([-5, road.length], [y, y], color="0.2" if j in (0, road.lanes) else "0.6",
+                linestyle="-" if j in (0, road.lanes) else (0, (6, 6)), linewidth=0.9)
+    draw_obstacles(ax, grid.obstacles, grid.inflated)
+    for run in runs:
+        xy = np.asarray(run["trajectory"])
+        method = run["method"]
+        ax.plot(xy[:, 0], xy[:, 1], color=METHOD_COLORS.get(method, "black"), linewidth=1.8,
+                label=f"{METHOD_NAMES.get(method, method)} (seed {run['seed']})")
+        if run.get("reference_xy"):
+            ref = np.asarray(run["reference_xy"])
+            ax.plot(ref[:, 0], ref[:, 1], color=METHOD_COLORS.get(method, "black"), linewidth=0.8, linestyle="--")
+    ax.axvline(scenario.goal.x, color="gold", linewidth=1.2)
+    ax.set_xlim(-5, scenario.goal.x + 10)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{scenario.name}: driven paths (solid) and cloud references (dashed)", fontsize=9)
+    ax.legend(loc="upper right", fontsize=7, ncol=3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def save_bar_plots(out: Path, summary: Sequence[dict]) -> dict[str, str]:
+    """Bar plots of FTime and MLat per scenario and method (mean ± std), ours beside the paper's."""
+    files = {}
+    scenarios = list(dict.fromkeys(r["scenario"] for r in summary))
+    methods = [m for m in ("mpc", "astar", "afsp") if any(r["method"] == m for r in summary)]
+    for key, label in (("ftime", "FTime [s]"), ("mlat", "MLat [m]")):
+        fig, ax = plt.subplots(figsize=(7, 3.2))
+        width = 0.8 / max(len(methods), 1)
+        for n, method in enumerate(methods):
+            rows = [next((r for r in summary if r["scenario"] == s and r["method"] == method), None)
+                    for s in scenarios]
+            means = [r[key] if r and r[key] is not None else np.nan for r in rows]
+            stds = [r[f"{key}_std"] if r and r[f"{key}_std"] is not None else 0.0 for r in rows]
+            paper = [r["paper"][key] if r and r.get("paper") else np.nan for r in rows]
+            xs = np.arange(len(scenarios)) + (n - (len(methods) - 1) / 2) * width
+            ax.bar(xs, means, width * 0.9, yerr=stds, color=METHOD_COLORS[method], label=f"{METHOD_NAMES[method]} (ours)",
+                   capsize=3)
+            ax.scatter(xs, paper, marker="_", s=250, color="black", zorder=5,
+                       label="paper" if n == 0 else None)
+        ax.set_xticks(np.arange(len(scenarios)), scenarios)
+        ax.set_ylabel(label)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = out / f"bars-{key}.png"
+        fig.savefig(path, dpi=130)
+        plt.close(fig)
+        files[f"bars_{key}"] = str(path)
+    return files

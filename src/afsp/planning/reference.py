@@ -15,8 +15,9 @@ goal so that the MPC horizon never runs off the end.
 
 A step never begins before the start: a change the grid makes in its first rows is pushed forward until it
 fits, since no vehicle can change lanes within one 3 m cell. When a lane change is followed by the opposite
-one less than D later (a short visit to a lane, typically to pass an obstacle), the two would overlap and cancel, and the path would never reach the visited lane; they are
-moved apart to D about their midpoint so the excursion is complete. Because a step spans more than one cell,
+one less than D later (a short visit to a lane, typically to pass an obstacle), the two would overlap and
+cancel, and the path would never reach the visited lane; they are moved apart to D about their midpoint so
+the excursion is complete. Because a step spans more than one cell,
 the smooth path still cuts the corners of the grid path: it leaves a lane up to D/2 before the grid move.
 Keeping clear of obstacles at that scale is the MPC's job.
 """

@@ -1,0 +1,99 @@
+"""``afsp exp3`` and ``afsp demo``: the closed-loop comparison of MPC, A*-MPC and AFSP."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from afsp.cli.app import app, ensure_out_dir, print_json, user_errors
+from afsp.cli.options import decision_source, parse_methods, parse_theta
+from afsp.experiments.exp3 import METHOD_LABEL, SCENARIOS, Exp3Result, run_exp3, write_outputs
+from afsp.runtime import RunConfig
+
+console = Console(stderr=True)
+
+
+def _fmt(mean: float | None, std: float | None) -> str:
+    return "-" if mean is None else f"{mean:.2f} ± {std:.2f}"
+
+
+def print_exp3(result: Exp3Result) -> None:
+    out = Console(width=140)
+    table = Table(title=f"Experiment 3 ({len(result.records)} runs; paper's value in brackets)")
+    for column in ("scenario", "method", "success", "coll.", "FTime s", "TLen m", "AvgLD m", "SVar m/s", "MLat m"):
+        table.add_column(column)
+    for row in result.summary:
+        paper = row.get("paper") or {}
+        cells = [f"{_fmt(row[k], row[f'{k}_std'])} [{paper[k]:.2f}]" if k in paper else _fmt(row[k], row[f"{k}_std"])
+                 for k in ("ftime", "tlen", "avg_ld", "svar", "mlat")]
+        table.add_row(row["scenario"], METHOD_LABEL[row["method"]], f"{row['success']}/{row['runs']}",
+                      str(row["collisions"]), *cells)
+    out.print(table)
+    for name, change in result.relative.items():
+        ours = "-" if change["ours_pct"] is None else f"{change['ours_pct']:+.1f} %"
+        paper = "-" if change["paper_pct"] is None else f"{change['paper_pct']:+.1f} %"
+        out.print(f"{name.replace('_', ' ')}: ours {ours}, paper {paper}")
+    out.print(f"wall time {result.wall_s:.1f} s for {result.sim_s:.0f} s simulated "
+              f"(real-time factor {result.real_time_factor:.0f}x)")
+
+
+@app.command()
+@user_errors
+def exp3(
+    repeats: int = typer.Option(10, "--repeats", min=1, help="Runs per scenario and method (seeds 0..N-1)."),
+    scenarios: str = typer.Option(",".join(SCENARIOS), "--scenarios", help="Comma-separated scenarios."),
+    methods: str = typer.Option("mpc,astar,afsp", "--methods", help="Comma-separated stacks."),
+    workers: int = typer.Option(0, "--workers", min=0, help="Worker processes (0: one per CPU)."),
+    sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default) or kinematic."),
+    guide: str | None = typer.Option(None, "--guide", help="Fixed directives for afsp (default: the scenario's)."),
+    decider: str = typer.Option("guide", "--decider", help="Where afsp's directives come from."),
+    theta: str | None = typer.Option(None, "--theta", help="C_CORR,C_DELAY,C_WRONG,C_OVER for afsp."),
+    out: Path = typer.Option(Path("afsp-out/exp3"), "--out", help="Directory for records, CSV and figures."),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Run MPC, A*-MPC and AFSP on the paper's three scenarios; print the paper's table and write the plots."""
+    config = RunConfig(simulator=sim, theta=parse_theta(theta), **decision_source(guide, decider))
+    names = [s.strip() for s in scenarios.split(",") if s.strip()]
+    with Progress(TextColumn("exp3"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console,
+                  transient=json_out) as bar:
+        task = bar.add_task("runs", total=len(names) * len(parse_methods(methods)) * repeats)
+        result = run_exp3(names, parse_methods(methods), repeats, config, workers or None,
+                          progress=lambda done, total: bar.update(task, completed=done))
+    write_outputs(result, ensure_out_dir(out))
+    if json_out:
+        print_json(result.to_json())
+        return
+    print_exp3(result)
+    typer.echo(f"wrote {out}/runs.jsonl, runs.csv, summary.json and figures")
+
+
+@app.command()
+@user_errors
+def demo(
+    out: Path = typer.Option(Path("afsp-demo"), "--out", help="Directory for the figure and the AFSP GIF."),
+    scenario: str = typer.Option("paper-s1", "--scenario", "-s", help="Scenario to drive."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the runs."),
+    json_out: bool = typer.Option(False, "--json", help="Print the three run records as JSON."),
+) -> None:
+    """MPC, A*-MPC and AFSP on paper-s1 with the embedded defaults: records side by side, a figure and a GIF."""
+    from afsp.experiments.demo import run_demo
+
+    result = run_demo(ensure_out_dir(out), scenario, seed)
+    if json_out:
+        print_json(result)
+        return
+    table = Table(title=f"AFSP demo on {scenario} (highway-env, seed {seed})")
+    table.add_column("metric")
+    for record in result["records"]:
+        table.add_column(METHOD_LABEL[record["method"]])
+    for key in ("success", "collisions", "ftime", "tlen", "avg_ld", "svar", "mlat", "min_clearance",
+                "mpc_ms_median", "mpc_ms_p99", "missed_deadlines", "steps"):
+        table.add_row(key, *[f"{r[key]:.2f}" if isinstance(r[key], float) else str(r[key])
+                             for r in result["records"]])
+    Console(width=120).print(table)
+    for name, path in result["files"].items():
+        typer.echo(f"wrote {path}")

@@ -1,0 +1,77 @@
+"""The closed loop: every stack reaches the goal without collision, runs are reproducible, metrics are right."""
+
+import math
+
+import numpy as np
+import pytest
+
+from afsp.experiments.metrics import run_record
+from afsp.planning import SemanticCosts
+from afsp.runtime import NoiseModel, RunConfig, RunTrace, run_closed_loop
+from afsp.scenario import Directive, load_scenario
+
+TIMING_KEYS = {"wall_s", "mpc_ms_median", "mpc_ms_p99", "step_ms_median", "missed_deadlines"}
+
+
+@pytest.mark.parametrize("method", ["mpc", "astar", "afsp"])
+def test_each_stack_drives_paper_s1_to_the_goal_without_collision(method):
+    trace = run_closed_loop(load_scenario("paper-s1"), RunConfig(method=method, seed=1))
+    record = run_record(trace)
+    assert record["success"] and record["collisions"] == 0
+    assert 15.0 < record["ftime"] < 45.0
+    assert record["min_clearance"] > 0.0
+    assert record["steps"] == len(trace.mpc_ms) and record["steps"] > 100
+    assert (record["z_mean"] == 0.0) == (method == "mpc")
+
+
+def test_the_same_seed_reproduces_a_run_and_another_seed_differs():
+    scenario = load_scenario("paper-s1")
+    first = run_record(run_closed_loop(scenario, RunConfig(method="astar", seed=3, simulator="kinematic")))
+    again = run_record(run_closed_loop(scenario, RunConfig(method="astar", seed=3, simulator="kinematic")))
+    other = run_record(run_closed_loop(scenario, RunConfig(method="astar", seed=4, simulator="kinematic")))
+    strip = lambda r: {k: v for k, v in r.items() if k not in TIMING_KEYS | {"seed"}}  # noqa: E731
+    assert strip(first) == strip(again)
+    assert strip(first) != strip(other)
+
+
+def test_the_afsp_stack_uses_the_given_directives_and_theta():
+    trace = run_closed_loop(load_scenario("paper-s1"),
+                            RunConfig(method="afsp", seed=0, simulator="kinematic", guide=(Directive.RIGHT,
+                                      Directive.KEEP, Directive.LEFT), theta=SemanticCosts(-5.0, 0.3, 5.0, 0.8)))
+    record = run_record(trace)
+    assert record["directives"] == ["right", "keep", "left"] and record["decider"] == "guide"
+    assert record["theta"] == [-5.0, 0.3, 5.0, 0.8]
+    assert record["plan"]["complete"]
+
+
+def _straight_trace(offset: float, speed: float, steps: int = 50) -> RunTrace:
+    scenario = load_scenario("paper-s1")
+    t = np.arange(steps) * 0.1
+    states = np.column_stack([speed * t, np.full(steps, 3.0 + offset), np.zeros(steps), np.full(steps, speed)])
+    return RunTrace(scenario=scenario, config=RunConfig(method="mpc"), t=t, states=states,
+                    controls=np.zeros((steps, 2)), mpc_ms=np.full(steps - 1, 1.0), step_ms=np.full(steps - 1, 2.0),
+                    fallbacks=0, clearance=np.full(steps, 4.0), z=np.zeros(steps - 1), collided=False,
+                    reached_goal=True, goal_time=float(t[-1]), plan=None, decision=None)
+
+
+def test_metrics_of_a_hand_made_straight_drive():
+    record = run_record(_straight_trace(offset=0.5, speed=4.0))
+    assert record["tlen"] == pytest.approx(4.0 * 4.9)
+    assert record["avg_ld"] == pytest.approx(0.5) and record["mlat"] == pytest.approx(0.5)
+    assert record["svar"] == pytest.approx(0.0, abs=1e-12)
+    assert record["ftime"] == pytest.approx(4.9) and record["min_clearance"] == 4.0
+    assert record["missed_deadlines"] == 0 and record["mpc_ms_median"] == 1.0
+
+
+def test_a_slow_step_counts_as_a_missed_deadline():
+    trace = _straight_trace(offset=0.0, speed=4.0)
+    trace.step_ms[[3, 7]] = 150.0
+    assert run_record(trace)["missed_deadlines"] == 2
+
+
+def test_noise_free_runs_start_exactly_at_the_scenario_start():
+    trace = run_closed_loop(load_scenario("paper-s1"),
+                            RunConfig(method="mpc", seed=5, simulator="kinematic", noise=NoiseModel.none(),
+                                      max_time=1.0))
+    assert tuple(trace.states[0]) == (0.0, 3.0, 0.0, 4.2)
+    assert not math.isnan(run_record(trace)["avg_ld"])
