@@ -75,3 +75,15 @@ def test_noise_free_runs_start_exactly_at_the_scenario_start():
                                       max_time=1.0))
     assert tuple(trace.states[0]) == (0.0, 3.0, 0.0, 4.2)
     assert not math.isnan(run_record(trace)["avg_ld"])
+
+
+def test_the_afsp_stack_asks_the_rules_decision_maker_by_default():
+    trace = run_closed_loop(load_scenario("paper-s1"), RunConfig(method="afsp", seed=0, simulator="kinematic",
+                                                                 max_time=2.0))
+    record = run_record(trace)
+    assert record["decider"].startswith("rules")
+    assert record["directives"] == ["right", "keep", "left"]
+    assert record["uplink_bytes"] > 100
+    scenario_guide = run_record(run_closed_loop(load_scenario("exp2"), RunConfig(
+        method="afsp", seed=0, simulator="kinematic", decider="scenario", max_time=2.0)))
+    assert scenario_guide["decider"] == "scenario" and scenario_guide["directives"] == ["right", "keep", "left"]

@@ -50,13 +50,18 @@ def exp3(
     workers: int = typer.Option(0, "--workers", min=0, help="Worker processes (0: one per CPU)."),
     sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default) or kinematic."),
     guide: str | None = typer.Option(None, "--guide", help="Fixed directives for afsp (default: the scenario's)."),
-    decider: str = typer.Option("guide", "--decider", help="Where afsp's directives come from."),
+    decider: str = typer.Option("rules", "--decider", help="Where afsp's directives come from: rules (default), "
+                                "scenario (the file's guide), openai, replay."),
+    base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible server for --decider openai."),
+    model: str | None = typer.Option(None, "--model", help="Model name for --decider openai/replay."),
+    cassette: str | None = typer.Option(None, "--cassette", help="Recorded answers for --decider replay."),
     theta: str | None = typer.Option(None, "--theta", help="C_CORR,C_DELAY,C_WRONG,C_OVER for afsp."),
     out: Path = typer.Option(Path("afsp-out/exp3"), "--out", help="Directory for records, CSV and figures."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run MPC, A*-MPC and AFSP on the paper's three scenarios; print the paper's table and write the plots."""
-    config = RunConfig(simulator=sim, theta=parse_theta(theta), **decision_source(guide, decider))
+    config = RunConfig(simulator=sim, theta=parse_theta(theta),
+                       **decision_source(guide, decider, base_url, model, cassette))
     names = [s.strip() for s in scenarios.split(",") if s.strip()]
     with Progress(TextColumn("exp3"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console,
                   transient=json_out) as bar:
@@ -95,5 +100,5 @@ def demo(
         table.add_row(key, *[f"{r[key]:.2f}" if isinstance(r[key], float) else str(r[key])
                              for r in result["records"]])
     Console(width=120).print(table)
-    for name, path in result["files"].items():
+    for path in result["files"].values():
         typer.echo(f"wrote {path}")

@@ -20,10 +20,21 @@ def parse_theta(text: str | None) -> SemanticCosts:
     return SemanticCosts.parse(text) if text else SemanticCosts()
 
 
-def decision_source(guide: str | None, decider: str) -> dict:
+DECIDER_CHOICES = ("rules", "scenario", "openai", "replay")
+
+
+def decision_source(guide: str | None, decider: str, base_url: str | None = None, model: str | None = None,
+                    cassette: str | None = None) -> dict:
     """RunConfig fields for where the AFSP stack's directives come from."""
     if guide:
         return {"guide": parse_guide(guide)}
-    if decider == "guide":
-        return {}
-    raise ValueError(f"--decider: expected guide, got {decider!r}")
+    if decider not in DECIDER_CHOICES:
+        raise ValueError(f"--decider: expected one of {', '.join(DECIDER_CHOICES)}, got {decider!r}")
+    options: dict[str, object] = {}
+    if decider in ("openai", "replay"):
+        options.update({k: v for k, v in (("base_url", base_url), ("model", model)) if v})
+    if decider == "replay":
+        if not cassette:
+            raise ValueError("--cassette: the replay decider needs a cassette file (JSON lines)")
+        options["cassette"] = cassette
+    return {"decider": decider, "decider_options": tuple(sorted(options.items()))}

@@ -22,8 +22,12 @@ def run(
     seed: int = typer.Option(0, "--seed", help="Seed of the perception noise and the initial-state jitter."),
     sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default) or kinematic."),
     guide: str | None = typer.Option(None, "--guide", help="Fixed directives for afsp, e.g. right,keep,left."),
-    decider: str = typer.Option("guide", "--decider", help="Where afsp's directives come from: guide (the "
-                                "scenario's) or a decision maker (rules, openai, replay)."),
+    decider: str = typer.Option("rules", "--decider", help="Where afsp's directives come from: rules (offline "
+                                "decision maker, default), scenario (the file's guide), openai, replay."),
+    base_url: str | None = typer.Option(None, "--base-url", help="OpenAI-compatible server for --decider openai "
+                                        "(default: $OPENAI_BASE_URL)."),
+    model: str | None = typer.Option(None, "--model", help="Model name for --decider openai/replay."),
+    cassette: str | None = typer.Option(None, "--cassette", help="Recorded answers for --decider replay."),
     theta: str | None = typer.Option(None, "--theta", help="C_CORR,C_DELAY,C_WRONG,C_OVER for afsp."),
     max_time: float = typer.Option(45.0, "--max-time", min=1.0, help="Simulated time limit [s]."),
     gif: Path | None = typer.Option(None, "--gif", help="Write an animated GIF of the top-down view."),
@@ -33,7 +37,7 @@ def run(
     """Drive a scenario with one stack and print its run record (FTime, TLen, AvgLD, SVar, MLat, ...)."""
     loaded = load_scenario(scenario)
     config = RunConfig(method=parse_method(method), seed=seed, simulator=sim, max_time=max_time,
-                       theta=parse_theta(theta), **decision_source(guide, decider),
+                       theta=parse_theta(theta), **decision_source(guide, decider, base_url, model, cassette),
                        record_frames=gif is not None)
     trace = run_closed_loop(loaded, config)
     record = run_record(trace)

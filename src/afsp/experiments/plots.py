@@ -7,9 +7,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -166,8 +165,8 @@ def save_bar_plots(out: Path, summary: Sequence[dict]) -> dict[str, str]:
             stds = [r[f"{key}_std"] if r and r[f"{key}_std"] is not None else 0.0 for r in rows]
             paper = [r["paper"][key] if r and r.get("paper") else np.nan for r in rows]
             xs = np.arange(len(scenarios)) + (n - (len(methods) - 1) / 2) * width
-            ax.bar(xs, means, width * 0.9, yerr=stds, color=METHOD_COLORS[method], label=f"{METHOD_NAMES[method]} (ours)",
-                   capsize=3)
+            ax.bar(xs, means, width * 0.9, yerr=stds, color=METHOD_COLORS[method],
+                   label=f"{METHOD_NAMES[method]} (ours)", capsize=3)
             ax.scatter(xs, paper, marker="_", s=250, color="black", zorder=5,
                        label="paper" if n == 0 else None)
         ax.set_xticks(np.arange(len(scenarios)), scenarios)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -74,9 +74,12 @@ class RunConfig:
     """Give up after this much simulated time [s]."""
     theta: SemanticCosts = DEFAULT_COSTS
     guide: tuple[Directive, ...] | None = None
-    """Directives for the AFSP stack; None uses the decision source below."""
-    decide: Callable[[Scenario], DecisionOutcome] | None = None
-    """Slow-layer decision for the AFSP stack; None uses the scenario's guide."""
+    """Fixed directives for the AFSP stack; when given, no decision maker is asked."""
+    decider: str = "rules"
+    """Where the AFSP stack's directives come from: ``scenario`` (the scenario's guide) or a decision maker
+    (``rules``, ``openai``, ``replay``; see ``afsp.decision.make_decision_maker``)."""
+    decider_options: tuple[tuple[str, object], ...] = ()
+    """Options of the decision maker, as (name, value) pairs (kept hashable and picklable for workers)."""
     noise: NoiseModel = field(default_factory=NoiseModel)
     mpc: MPCConfig = field(default_factory=MPCConfig)
     record_frames: bool = False
@@ -167,18 +170,33 @@ def current_lane(scenario: Scenario, y: float) -> int:
     return int(min(max(round(y / scenario.road.lane_width), 0), scenario.road.lanes - 1))
 
 
-def plan_for(method: Method, scenario: Scenario, config: RunConfig) -> tuple[ScenarioPlan | None, DecisionOutcome | None]:
+def decide(scenario: Scenario, objects: list[ObjectState], ego: VehicleState, config: RunConfig) -> DecisionOutcome:
+    """The slow layer's decision: fixed directives, the scenario's guide, or a decision maker on the topology
+    graph that the oracle detector builds from what the simulator shows."""
+    if config.guide is not None:
+        return DecisionOutcome(config.guide, "guide")
+    if config.decider == "scenario":
+        return DecisionOutcome(scenario.guide or (), "scenario")
+    from afsp.decision import DecisionRequest, make_decision_maker
+    from afsp.perception import OracleDetector
+
+    maker = make_decision_maker(config.decider, **dict(config.decider_options))
+    request = DecisionRequest.from_state(scenario, objects, ego, OracleDetector(seed=config.seed))
+    result = maker.decide(request)
+    return DecisionOutcome(tuple(result.plan.directives), f"{config.decider}:{result.source}",
+                           speed=result.plan.reference_speed, latency_s=result.latency_s,
+                           uplink_bytes=request.topology.text_bytes, invalid_answers=result.invalid_answers,
+                           fallbacks=int(result.fallback_used))
+
+
+def plan_for(method: Method, scenario: Scenario, config: RunConfig, objects: list[ObjectState],
+             ego: VehicleState) -> tuple[ScenarioPlan | None, DecisionOutcome | None]:
     """The slow layer, computed once before the loop starts (usable from t = 0)."""
     if method == "mpc":
         return None, None
     if method == "astar":
         return plan_scenario(scenario, vanilla=True), None
-    if config.guide is not None:
-        decision = DecisionOutcome(config.guide, "guide")
-    elif config.decide is not None:
-        decision = config.decide(scenario)
-    else:
-        decision = DecisionOutcome(scenario.guide or (), "scenario-guide")
+    decision = decide(scenario, objects, ego, config)
     plan = plan_scenario(scenario, decision.directives, config.theta, vanilla=not decision.directives,
                          speed=decision.speed)
     return plan, decision
@@ -192,16 +210,16 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
     world = jittered(scenario, rng, config.noise)
     bias = (rng.normal(0.0, config.noise.position_bias, size=(max(len(world.obstacles), 1), 2))
             if config.noise.position_bias > 0 else np.zeros((max(len(world.obstacles), 1), 2)))
-    plan, decision = plan_for(config.method, world, config)
+    sim = simulator or make_simulator(config.simulator)
+    state = sim.reset(world, config.seed)
+    plan, decision = plan_for(config.method, world, config, sim.objects(), state.ego)
     cloud = plan.reference.samples if plan is not None and plan.reference is not None else None
     if plan is not None and cloud is None:
         log.warning("no cloud reference for %s on %s: %s; driving on the local reference", config.method,
                     world.name, plan.result.reason)
-    sim = simulator or make_simulator(config.simulator)
     params = VehicleParams(length=world.ego.length, width=world.ego.width)
     mpc = LTVMPC(params, config.mpc)
     footprints = build_grid(world).obstacles
-    state = sim.reset(world, config.seed)
     speed = decision.speed if decision is not None and decision.speed else world.target_speed
     goal_x = world.goal.x
     rows_t, rows_state, rows_control, rows_mpc, rows_step, rows_clear, rows_z = [], [], [], [], [], [], []
@@ -249,7 +267,8 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
     controls = np.array(rows_control + [rows_control[-1] if rows_control else (0.0, 0.0)] * (n - len(rows_control)))
     return RunTrace(
         scenario=world, config=config, t=np.array(rows_t), states=np.array(rows_state), controls=controls[:n],
-        mpc_ms=np.array(rows_mpc), step_ms=np.array(rows_step), fallbacks=mpc.fallbacks, clearance=np.array(rows_clear), z=np.array(rows_z), collided=collided,
+        mpc_ms=np.array(rows_mpc), step_ms=np.array(rows_step), fallbacks=mpc.fallbacks,
+        clearance=np.array(rows_clear), z=np.array(rows_z), collided=collided,
         reached_goal=goal_time is not None and not collided, goal_time=goal_time, plan=plan, decision=decision,
         frames=frames, wall_s=time.perf_counter() - started)
 

@@ -1,0 +1,239 @@
+"""Chat backends: an OpenAI-compatible server through the OpenAI Python SDK, and a record/replay cassette.
+
+A backend only moves messages and answers; prompting, parsing, repair and fallback live in
+:mod:`afsp.decision.llm`. Transport failures surface as :class:`BackendError` with a one-line message that
+never contains the API key.
+
+Configuration of the OpenAI backend: ``base_url`` (else ``$OPENAI_BASE_URL``, else the SDK's default),
+``model``, ``api_key_env`` (the name of the environment variable holding the key, default
+``OPENAI_API_KEY``), ``timeout_s``, ``max_retries`` (the SDK retries timeouts, 429 and 5xx with backoff),
+``json_mode`` (``response_format={"type": "json_object"}``; switched off for the rest of the session when the
+server rejects it).
+
+The cassette is a JSON-lines file; each line is one answer keyed by the SHA-256 of model, messages, JSON mode
+and sample index. Record mode wraps another backend and appends what it answers; replay mode answers from the
+file only and raises :class:`CassetteMiss` (or, with ``on_miss="fallback"``, a :class:`BackendError`, which
+makes the decision maker fall back to the rules) when a prompt is not in it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+from afsp.decision.request import TokenUsage
+
+log = logging.getLogger(__name__)
+
+DEFAULT_MODEL = "deepseek-chat"
+"""The model asked when none is configured: DeepSeek-V3 through DeepSeek's OpenAI-compatible API, as in the
+paper (set ``--base-url https://api.deepseek.com``)."""
+CASSETTE_VERSION = 1
+
+Message = dict[str, str]
+
+
+class BackendError(RuntimeError):
+    """The model could not be asked or did not answer (timeout, connection, HTTP error after retries)."""
+
+
+class CassetteMiss(ValueError):
+    """A replay cassette has no answer for this prompt."""
+
+
+@dataclass(frozen=True)
+class ChatReply:
+    text: str
+    usage: TokenUsage = field(default_factory=TokenUsage)
+    latency_s: float = 0.0
+    """Time the model took [s]: measured live, or as recorded for a replayed answer."""
+    model: str = ""
+    replayed: bool = False
+
+
+class ChatBackend(Protocol):
+    name: str
+    model: str
+
+    def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0) -> ChatReply: ...
+
+
+@dataclass(frozen=True)
+class OpenAIConfig:
+    """How to reach an OpenAI-compatible chat-completions server."""
+
+    model: str = DEFAULT_MODEL
+    base_url: str | None = None
+    """None: ``$OPENAI_BASE_URL``, else the SDK default (api.openai.com)."""
+    api_key_env: str = "OPENAI_API_KEY"
+    timeout_s: float = 30.0
+    """Per-request timeout [s]."""
+    max_retries: int = 2
+    """Retries of the SDK (timeouts, 429, 5xx) after the first try."""
+    temperature: float = 0.0
+    max_tokens: int = 800
+    json_mode: bool = False
+
+    def __post_init__(self) -> None:
+        if self.timeout_s <= 0:
+            raise ValueError(f"timeout: expected a positive number of seconds, got {self.timeout_s}")
+        if not 0 <= self.max_retries <= 10:
+            raise ValueError(f"retries: expected 0..10, got {self.max_retries}")
+        if not self.model:
+            raise ValueError("model: expected a model name, got an empty string")
+
+
+def _scrub(text: str, secret: str | None) -> str:
+    text = " ".join(str(text).split())
+    if secret:
+        text = text.replace(secret, "***")
+    return text[:300]
+
+
+class OpenAIChat:
+    """Chat completions through the OpenAI SDK against any compatible server (DeepSeek, vLLM, Ollama, ...)."""
+
+    name = "openai"
+
+    def __init__(self, config: OpenAIConfig | None = None) -> None:
+        self.config = config or OpenAIConfig()
+        self.model = self.config.model
+        self._json_supported = True
+        self._client: Any = None
+        self._key: str | None = None
+
+    @property
+    def base_url(self) -> str | None:
+        return self.config.base_url or os.environ.get("OPENAI_BASE_URL") or None
+
+    def _get_client(self) -> Any:
+        if self._client is None:
+            import openai
+
+            key = os.environ.get(self.config.api_key_env)
+            if not key:
+                # Local servers (vLLM, Ollama) accept any key; the SDK insists on one.
+                log.warning("no API key in $%s; sending a placeholder", self.config.api_key_env)
+                key = "not-set"
+            self._key = key
+            self._client = openai.OpenAI(base_url=self.base_url, api_key=key, timeout=self.config.timeout_s,
+                                         max_retries=self.config.max_retries)
+        return self._client
+
+    def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0) -> ChatReply:
+        import openai
+
+        client = self._get_client()
+        use_json = (json_mode or self.config.json_mode) and self._json_supported
+        kwargs: dict[str, Any] = {"model": self.model, "messages": messages,
+                                  "temperature": self.config.temperature,
+                                  "max_tokens": self.config.max_tokens}
+        if use_json:
+            kwargs["response_format"] = {"type": "json_object"}
+        started = time.perf_counter()
+        try:
+            try:
+                response = client.chat.completions.create(**kwargs)
+            except openai.BadRequestError as exc:
+                if not use_json or "response_format" not in str(exc):
+                    raise
+                log.warning("server rejected JSON mode; asking without it from now on")
+                self._json_supported = False
+                kwargs.pop("response_format")
+                response = client.chat.completions.create(**kwargs)
+        except openai.APITimeoutError:
+            raise BackendError(f"model {self.model}: no answer within {self.config.timeout_s:g} s "
+                               f"(after {self.config.max_retries} retries)") from None
+        except openai.APIConnectionError as exc:
+            raise BackendError(f"model {self.model}: connection failed: {_scrub(exc, self._key)}") from None
+        except openai.APIStatusError as exc:
+            raise BackendError(f"model {self.model}: HTTP {exc.status_code}: "
+                               f"{_scrub(exc.message, self._key)}") from None
+        except openai.OpenAIError as exc:
+            raise BackendError(f"model {self.model}: {type(exc).__name__}: "
+                               f"{_scrub(exc, self._key)}") from None
+        latency = time.perf_counter() - started
+        text = ""
+        choices = getattr(response, "choices", None) or []
+        if choices and getattr(choices[0], "message", None) is not None:
+            text = choices[0].message.content or ""
+        usage = getattr(response, "usage", None)
+        tokens = TokenUsage(prompt_tokens=getattr(usage, "prompt_tokens", 0) or 0,
+                            completion_tokens=getattr(usage, "completion_tokens", 0) or 0,
+                            total_tokens=getattr(usage, "total_tokens", 0) or 0) if usage else TokenUsage()
+        return ChatReply(text=text, usage=tokens, latency_s=latency,
+                         model=getattr(response, "model", None) or self.model)
+
+
+def cassette_key(model: str, messages: list[Message], json_mode: bool, sample: int) -> str:
+    """SHA-256 of what determines an answer: model, messages, JSON mode and the sample index."""
+    payload = json.dumps({"model": model, "messages": messages, "json_mode": bool(json_mode),
+                          "sample": sample}, ensure_ascii=False, sort_keys=True)
+    return hashlib.sha256(payload.encode("utf-8")).hexdigest()
+
+
+class ReplayChat:
+    """Record answers of another backend into a JSON-lines cassette, or replay them offline."""
+
+    name = "replay"
+
+    def __init__(self, path: str | Path, *, mode: Literal["replay", "record"] = "replay",
+                 inner: ChatBackend | None = None, model: str | None = None,
+                 on_miss: Literal["error", "fallback"] = "error") -> None:
+        if mode not in ("replay", "record"):
+            raise ValueError(f"replay mode: expected 'replay' or 'record', got {mode!r}")
+        if on_miss not in ("error", "fallback"):
+            raise ValueError(f"on_miss: expected 'error' or 'fallback', got {on_miss!r}")
+        if mode == "record" and inner is None:
+            raise ValueError("replay record mode: needs a backend to record (e.g. openai)")
+        self.path = Path(path)
+        self.mode = mode
+        self.inner = inner
+        self.model = model or (inner.model if inner is not None else DEFAULT_MODEL)
+        self.on_miss = on_miss
+        self.entries: dict[str, dict] = {}
+        if self.path.exists():
+            self._load()
+        elif mode == "replay":
+            raise FileNotFoundError(f"cassette {self.path}: no such file (record one with --record)")
+
+    def _load(self) -> None:
+        for number, line in enumerate(self.path.read_text(encoding="utf-8").splitlines(), start=1):
+            if not line.strip():
+                continue
+            try:
+                entry = json.loads(line)
+                self.entries[entry["key"]] = entry
+            except (json.JSONDecodeError, KeyError, TypeError):
+                raise ValueError(f"cassette {self.path} line {number}: expected a JSON object "
+                                 "with a 'key'") from None
+
+    def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0) -> ChatReply:
+        key = cassette_key(self.model, messages, json_mode, sample)
+        entry = self.entries.get(key)
+        if entry is not None:
+            return ChatReply(text=entry.get("answer", ""), usage=TokenUsage(**entry.get("usage", {})),
+                             latency_s=float(entry.get("latency_s", 0.0)),
+                             model=entry.get("model", self.model), replayed=True)
+        if self.mode == "replay":
+            message = (f"cassette {self.path}: no answer for model {self.model!r}, sample {sample}, "
+                       f"prompt key {key[:12]} (record it with --record)")
+            if self.on_miss == "fallback":
+                raise BackendError(message)
+            raise CassetteMiss(message)
+        assert self.inner is not None
+        reply = self.inner.complete(messages, json_mode=json_mode, sample=sample)
+        entry = {"version": CASSETTE_VERSION, "key": key, "model": self.model, "sample": sample,
+                 "json_mode": bool(json_mode), "answer": reply.text, "usage": reply.usage.model_dump(),
+                 "latency_s": round(reply.latency_s, 6)}
+        self.entries[key] = entry
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a", encoding="utf-8") as handle:
+            handle.write(json.dumps(entry, ensure_ascii=False) + "\n")
+        return reply

@@ -1,0 +1,257 @@
+"""The offline, deterministic rule-based decision maker (the default).
+
+It carries out the reasoning the prompt asks of a language model, explicitly:
+
+1. enumerate the perceived objects and place them on the road (:mod:`afsp.decision.scene`);
+2. assign each a risk level by lane and distance — *high*: in the ego lane within ``high_risk_distance``;
+   *medium*: in the ego lane farther ahead, or in an adjacent lane within ``high_risk_distance``;
+   *low*: the rest;
+3. search the lane-level paths from the ego to the goal lane through the free intervals of the lanes (at most
+   ``max_changes`` lane changes), preferring the fewest changes, then the side with more lateral clearance
+   (the smallest gap to objects alongside on the way), then the left side (overtaking convention);
+4. turn the chosen path into directives — one LEFT/RIGHT per change, a KEEP where the ego stays in a lane
+   for a while between changes (or before a first change that can wait), [KEEP] when no change is needed —
+   and plan the return to the goal lane;
+5. pick a style: *conservative* when the clearance is small, a pedestrian is near or no safe path exists,
+   *aggressive* when no lane is occupied before the goal, *normal* otherwise.
+
+It answers in the same schema as the LLM, reasoning text included.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+
+from afsp.decision.plan import MAX_DIRECTIVES, DrivePlan, Style, StyleSpeeds
+from afsp.decision.request import DecisionRequest, DecisionResult
+from afsp.decision.scene import RELAXED_GEOMETRY, Change, Geometry, LaneModel, LaneState, PerceivedObject
+from afsp.scenario.categories import ObjectKind
+from afsp.scenario.model import Directive
+
+
+@dataclass(frozen=True)
+class RulesConfig:
+    """Thresholds of the rule-based maker (distances in metres)."""
+
+    geometry: Geometry = field(default_factory=Geometry)
+    relaxed: Geometry = RELAXED_GEOMETRY
+    """Margins tried when no path exists with ``geometry``; a plan found this way is conservative."""
+    high_risk_distance: float = 30.0
+    max_changes: int = 5
+    keep_lead: float = 20.0
+    """A first change that can start this far ahead or later gets a KEEP before it."""
+    keep_gap: float = 6.0
+    """A stay in a lane at least this long between two changes gets a KEEP."""
+    conservative_clearance: float = 0.8
+    """Below this lateral clearance along the path the style is conservative."""
+    pedestrian_distance: float = 40.0
+    """A dynamic object (pedestrian, child, animal) this close makes the style conservative."""
+    max_expansions: int = 20000
+    """Bound on the path enumeration."""
+
+
+@dataclass(frozen=True)
+class LanePath:
+    changes: tuple[Change, ...]
+    clearance: float
+    directives: tuple[Directive, ...]
+
+
+def risk_level(obj: PerceivedObject, ego_lane: int, config: RulesConfig, goal_distance: float) -> str:
+    """high / medium / low by lane and distance (module docstring)."""
+    ahead = obj.s >= 0.0
+    if ahead and ego_lane in obj.lanes:
+        if obj.s <= config.high_risk_distance:
+            return "high"
+        return "medium" if obj.s <= goal_distance else "low"
+    adjacent = any(abs(lane - ego_lane) == 1 for lane in obj.lanes)
+    if ahead and adjacent and obj.s <= config.high_risk_distance:
+        return "medium"
+    return "low"
+
+
+def _encode(model: LaneModel, changes: tuple[Change, ...], config: RulesConfig) -> tuple[Directive, ...]:
+    if not changes:
+        return (Directive.KEEP,)
+    directives: list[Directive] = []
+    if changes[0].latest_start >= config.keep_lead:
+        directives.append(Directive.KEEP)
+    position = 0.0
+    for index, change in enumerate(changes):
+        if index > 0 and change.start - position >= config.keep_gap:
+            directives.append(Directive.KEEP)
+        directives.append(change.directive)
+        position = change.start + model.geometry.change_length
+    return tuple(directives)
+
+
+def _clearance(model: LaneModel, changes: tuple[Change, ...]) -> float:
+    """Bottleneck lateral clearance [m] of a path, capped at one lane width (farther is as good)."""
+    length = model.geometry.change_length
+    lane, entered = model.road.ego_lane, 0.0
+    worst = math.inf
+    for change in changes:
+        worst = min(worst, model.lateral_clearance(lane, entered, change.start + length))
+        lane, entered = change.to_lane, change.start
+    worst = min(worst, model.lateral_clearance(lane, entered, model.road.goal_distance))
+    return min(worst, model.road.lane_width)
+
+
+def lane_paths(model: LaneModel, config: RulesConfig) -> list[LanePath]:
+    """Every lane-level path to the goal with at most ``max_changes`` changes and at most 6 directives."""
+    start = model.start()
+    if start is None:
+        return []
+    found: list[LanePath] = []
+    budget = [config.max_expansions]
+
+    def walk(state: LaneState, changes: tuple[Change, ...], seen: frozenset[tuple[int, int]]) -> None:
+        budget[0] -= 1
+        if budget[0] < 0:
+            return
+        if model.at_goal(state):
+            directives = _encode(model, changes, config)
+            if len(directives) <= MAX_DIRECTIVES:
+                found.append(LanePath(changes, _clearance(model, changes), directives))
+            return
+        if len(changes) >= config.max_changes:
+            return
+        for directive in (Directive.LEFT, Directive.RIGHT):
+            for nxt, change in model.changes(state, directive):
+                key = (nxt.lane, nxt.interval)
+                if key not in seen:
+                    walk(nxt, (*changes, change), seen | {key})
+
+    walk(start, (), frozenset({(start.lane, start.interval)}))
+    return found
+
+
+def _rank(path: LanePath) -> tuple:
+    first = path.changes[0].directive if path.changes else Directive.KEEP
+    return (len(path.changes), -round(path.clearance, 1), 0 if first is Directive.LEFT else 1,
+            [c.start for c in path.changes])
+
+
+def best_path(paths: list[LanePath]) -> LanePath | None:
+    return min(paths, key=_rank, default=None)
+
+
+class RulesDecisionMaker:
+    """The offline default decision maker (module docstring)."""
+
+    name = "rules"
+
+    def __init__(self, config: RulesConfig | None = None, speeds: StyleSpeeds | None = None) -> None:
+        self.config = config or RulesConfig()
+        self.speeds = speeds or StyleSpeeds()
+
+    def plan(self, request: DecisionRequest) -> DrivePlan:
+        """The plan with its reasoning text (what :meth:`decide` wraps)."""
+        config = self.config
+        road = request.road()
+        model = LaneModel(request.topology, road, config.geometry)
+        lines = [_enumerate(model, road.ego_lane, config)]
+        paths = lane_paths(model, config)
+        relaxed = False
+        if not paths:
+            relaxed_model = LaneModel(request.topology, road, config.relaxed)
+            paths = lane_paths(relaxed_model, replace(config, geometry=config.relaxed))
+            if paths:
+                relaxed, model = True, relaxed_model
+                lines.append("No path keeps the full safety gaps; using reduced margins.")
+        chosen = best_path(paths)
+        if chosen is None:
+            lines.append(f"No lane-level path to goal lane {road.goal_lane} is free: "
+                         "keep the lane and slow down.")
+            return DrivePlan.make((Directive.KEEP,), Style.CONSERVATIVE, request.target_speed, self.speeds,
+                                  " ".join(lines))
+        lines.append(_explain(model, paths, chosen))
+        style, why = _style(model, chosen, relaxed, config)
+        lines.append(f"Style {style.value}: {why}.")
+        return DrivePlan.make(chosen.directives, style, request.target_speed, self.speeds, " ".join(lines))
+
+    def decide(self, request: DecisionRequest) -> DecisionResult:
+        """The plan, verified like any other; a rejected rules plan is still used (nothing is safer to fall
+        back to) and its verification status says so."""
+        from afsp.decision.verify import VerifyConfig, verify_plan
+
+        started = time.perf_counter()
+        plan = self.plan(request)
+        checked = verify_plan(plan, request.topology, request.road(), request.target_speed, self.speeds,
+                              VerifyConfig(geometry=self.config.geometry, relaxed=self.config.relaxed,
+                                           high_risk_distance=self.config.high_risk_distance))
+        return DecisionResult(plan=checked.plan if not checked.rejected else plan, backend=self.name,
+                              source="rules", latency_s=time.perf_counter() - started,
+                              verification=checked.report)
+
+
+def _lane_word(lane: int, ego_lane: int) -> str:
+    if lane == ego_lane:
+        return f"lane {lane} (ego lane)"
+    return f"lane {lane} ({'left' if lane > ego_lane else 'right'})"
+
+
+def _enumerate(model: LaneModel, ego_lane: int, config: RulesConfig) -> str:
+    if not model.objects:
+        return "Objects: none detected."
+    parts = []
+    for number, obj in enumerate(model.objects, start=1):
+        where = (", ".join(_lane_word(j, ego_lane) for j in obj.lanes)
+                 or f"off the road (lane {obj.center_lane})")
+        risk = risk_level(obj, ego_lane, config, model.road.goal_distance)
+        parts.append(f"({number}) {obj.describe()}: {where}, {obj.s:.1f} m ahead, risk {risk}")
+    return "Objects: " + "; ".join(parts) + "."
+
+
+def _explain(model: LaneModel, paths: list[LanePath], chosen: LanePath) -> str:
+    road = model.road
+    blocker = model.blocking_object(road.ego_lane, 0.0)
+    if not chosen.changes:
+        if blocker is None or blocker.s > road.goal_distance:
+            return f"Ego lane {road.ego_lane} is free up to the goal at {road.goal_distance:.1f} m: keep it."
+        return f"Ego lane {road.ego_lane} leads to the goal at {road.goal_distance:.1f} m: keep it."
+    text = []
+    if blocker is not None and blocker.s <= road.goal_distance:
+        text.append(f"Ego lane {road.ego_lane} is blocked by the {blocker.describe()}.")
+    elif road.ego_lane != road.goal_lane:
+        text.append(f"Ego lane {road.ego_lane} is free, but the goal is in lane {road.goal_lane}.")
+    sides = []
+    for directive in (Directive.LEFT, Directive.RIGHT):
+        side = [p for p in paths if p.changes and p.changes[0].directive is directive]
+        best = best_path(side)
+        lane = road.ego_lane + (1 if directive is Directive.LEFT else -1)
+        if not 0 <= lane < road.lanes:
+            sides.append(f"{directive.value}: no lane")
+        elif best is None:
+            sides.append(f"{directive.value} (lane {lane}): no free path")
+        else:
+            count = len(best.changes)
+            sides.append(f"{directive.value} (lane {lane}): {count} change{'s' if count != 1 else ''}, "
+                         f"clearance {best.clearance:.1f} m")
+    text.append("Options " + "; ".join(sides) + ".")
+    first = chosen.changes[0]
+    text.append(f"Choose {first.directive.value} into lane {first.to_lane} "
+                f"(fewest changes, then more clearance).")
+    returns = [c for c in chosen.changes[1:]]
+    if returns:
+        moves = ", ".join(f"{c.directive.value} into lane {c.to_lane} after {c.start:.1f} m" for c in returns)
+        text.append(f"Then {moves}; goal lane {road.goal_lane} at {road.goal_distance:.1f} m.")
+    text.append(f"Plan: {', '.join(d.value.upper() for d in chosen.directives)}.")
+    return " ".join(text)
+
+
+def _style(model: LaneModel, chosen: LanePath, relaxed: bool, config: RulesConfig) -> tuple[Style, str]:
+    if relaxed:
+        return Style.CONSERVATIVE, "safety margins had to be reduced"
+    near_people = [o for o in model.objects if o.kind is ObjectKind.DYNAMIC
+                   and 0.0 <= o.s <= config.pedestrian_distance]
+    if near_people:
+        return Style.CONSERVATIVE, f"a {near_people[0].category} is {near_people[0].s:.1f} m ahead"
+    if chosen.clearance < config.conservative_clearance:
+        return Style.CONSERVATIVE, f"lateral clearance only {chosen.clearance:.1f} m"
+    occupied = [o for o in model.objects if o.lanes and 0.0 <= o.s <= model.road.goal_distance]
+    if not occupied:
+        return Style.AGGRESSIVE, "no lane is occupied before the goal"
+    return Style.NORMAL, f"lateral clearance {chosen.clearance:.1f} m"

@@ -1,0 +1,90 @@
+"""DrivePlan schema and the tolerant-but-strict answer parser."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pydantic import ValidationError
+
+from afsp.decision import DrivePlan, PlanParseError, Style, StyleSpeeds, format_answer, parse_answer
+from afsp.scenario import Directive
+
+R, K, L = Directive.RIGHT, Directive.KEEP, Directive.LEFT
+
+
+@pytest.mark.parametrize("text", [
+    '{"reasoning": "x", "drive_plan": ["RIGHT", "KEEP", "LEFT"], "drive_style": "Normal"}',
+    'Here you go:\n```json\n{"Reasoning": "x", "Drive Plan": "[right, keep, left]", "Drive Style": "normal"}\n```',
+    '{"plan": ["Right", "Keep", "Left"], "style": "NORMAL"}',
+    "Reasoning: x\nDrive Plan: [RIGHT, KEEP, LEFT]\nDrive Style: Normal",
+    "reasoning - blocked\ndrive plan = right, keep, left\ndrive style = normal.",
+    "Let me think.\n\n**Reasoning**: lane blocked\n**Drive Plan**: [RIGHT -> KEEP -> LEFT]\n"
+    "**Drive Style**: *Normal*\n",
+    "```\nReasoning: x\nDrive Plan: ['right', 'keep', 'left']\nDrive Style: Normal\n```",
+    "1. Reasoning: x\n2. Drive_Plan: [Change to the right lane, Keep lane, Turn left]\n3. Drive-Style: Normal",
+])
+def test_accepted_answer_forms(text):
+    plan = parse_answer(text, target_speed=4.0)
+    assert plan.directives == (R, K, L)
+    assert plan.style is Style.NORMAL and plan.reference_speed == 4.0
+
+
+def test_reasoning_may_span_lines():
+    plan = parse_answer("Reasoning: first line\nsecond line\nDrive Plan: [KEEP]\nDrive Style: Aggressive", 4.0)
+    assert plan.reasoning == "first line\nsecond line"
+    assert plan.reference_speed == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize(("text", "reason"), [
+    ("", "empty"),
+    ("   \n", "empty"),
+    ("The road looks fine to me.", "no 'Drive Plan:'"),
+    ("Drive Plan: [RIGHT, KEEP, LEFT]", "no 'Drive Style:'"),
+    ("Drive Plan: [RIGHT, ACCELERATE]\nDrive Style: Normal", "'ACCELERATE' is not one of LEFT, KEEP, RIGHT"),
+    ("Drive Plan: []\nDrive Style: Normal", "got none"),
+    ("Drive Plan: [LEFT, LEFT, LEFT, LEFT, LEFT, LEFT, LEFT]\nDrive Style: Normal", "got 7"),
+    ("Drive Plan: [LEFT]\nDrive Style: Reckless", "Conservative, Normal, Aggressive"),
+    ("Drive Plan: [LEFT or RIGHT]\nDrive Style: Normal", "not one of"),
+    ('{"drive_style": "Normal"}', "missing key 'drive_plan'"),
+    ('{"drive_plan": ["LEFT"], "drive_style": 3}', "drive_style"),
+])
+def test_rejected_answers_say_why(text, reason):
+    with pytest.raises(PlanParseError) as info:
+        parse_answer(text, 4.0)
+    assert reason in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_plan_schema_limits_directives():
+    with pytest.raises(ValidationError):
+        DrivePlan(directives=(), reference_speed=1.0)
+    with pytest.raises(ValidationError):
+        DrivePlan(directives=(K,) * 7, reference_speed=1.0)
+    with pytest.raises(ValidationError):
+        DrivePlan(directives=(K,), reference_speed=0.0)
+
+
+def test_style_speeds_are_configurable():
+    speeds = StyleSpeeds.parse("0.5,1,1.5")
+    assert speeds.speed(Style.CONSERVATIVE, 4.0) == 2.0 and speeds.speed(Style.AGGRESSIVE, 4.0) == 6.0
+    with pytest.raises(ValueError, match="conservative <= normal"):
+        StyleSpeeds(1.2, 1.0, 1.5)
+    with pytest.raises(ValueError, match="three factors"):
+        StyleSpeeds.parse("1,2")
+
+
+plans = st.builds(lambda ds, s, r: DrivePlan.make(ds, s, 4.2, reasoning=r),
+                  st.lists(st.sampled_from(list(Directive)), min_size=1, max_size=6), st.sampled_from(list(Style)),
+                  st.text(st.characters(blacklist_categories=("Cs", "Cc")), max_size=80).map(str.strip)
+                  .filter(lambda r: ":" not in r and "{" not in r))
+
+
+@settings(max_examples=120, deadline=None)
+@given(plans, st.sampled_from(["text", "json"]))
+def test_formatted_answers_parse_back(plan, answer_format):
+    parsed = parse_answer(format_answer(plan, answer_format), 4.2)
+    assert parsed.directives == plan.directives and parsed.style is plan.style
+    assert parsed.reference_speed == plan.reference_speed
+    if answer_format == "json":
+        assert parsed.reasoning == plan.reasoning

@@ -1,0 +1,159 @@
+"""The rule-based maker on the built-in and random scenarios, and plan verification."""
+
+from __future__ import annotations
+
+import pytest
+
+from afsp.decision import DecisionRequest, DrivePlan, RulesDecisionMaker, Style, verify_plan
+from afsp.decision.prompts import load_examples
+from afsp.perception import NoiseModel, OracleDetector
+from afsp.planning import build_grid, plan_path
+from afsp.scenario import Directive, builtin_names, load_scenario
+from afsp.scenario.generate import random_scenario
+
+R, K, L = Directive.RIGHT, Directive.KEEP, Directive.LEFT
+
+
+def mirrored(name: str):
+    """The scenario reflected across the road's centre line (lane j ↔ lanes-1-j)."""
+    scenario = load_scenario(name)
+    top = (scenario.road.lanes - 1) * scenario.road.lane_width
+    obstacles = []
+    for o in scenario.obstacles:
+        data = o.model_dump(exclude_none=True)
+        if o.lane is not None:
+            data["lane"] = scenario.road.lanes - 1 - o.lane
+        else:
+            data["y"] = top - o.y
+        obstacles.append(data)
+    lanes = scenario.road.lanes
+    return scenario.with_changes(name="mirrored", obstacles=obstacles, guide=None,
+                                 ego=scenario.ego.model_copy(update={"lane": lanes - 1 - scenario.ego.lane}),
+                                 goal=scenario.goal.model_copy(update={"lane": lanes - 1 - scenario.goal.lane}))
+
+
+@pytest.mark.parametrize("name", builtin_names())
+def test_rules_plan_of_every_builtin_scenario_is_completed_by_the_planner(name):
+    scenario = load_scenario(name)
+    for seed in (0, 1):
+        detector = OracleDetector(noise=NoiseModel(), seed=seed)
+        result = RulesDecisionMaker().decide(DecisionRequest.from_scenario(scenario, detector))
+        planned = plan_path(build_grid(scenario), result.plan.directives)
+        assert planned.found and planned.complete, (name, result.plan.directives, planned.reason)
+        assert result.plan.reasoning.startswith("Objects:")
+
+
+def test_paper_s1_passes_on_the_free_lower_corridor():
+    result = RulesDecisionMaker().decide(DecisionRequest.from_scenario(load_scenario("paper-s1")))
+    assert result.plan.directives == (R, K, L)
+    assert result.verification.status.value == "verified"
+    assert "right (lane 0)" in result.plan.reasoning and "risk high" in result.plan.reasoning
+
+
+def test_the_choice_follows_the_topology_not_the_name():
+    scenario = mirrored("paper-s1")
+    result = RulesDecisionMaker().decide(DecisionRequest.from_scenario(scenario))
+    assert result.plan.directives == (L, K, R)
+    assert plan_path(build_grid(scenario), result.plan.directives).complete
+
+
+def test_an_empty_road_keeps_the_lane_at_aggressive_speed():
+    scenario = load_scenario("paper-s1").with_changes(obstacles=[])
+    plan = RulesDecisionMaker().plan(DecisionRequest.from_scenario(scenario))
+    assert plan.directives == (K,) and plan.style is Style.AGGRESSIVE
+    assert plan.reference_speed == pytest.approx(1.25 * scenario.target_speed)
+
+
+def test_a_pedestrian_ahead_makes_the_style_conservative():
+    scenario = load_scenario("paper-s1").with_changes(obstacles=[
+        {"category": "pedestrian", "x": 25.0, "y": -1.2, "radius": 0.3}])
+    plan = RulesDecisionMaker().plan(DecisionRequest.from_scenario(scenario))
+    assert plan.style is Style.CONSERVATIVE and "pedestrian" in plan.reasoning
+
+
+@pytest.mark.parametrize("seed", range(25))
+def test_rules_plans_on_random_scenarios_are_completed(seed):
+    scenario = random_scenario(seed)
+    detector = OracleDetector(seed=seed)
+    plan = RulesDecisionMaker().plan(DecisionRequest.from_scenario(scenario, detector))
+    assert plan_path(build_grid(scenario), plan.directives).complete
+
+
+def test_prompt_examples_carry_the_plans_the_rules_derive():
+    examples = load_examples()
+    assert len(examples) >= 3
+    for example in examples:
+        derived = RulesDecisionMaker().plan(example.request)
+        assert derived.directives == example.plan.directives
+        assert derived.style is example.plan.style
+        assert example.request.topology.nodes  # a real topology, not an empty scene
+
+
+# ---- verification ----
+
+@pytest.fixture(scope="module")
+def s1():
+    return DecisionRequest.from_scenario(load_scenario("paper-s1"))
+
+
+def check(request, directives, style=Style.NORMAL, speed=None):
+    plan = DrivePlan(directives=directives, style=style,
+                     reference_speed=speed if speed is not None else {"normal": 4.2, "conservative": 3.15,
+                                                                       "aggressive": 5.25}[style.value])
+    return verify_plan(plan, request.topology, request.road(), request.target_speed)
+
+
+def test_a_sound_plan_is_verified_unchanged(s1):
+    outcome = check(s1, (R, K, L))
+    assert outcome.report.status.value == "verified" and outcome.plan.directives == (R, K, L)
+
+
+def test_a_move_off_the_road_is_dropped_with_the_reason(s1):
+    outcome = check(s1, (R, R, K, L))
+    assert outcome.report.status.value == "repaired" and outcome.plan.directives == (R, K, L)
+    assert outcome.report.repairs[0].action == "drop" and "lane -1" in outcome.report.repairs[0].reason
+
+
+def test_a_change_into_an_occupied_lane_is_repaired_by_dropping_it(s1):
+    # LEFT into lane 2 meets the cone 14 m ahead; without it the plan reads KEEP, RIGHT, ... LEFT.
+    outcome = check(s1, (K, L, R, K, L))
+    assert outcome.report.status.value == "repaired"
+    assert outcome.plan.directives == (K, R, K, L)
+    assert "LEFT" in outcome.report.reasons[0] or "RIGHT" in outcome.report.reasons[0]
+
+
+def test_a_wrong_order_is_repaired_by_swapping(s1):
+    # LEFT first runs into the cone in lane 2 before the ego could get back; RIGHT then LEFT passes.
+    outcome = check(s1, (K, L, R))
+    assert outcome.report.status.value == "repaired"
+    assert outcome.plan.directives == (K, R, L)
+    assert outcome.report.repairs[-1].action == "reorder"
+
+
+def test_any_realizable_order_is_accepted(s1):
+    # RIGHT, then LEFT back once the vehicles are passed, then KEEP: a different but valid plan.
+    assert check(s1, (R, L, K)).report.status.value == "verified"
+
+
+@pytest.mark.parametrize("directives", [(K,), (L, K, R), (R, K), (L, L, L)])
+def test_plans_that_cannot_reach_the_goal_are_rejected(s1, directives):
+    outcome = check(s1, directives)
+    assert outcome.rejected and outcome.report.reasons
+    assert outcome.plan.directives == directives
+
+
+def test_an_aggressive_style_near_a_vehicle_is_toned_down(s1):
+    outcome = check(s1, (R, K, L), Style.AGGRESSIVE)
+    assert outcome.plan.style is Style.NORMAL and outcome.plan.reference_speed == pytest.approx(4.2)
+    assert outcome.report.repairs[0].action == "restyle"
+
+
+def test_a_speed_that_does_not_suit_the_style_is_reset(s1):
+    outcome = check(s1, (R, K, L), Style.NORMAL, speed=9.0)
+    assert outcome.plan.reference_speed == pytest.approx(4.2)
+    assert "does not suit" in outcome.report.repairs[0].reason
+
+
+def test_verification_is_pure(s1):
+    first = check(s1, (K, L, R, K, L))
+    assert check(s1, (K, L, R, K, L)) == first
