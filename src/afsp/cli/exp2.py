@@ -19,12 +19,15 @@ from afsp.scenario import load_scenario
 def exp2(
     scenario: str = typer.Option("exp2", "--scenario", "-s", help="Scenario to shift (default: the built-in exp2)."),
     theta: str | None = typer.Option(None, "--theta", help="C_CORR,C_DELAY,C_WRONG,C_OVER (default -5,1,5,0.8)."),
+    heuristic: str = typer.Option("default", "--heuristic", help="default or none (Dijkstra: exact optimum)."),
     out: Path = typer.Option(Path("afsp-out/exp2"), "--out", help="Directory for the figure and the JSON."),
     json_out: bool = typer.Option(False, "--json", help="Print the results as JSON."),
 ) -> None:
     """Run vanilla A* and the guides G1-G3 on three map shifts; print the realized sequences and write a figure."""
     base = load_scenario(scenario)
-    result = run_exp2(base, SemanticCosts.parse(theta) if theta else SemanticCosts())
+    if heuristic not in ("default", "none"):
+        raise ValueError(f"--heuristic: expected default or none, got {heuristic!r}")
+    result = run_exp2(base, SemanticCosts.parse(theta) if theta else SemanticCosts(), heuristic)  # type: ignore[arg-type]
     out_dir = ensure_out_dir(out)
     figure = exp2_figure(result, out_dir / "exp2.png", base.road.lanes)
     data = result.to_json() | {"figure": str(figure)}
@@ -32,7 +35,7 @@ def exp2(
     if json_out:
         print_json(data)
         return
-    table = Table(title=f"Experiment 2 on {base.name} (θ = {tuple(result.theta)})")
+    table = Table(title=f"Experiment 2 on {base.name} (θ = {tuple(result.theta)}, heuristic {heuristic})")
     for column in ("shift", "planner", "guide", "complete", "realized sequence", "intent-consistent"):
         table.add_column(column)
     for row in result.rows:

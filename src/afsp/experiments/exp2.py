@@ -27,6 +27,7 @@ from afsp.planning import (
     reference_from_cells,
 )
 from afsp.planning.reference import ReferenceTrajectory
+from afsp.planning.semantic_astar import Heuristic
 from afsp.scenario import Directive, Scenario, load_scenario
 
 SHIFTS: dict[str, tuple[float, float]] = {
@@ -81,18 +82,21 @@ class Exp2Row:
 class Exp2Result:
     scenario: str
     theta: SemanticCosts
+    heuristic: str
     rows: tuple[Exp2Row, ...]
     plans: dict[str, list[tuple[str, LaneGrid, PlanResult, ReferenceTrajectory | None]]]
 
     def to_json(self) -> dict:
-        return {"scenario": self.scenario, "theta": list(self.theta), "rows": [r.to_json() for r in self.rows]}
+        return {"scenario": self.scenario, "theta": list(self.theta), "heuristic": self.heuristic,
+                "rows": [r.to_json() for r in self.rows]}
 
 
 def shifted(scenario: Scenario, map_shift: tuple[float, float]) -> Scenario:
     return scenario.with_changes(perturbation=scenario.perturbation.model_copy(update={"map_shift": map_shift}))
 
 
-def run_exp2(scenario: Scenario | str = "exp2", theta: SemanticCosts = DEFAULT_COSTS) -> Exp2Result:
+def run_exp2(scenario: Scenario | str = "exp2", theta: SemanticCosts = DEFAULT_COSTS,
+             heuristic: Heuristic = "default") -> Exp2Result:
     base = load_scenario(scenario) if isinstance(scenario, str) else scenario
     rows: list[Exp2Row] = []
     plans: dict[str, list] = {}
@@ -105,7 +109,7 @@ def run_exp2(scenario: Scenario | str = "exp2", theta: SemanticCosts = DEFAULT_C
                 world = world.with_changes(goal=world.goal.model_copy(
                     update={"lane": final_lane(world.ego.lane, guide)}))
             grid = build_grid(world)
-            result = plan_path(grid, guide, costs=theta if guide else None)
+            result = plan_path(grid, guide, costs=theta if guide else None, heuristic=heuristic)
             sequence = lateral_sequence(result.moves) if result.found else ()
             if guide:
                 consistent = result.complete and sequence == guide_lateral(guide)
@@ -117,7 +121,7 @@ def run_exp2(scenario: Scenario | str = "exp2", theta: SemanticCosts = DEFAULT_C
                                 consistent, result.cost, result.reason))
             reference = reference_from_cells(grid, result.cells, world.target_speed) if result.found else None
             plans[shift_name].append((planner, grid, result, reference))
-    return Exp2Result(base.name, theta, tuple(rows), plans)
+    return Exp2Result(base.name, theta, heuristic, tuple(rows), plans)
 
 
 def exp2_figure(result: Exp2Result, path: Path, road_lanes: int) -> Path:
