@@ -15,6 +15,15 @@ def test_bench_reports_timings_without_failures():
     assert out["solves"] == 40 and out["horizon"] == 15 and out["obstacles"] == 7
     assert out["failures"] == 0
     assert 0.0 < out["median_ms"] <= out["p99_ms"] <= out["max_ms"]
+    blocked = out["blocked_lane"]
+    assert 0.0 < blocked["median_ms"] <= blocked["p99_ms"] <= blocked["max_ms"]
+
+
+def test_bench_blocked_lane_sequence_passes_the_stopped_car():
+    out = bench_mpc(solves=200, horizon=15, obstacles=7, seed=2)["blocked_lane"]
+    assert out["episodes_finished"] >= 1 and out["passes"] == out["episodes_finished"]
+    assert out["min_clearance_m"] > 0.0
+    assert out["fallbacks"] <= 2
 
 
 def test_bench_script_prints_json():

@@ -118,14 +118,34 @@ def test_tracks_a_three_metre_lane_change():
 # ------------------------------------------------------------------------------------------ obstacles
 
 
-def test_stops_before_a_stopped_obstacle_centred_on_the_reference():
+def test_passes_a_stopped_obstacle_centred_on_the_reference():
+    # no road edges: the room is unbounded on both sides, so it commits to one (left on a tie) and swerves
     ref = lane_keeping_reference(VehicleState(0, 0, 0, SPEED), 0.0, SPEED, length=200.0)
     obs = ObstacleCircle(25.0, 0.0, 1.0)
     log, _, _ = closed_loop(ref, VehicleState(0.0, 0.0, 0.0, SPEED), [obs], steps=200)
     gap = point_to_body_distance(obs.x, obs.y, log[:, 0], log[:, 1], log[:, 2])
     assert gap.min() >= obs.radius + 0.2  # no penetration, with margin
-    assert np.hypot(log[:, 0] - obs.x, log[:, 1] - obs.y).min() >= obs.radius + 1.0
-    assert abs(log[-1, 3]) < 0.05  # it stopped (it cannot pass: the obstacle is dead ahead)
+    assert log[-1, 0] > 60.0  # it went past instead of stopping behind it
+    assert log[np.argmin(np.abs(log[:, 0] - obs.x)), 1] > obs.radius + 1.0  # on the left
+    assert abs(log[-1, 1]) < 0.1  # and came back to the lane
+
+
+def test_stops_before_an_obstacle_that_fills_the_road():
+    ref = lane_keeping_reference(VehicleState(0, 0, 0, SPEED), 0.0, SPEED, length=200.0)
+    wall = [ObstacleCircle(25.0, y, 1.0) for y in (-3.0, -1.5, 0.0, 1.5, 3.0)]
+    mpc = LTVMPC(PARAMS)
+    state, prev, rows = VehicleState(0.0, 0.0, 0.0, SPEED), None, []
+    for _ in range(150):
+        sol = mpc.solve(state, ref, wall, prev, road=(-3.5, 3.5))
+        rows.append((state.x, state.y, state.psi, state.v))
+        prev = sol.control
+        for _sub in range(2):
+            state = bicycle_step(state, prev, 0.05, PARAMS)
+    log = np.array(rows)
+    for obs in wall:
+        gap = point_to_body_distance(obs.x, obs.y, log[:, 0], log[:, 1], log[:, 2])
+        assert gap.min() >= obs.radius + 0.2
+    assert abs(log[-1, 3]) < 0.05  # it stopped
     assert log[:, 3].min() > -0.05  # and it does not reverse
 
 
@@ -285,8 +305,8 @@ def test_sparsity_pattern_is_fixed_across_solves(monkeypatch):
     scenes = [[], [ObstacleCircle(8.0, 0.0, 1.0)], [ObstacleCircle(6.0 + i, 4.0, 0.5) for i in range(10)],
               [ObstacleCircle(6.0 + i, -4.0, 0.5) for i in range(14)], []]
     state, prev = VehicleState(0.0, 0.0, 0.0, 0.0), None
-    for scene in scenes * 3:
-        sol = mpc.solve(state, ref, scene, prev)
+    for i, scene in enumerate(scenes * 3):
+        sol = mpc.solve(state, ref, scene, prev, road=(-1.5, 4.5) if i % 2 else None)
         prev = sol.control
         state = bicycle_step(state, prev, 0.1)
     assert len(calls) >= len(scenes) * 3

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from afsp.cli import bench, decision, exp2, exp3, plan, run, scenarios  # noqa: F401  (registers commands)
+from afsp.cli import bench, decision, exp2, exp3, plan, refine, run, scenarios  # noqa: F401  (registers commands)
 from afsp.cli.app import app
 
 

@@ -1,18 +1,22 @@
 """MPC timing benchmark on a closed-loop-like sequence (``afsp bench mpc``).
 
-The MPC drives :func:`~afsp.control.vehicle.bicycle_step` at 10 Hz along a 3 m lane change with seven
-obstacles (three cars as box covers, four small static objects) scattered around the route, so the
-constraint set and the linearisation change every step as they would in a run.
+Two sequences, both with the MPC driving :func:`~afsp.control.vehicle.bicycle_step` at 10 Hz (plant at
+20 Hz): a 3 m lane change with seven obstacles (three cars as box covers, four small static objects)
+scattered around the route, so the constraint set and the linearisation change every step as they would in
+a run; and a stopped car on the lane-keeping reference of a 3-lane road, which the MPC passes through its
+obstacle constraints alone (committed passing side, road edges), the hard case for the solver.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 import numpy as np
 
 from afsp.control.mpc import LTVMPC, MPCConfig, ObstacleCircle, circles_for_box
+from afsp.control.switching import lane_keeping_reference
 from afsp.control.vehicle import VehicleParams, bicycle_step
 from afsp.scenario.state import Control, VehicleState
 
@@ -56,12 +60,82 @@ def _scene(rng: np.random.Generator, obstacles: int) -> list[ObstacleCircle]:
     return out
 
 
+def _stats(times: list[float], totals: list[float], iters: list[int]) -> dict:
+    arr, tot = np.array(times), np.array(totals)
+    return {
+        "median_ms": float(np.median(arr)),
+        "p99_ms": float(np.percentile(arr, 99)),
+        "mean_ms": float(arr.mean()),
+        "max_ms": float(arr.max()),
+        "total_median_ms": float(np.median(tot)),
+        "total_p99_ms": float(np.percentile(tot, 99)),
+        "mean_iterations": float(np.mean(iters)),
+    }
+
+
+def _blocked_lane_sequence(solves: int, horizon: int, slots: int, rng: np.random.Generator,
+                           params: VehicleParams) -> dict:
+    """A stopped car on the lane-keeping reference of a 3-lane road; the MPC has to swerve around it.
+
+    Lanes 3 m wide at y = 0, 3, 6 (edges -1.5 and 7.5); the ego keeps lane 1 at 4.2 m/s, the car (4.5 x 1.8,
+    covered with ``inflate=1.1``) stands in lane 1 20-30 m ahead, four small props sit on the road edges away
+    from it. An episode ends at x = 60 m (a pass) or after 25 s (stuck), then a new one starts.
+    """
+    mpc = LTVMPC(params, MPCConfig(horizon=horizon, max_obstacles=slots))
+    speed, lane_y, road = 4.2, 3.0, (-1.5, 7.5)
+    offsets, disc_r = params.footprint_circles(3)
+    times: list[float] = []
+    totals: list[float] = []
+    iters: list[int] = []
+    episodes = passes = fallbacks = 0
+    min_clearance = math.inf
+
+    def restart() -> tuple[VehicleState, Control | None, list[ObstacleCircle], int]:
+        mpc.reset()
+        car_x = 20.0 + 10.0 * rng.random()
+        scene = circles_for_box(car_x, lane_y, 0.0, 4.5, 1.8, inflate=1.1, obstacle_id=0)
+        for k in range(4):
+            x = car_x + float(rng.choice([-1.0, 1.0])) * (12.0 + 15.0 * rng.random())
+            scene.append(ObstacleCircle(x, float(rng.choice([-1.45, 7.45])), 0.3, obstacle_id=k + 1))
+        return VehicleState(0.0, lane_y + float(rng.normal(0, 0.2)), 0.0, speed), None, scene, 0
+
+    state, prev, scene, steps = restart()
+    for _ in range(solves):
+        ref = lane_keeping_reference(state, lane_y, speed, length=60.0)
+        sol = mpc.solve(state, ref, scene, prev, road=road)
+        times.append(sol.solve_ms)
+        totals.append(sol.total_ms)
+        iters.append(sol.iterations)
+        fallbacks += int(sol.used_fallback)
+        prev = sol.control
+        discs_x = state.x + offsets * math.cos(state.psi)
+        discs_y = state.y + offsets * math.sin(state.psi)
+        for o in scene:
+            gap = float(np.min(np.hypot(discs_x - o.x, discs_y - o.y))) - o.radius - disc_r
+            min_clearance = min(min_clearance, gap)
+        for _sub in range(2):
+            state = bicycle_step(state, prev, 0.05, params)
+        steps += 1
+        if state.x > 60.0 or steps >= 250:
+            episodes += 1
+            passes += int(state.x > 60.0)
+            state, prev, scene, steps = restart()
+    out = _stats(times, totals, iters)
+    out.update({"episodes_finished": episodes, "passes": passes, "failures": mpc.failures,
+                "fallbacks": fallbacks, "min_clearance_m": min_clearance})
+    return out
+
+
 def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: int = 0) -> dict:
     """Time ``solves`` MPC calls closed-loop against the bicycle at 10 Hz; restart the drive when it ends.
 
     Returns {median_ms, p99_ms, mean_ms, max_ms, total_median_ms, total_p99_ms, solves, horizon, obstacles,
-    constraint_slots, failures, fallbacks, mean_iterations}; ``*_ms`` is the QP time (data update + OSQP),
-    ``total_*`` the whole ``solve`` call including the reference projection.
+    constraint_slots, failures, fallbacks, mean_iterations, wall_s, blocked_lane}; ``*_ms`` is the QP time
+    (data update + OSQP), ``total_*`` the whole ``solve`` call including the reference projection. The top
+    level is the lane-change sequence among ``obstacles`` scattered obstacles; ``blocked_lane`` holds the same
+    timing keys (plus episodes_finished, passes, failures, fallbacks, min_clearance_m [m] between the ego's
+    and the obstacles' discs) for ``solves`` calls of a second sequence where a stopped car sits on the
+    lane-keeping reference (see :func:`_blocked_lane_sequence`).
     """
     if solves < 1 or horizon < 2 or obstacles < 0:
         raise ValueError("bench_mpc: expected solves >= 1, horizon >= 2, obstacles >= 0")
@@ -72,7 +146,7 @@ def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: in
     speed = 4.2
     ref = lane_change_reference(0.0, 3.0, 15.0, 25.0, speed)
     times, totals, iters = [], [], []
-    failures = fallbacks = 0
+    fallbacks = 0
 
     def restart() -> tuple[VehicleState, Control | None, list[ObstacleCircle]]:
         mpc.reset()
@@ -92,25 +166,18 @@ def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: in
         scene = [ObstacleCircle(o.x + 0.1 * o.vx, o.y + 0.1 * o.vy, o.radius, o.vx, o.vy) for o in scene]
         if state.x > 120.0:
             state, prev, scene = restart()
-    failures = mpc.failures
-    arr, tot = np.array(times), np.array(totals)
-    result = {
-        "median_ms": float(np.median(arr)),
-        "p99_ms": float(np.percentile(arr, 99)),
-        "mean_ms": float(arr.mean()),
-        "max_ms": float(arr.max()),
-        "total_median_ms": float(np.median(tot)),
-        "total_p99_ms": float(np.percentile(tot, 99)),
+    result = _stats(times, totals, iters)
+    result.update({
         "solves": solves,
         "horizon": horizon,
         "obstacles": obstacles,
         "constraint_slots": slots,
-        "failures": failures,
+        "failures": mpc.failures,
         "fallbacks": fallbacks,
-        "mean_iterations": float(np.mean(iters)),
-        "wall_s": time.perf_counter() - wall0,
-    }
-    logger.info("bench_mpc", extra=result)
+    })
+    result["blocked_lane"] = _blocked_lane_sequence(solves, horizon, slots, rng, params)
+    result["wall_s"] = time.perf_counter() - wall0
+    logger.info("bench_mpc", extra={k: v for k, v in result.items() if k != "blocked_lane"})
     return result
 
 

@@ -7,22 +7,56 @@ Each call of :meth:`LTVMPC.solve`:
 2. builds a nominal trajectory: the previous plan's inputs shifted by the time elapsed since it was made
    (or, on a cold start, zero acceleration and the steering that matches the reference curvature), rolled
    out from the current state through :func:`~afsp.control.vehicle.bicycle_step`;
-3. linearises the bicycle around that nominal trajectory (explicit Euler, step ``dt``) and the obstacle
-   clearance constraints around the nominal positions of the ego's footprint discs;
-4. writes the new numbers into the QP (``update(q, l, u, Px, Ax)`` only; the pattern never changes) and
+3. chooses a passing side for the obstacles in the ego's way (below);
+4. linearises the bicycle around that nominal trajectory (explicit Euler, step ``dt``), the obstacle
+   clearance constraints around the nominal positions of the ego's footprint discs and the road-edge
+   constraints around the nominal headings;
+5. writes the new numbers into the QP (``update(q, l, u, Px, Ax)`` only; the pattern never changes) and
    solves it, warm-started at the nominal. The QP's unknowns are deviations from the nominal, so their size
    and OSQP's tolerances do not depend on where the car is on the map.
 
-Decision vector: ``[z_0 .. z_H, u_0 .. u_{H-1}, s_(1,1) .. s_(H,M)]`` with ``z = (x, y, psi, v)``,
-``u = (a, delta)`` and one slack per obstacle slot and step. Costs: ``w_s`` on the lateral (and, scaled by
-``longitudinal_factor``, the longitudinal) position error in the reference's frame, ``w_psi`` on the
-heading error, ``w_u`` on the speed error, input magnitudes (steering relative to the curvature
-feed-forward), input rates (the first relative to the previous command) and slacks (linear + quadratic, an
-exact penalty). Input bounds and rate limits are hard. Each obstacle slot and step is one half-space
-``n . (c_k - o_k) >= r_o + r_e + d0 - s`` where ``c_k`` is the ego footprint disc (radius ``r_e``) nearest
-to the obstacle at the nominal, ``o_k`` the obstacle predicted at constant velocity and ``n`` the unit
-normal from ``o_k`` to that disc's nominal position; any such half-space lies outside the inflated disc,
-so the linearisation is conservative.
+Decision vector: ``[z_0 .. z_H, u_0 .. u_{H-1}, s_(1,1) .. s_(H,M), r_1 .. r_H]`` with ``z = (x, y, psi,
+v)``, ``u = (a, delta)``, one slack per obstacle slot and step and one road-edge slack per step. Costs:
+``w_s`` on the lateral (and, scaled by ``longitudinal_factor``, the longitudinal) position error in the
+reference's frame, ``w_psi`` on the heading error, ``w_u`` on the speed error, input magnitudes (steering
+relative to the curvature feed-forward), input rates (the first relative to the previous command) and slacks
+(a small linear plus a heavy quadratic term: see ``MPCConfig.slack_weight`` for why not a large exact
+penalty). Input bounds and rate limits are hard.
+
+Obstacles. Each obstacle slot and step is one half-space ``n . (c_k - o_k) >= r_o + r_e + d0 - s`` where
+``c_k`` is the ego footprint disc (radius ``r_e``) nearest to the obstacle at the nominal and ``o_k`` the
+obstacle predicted at constant velocity. Any unit ``n`` gives a half-space that lies outside the inflated
+disc (it is the tangent there), so every choice below is conservative; they differ in which way they let
+the ego go:
+
+- *ordinary*: ``n`` points from ``o_k`` to the disc's nominal position. Used for obstacles behind the ego,
+  far ahead (beyond the horizon's reach), or clear of its corridor.
+- *committed side* (``last_sides`` = +1 left / -1 right): for a stopped or slow obstacle (speed <=
+  ``pass_speed_max``) ahead whose inflated disc overlaps the ego's corridor, the lateral band between the
+  ego's y and the reference's y at the obstacle's x. With the ordinary normal such an obstacle dead ahead
+  yields ``n`` pointing straight back and the ego stops behind it forever. Instead the nominal lateral
+  offset used for ``n`` is floored at ``pass_lean * (r_o + r_e + d0)`` on the committed side: far behind,
+  ``n`` still points mostly back; closer it leans to the side, beside the obstacle it is lateral. The
+  side is chosen per *cluster*: obstacles at a similar x (within r_i + r_j + ego length) that the ego
+  cannot pass between (lateral gap < 2 (r_e + d0)) act as one. The free room on each side of the cluster
+  is the band of ego-centre positions that clears it by r_e + d0 and stays within the road (centre +-
+  (half width + ``road_margin``)) and clear of the next obstacles at that x. Order of the rules: (1) the
+  remembered side, while it stays passable (hysteresis: the side never flips during a manoeuvre unless
+  it gets blocked); (2) the side the reference itself passes on, when it runs beside the cluster; (3) the
+  only passable side; (4) the side with more room (by more than ``side_room_tie``); (5) the side the ego
+  is on relative to the cluster's centre; (6) left. Sides are remembered per obstacle, keyed by
+  ``ObstacleCircle.obstacle_id`` when given, otherwise by the position predicted at constant velocity
+  (within ``side_match_distance``); they are forgotten once the obstacle is behind the ego or has not
+  been seen for ``side_memory_solves`` solves.
+- *follow* (``last_sides`` = :data:`FOLLOW`): moving obstacles (speed > ``pass_speed_max``) in the
+  corridor, and a cluster with no passable side: behind it, ``n`` points straight back along x, so the ego
+  follows or stops rather than drifting into a gap that is not there.
+
+Road. ``solve(..., road=(y_min, y_max))`` (or ``MPCConfig.road``) gives the edges of a road along +x. Each
+step has four rows, one per body corner: ``y + f L/2 sin(psi) + l W/2 cos(psi)`` (f, l = +-1) linearised
+in ``psi`` at the nominal, kept ``road_margin`` inside the edges, all four softened by one slack with the
+same kind of penalty as the obstacle slacks. The rows are always in the pattern; without a road their
+bounds are infinite.
 
 Failure policy: OSQP statuses ``solved`` and ``solved inaccurate`` (the latter only with a finite
 solution; counted in ``inaccurate``) are accepted; anything else, an exception, a non-finite input or a
@@ -52,6 +86,10 @@ logger = logging.getLogger(__name__)
 _INF = np.inf
 _NX = 4
 _NU = 2
+_CORNERS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
+"""Body corners as (front +1 / rear -1, left +1 / right -1), in the order of the road-edge row groups."""
+FOLLOW = 2
+"""Value in ``LTVMPC.last_sides`` of an obstacle the ego stays behind (longitudinal normal)."""
 _ACCEPTED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
@@ -85,14 +123,18 @@ class MPCConfig:
     """Multiplier of the state weights at the last step."""
     safety_distance: float = 0.5
     """Safety distance d0 added to the obstacle and ego disc radii [m]."""
-    slack_weight: float = 1000.0
-    """Linear penalty on each obstacle slack [1/m]; large so the constraints hold whenever they can."""
-    slack_quadratic: float = 100.0
-    """Quadratic penalty on each obstacle slack [1/m^2]."""
+    slack_weight: float = 5.0
+    """Linear penalty on each obstacle slack [1/m]. Kept small: a large linear weight becomes the dual of
+    every inactive ``s >= 0`` row and OSQP then needs thousands of iterations whenever a constraint is active
+    (measured: p99 > 30 ms with 1000); the quadratic term does the heavy lifting."""
+    slack_quadratic: float = 500.0
+    """Quadratic penalty on each obstacle slack [1/m^2]; an active multiplier lambda eats lambda / 1000 m of
+    the safety distance (a few cm in a squeeze)."""
     max_obstacles: int = 10
     """Number of obstacle constraint slots per step; extra obstacles beyond it are dropped, farthest first."""
-    ego_circles: int = 3
-    """Number of discs covering the ego's footprint in the clearance constraints."""
+    ego_circles: int = 5
+    """Number of discs covering the ego's footprint in the clearance constraints (5 on a 5 x 2 m car: radius
+    1.12 m, 0.18 m tighter than 3 discs, which matters when squeezing past a car in a 3 m lane)."""
     eps_abs: float = 1e-4
     """OSQP absolute tolerance."""
     eps_rel: float = 1e-4
@@ -105,6 +147,29 @@ class MPCConfig:
     """Wall-time budget of one solve (data update + OSQP) [s]; over it the fallback is used."""
     cold_start_iterations: int = 2
     """Linearisation passes when there is no previous plan (later calls use one)."""
+    road: tuple[float, float] | None = None
+    """Default road edges (y_min, y_max) [m] of a road along +x, used when ``solve`` gets no ``road``;
+    None leaves the road rows inactive."""
+    road_margin: float = 0.1
+    """Margin between the body's corners and a road edge [m]."""
+    road_slack_weight: float = 5.0
+    """Linear penalty on the road-edge slack [1/m] (small for the reason given at ``slack_weight``)."""
+    road_slack_quadratic: float = 500.0
+    """Quadratic penalty on the road-edge slack [1/m^2]."""
+    pass_speed_max: float = 1.0
+    """Obstacles slower than this [m/s] (stopped cars, static objects) get a committed passing side; faster
+    ones keep the ordinary normal, so the ego follows them rather than swerving."""
+    pass_lean: float = 3.0
+    """Committed normal: the lateral offset from the obstacle is floored at this multiple of the clearance
+    (r_o + r_e + d0); larger values lean the half-space to the side sooner (the disc looks longer)."""
+    side_match_distance: float = 1.0
+    """An obstacle without ``obstacle_id`` inherits the remembered side of a previous one whose position,
+    predicted at constant velocity, lies within this distance [m]."""
+    side_memory_solves: int = 20
+    """A remembered passing side is forgotten after this many solves without its obstacle."""
+    side_room_tie: float = 0.1
+    """Free lateral room differences below this [m] count as a tie (then the ego's own side wins, then
+    the left)."""
 
     def __post_init__(self) -> None:
         if self.horizon < 2:
@@ -119,27 +184,52 @@ class MPCConfig:
             raise ValueError("MPCConfig.time_limit/max_iter: expected positive values")
         if self.cold_start_iterations < 1:
             raise ValueError("MPCConfig.cold_start_iterations: expected an integer >= 1")
+        if self.road is not None:
+            _check_road(self.road, "MPCConfig.road")
+        if self.road_margin < 0 or self.road_slack_weight < 0 or self.road_slack_quadratic < 0:
+            raise ValueError("MPCConfig.road_margin/road_slack_*: expected values >= 0")
+        if self.pass_speed_max < 0 or self.side_match_distance < 0 or self.side_room_tie < 0:
+            raise ValueError("MPCConfig.pass_speed_max/side_match_distance/side_room_tie: expected values >= 0")
+        if self.side_memory_solves < 1:
+            raise ValueError("MPCConfig.side_memory_solves: expected an integer >= 1")
+
+
+def _check_road(road: object, name: str) -> tuple[float, float]:
+    """Validate road edges given as (y_min, y_max) [m] and return them as floats."""
+    try:
+        y_min, y_max = (float(v) for v in road)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a pair (y_min, y_max) of road edges in metres") from None
+    if not (math.isfinite(y_min) and math.isfinite(y_max) and y_min < y_max):
+        raise ValueError(f"{name}: expected finite road edges (y_min, y_max) with y_min < y_max (m)")
+    return y_min, y_max
 
 
 @dataclass(frozen=True, slots=True)
 class ObstacleCircle:
-    """An obstacle disc as the MPC perceives it: centre [m], radius [m], velocity [m/s] (world frame)."""
+    """An obstacle disc as the MPC perceives it: centre [m], radius [m], velocity [m/s] (world frame).
+
+    ``obstacle_id`` (optional) keys the MPC's passing-side memory; without it obstacles are matched to the
+    previous solve's by position. Discs of one object may share an id.
+    """
 
     x: float
     y: float
     radius: float
     vx: float = 0.0
     vy: float = 0.0
+    obstacle_id: int | None = None
 
 
 def circles_for_box(
     x: float, y: float, heading: float, length: float, width: float, inflate: float = 1.0,
-    speed: float = 0.0,
+    speed: float = 0.0, obstacle_id: int | None = None,
 ) -> list[ObstacleCircle]:
     """Cover a box (centre [m], heading [rad], length/width [m], scaled by ``inflate``) with 1-3 equal discs.
 
     The discs sit on the box's long axis; their count is ceil(long side / short side) capped at 3, so a car
-    (4.5 x 1.8) gets three discs of radius ~1.17 m. ``speed`` [m/s] along ``heading`` is each disc's velocity.
+    (4.5 x 1.8) gets three discs of radius ~1.17 m. ``speed`` [m/s] along ``heading`` is each disc's velocity;
+    ``obstacle_id`` is given to every disc.
     """
     if length <= 0 or width <= 0 or inflate <= 0:
         raise ValueError("circles_for_box: expected positive length, width and inflate")
@@ -156,7 +246,7 @@ def circles_for_box(
     out = []
     for i in range(count):
         off = -lng / 2.0 + seg * (i + 0.5)
-        out.append(ObstacleCircle(x + off * ca, y + off * sa, radius, vx, vy))
+        out.append(ObstacleCircle(x + off * ca, y + off * sa, radius, vx, vy, obstacle_id))
     return out
 
 
@@ -189,6 +279,19 @@ class MPCSolution:
     @property
     def control(self) -> Control:
         return Control(accel=self.accel, steer=self.steer)
+
+
+@dataclass(slots=True)
+class _SideMemory:
+    """A committed passing side (+1 left, -1 right) and where its obstacle was at solve ``seen``."""
+
+    obstacle_id: int | None
+    x: float
+    y: float
+    vx: float
+    vy: float
+    side: int
+    seen: int
 
 
 # ----------------------------------------------------------------------------------------------- reference
@@ -307,14 +410,17 @@ class LTVMPC:
         self._nz = _NX * (h + 1)
         self._iu = self._nz
         self._is = self._nz + _NU * h
-        self._nvar = self._is + h * m
+        self._ir = self._is + h * m  # road-edge slacks, one per step
+        self._nvar = self._ir + h
         # row layout
         self._r_dyn = _NX
         self._r_inp = _NX + _NX * h
         self._r_rate = self._r_inp + _NU * h
         self._r_obs = self._r_rate + _NU * (h - 1)
         self._r_slk = self._r_obs + h * m
-        self._ncon = self._r_slk + h * m
+        # road edges: 4 body corners per step (each linearised in y and psi) sharing one slack, + s_k >= 0
+        self._r_road = self._r_slk + h * m
+        self._ncon = self._r_road + 5 * h
 
         self._build_pattern()
         # setup data: nonzero everywhere (so no entry can be pruned) and P diagonally dominant (so it is
@@ -343,6 +449,12 @@ class LTVMPC:
         self.inaccurate = 0
         self.fallbacks = 0
         self._warned_obstacles = False
+        self._side_memory: list[_SideMemory] = []
+        self.last_sides: np.ndarray = np.zeros(0, dtype=int)
+        """Passing side per obstacle kept by the last solve (+1 left, -1 right, 0 ordinary normal), in the
+        order of ``last_obstacles``."""
+        self.last_obstacles: np.ndarray = np.zeros((0, 5))
+        """(n, 5) obstacles [x, y, radius, vx, vy] the last solve constrained."""
 
     # -- indices
     def _z(self, k: np.ndarray | int, i: int) -> np.ndarray:
@@ -389,6 +501,12 @@ class LTVMPC:
             pa.add("obs_psi", ro, self._z(kk, 2))
             pa.add("obs_s", ro, self._s(kk, mm))
             pa.add("slack", self._r_slk + np.arange(h * m), self._is + np.arange(h * m))
+        for c in range(len(_CORNERS)):
+            rows = self._r_road + c * h + ks
+            pa.add(f"road{c}_y", rows, self._z(k1, 1))
+            pa.add(f"road{c}_psi", rows, self._z(k1, 2))
+            pa.add(f"road{c}_s", rows, self._ir + ks)
+        pa.add("road_s", self._r_road + 4 * h + ks, self._ir + ks)
         self._pa = pa
         self._A0, self._a_order = pa.build()
 
@@ -403,6 +521,7 @@ class LTVMPC:
             pp.add(f"u{j}_off", self._u(kr - 1, j), self._u(kr, j))
         if m > 0:
             pp.add("ss", self._is + np.arange(h * m), self._is + np.arange(h * m))
+        pp.add("rr", self._ir + ks, self._ir + ks)
         self._pp = pp
         self._P0, self._p_order = pp.build()
 
@@ -421,6 +540,10 @@ class LTVMPC:
         if m > 0:
             av[g["obs_s"]] = 1.0
             av[g["slack"]] = 1.0
+        for c, (_front, left) in enumerate(_CORNERS):
+            av[g[f"road{c}_y"]] = 1.0
+            av[g[f"road{c}_s"]] = -left  # the slack relaxes a left corner downwards, a right one upwards
+        av[g["road_s"]] = 1.0
         self._a_const = av
 
         self._l0 = np.full(self._ncon, -_INF)
@@ -435,7 +558,8 @@ class LTVMPC:
         rate = np.tile([prm.jerk_max * dt, prm.steer_rate_max * dt], h - 1)
         self._l0[self._r_rate : self._r_obs] = -rate
         self._u0[self._r_rate : self._r_obs] = rate
-        self._l0[self._r_slk :] = 0.0
+        self._l0[self._r_slk : self._r_road] = 0.0
+        self._l0[self._r_road + 4 * h :] = 0.0
 
     # -- public API
     @property
@@ -453,6 +577,7 @@ class LTVMPC:
         self._plan_inputs = None
         self._plan_age = 0
         self._last_command = None
+        self._side_memory = []
 
     def solve(
         self,
@@ -460,12 +585,15 @@ class LTVMPC:
         reference: np.ndarray,
         obstacles: Sequence[ObstacleCircle] = (),
         previous_control: Control | None = None,
+        *,
+        road: tuple[float, float] | None = None,
     ) -> MPCSolution:
         """The command for ``state`` tracking ``reference`` ((N, 5): x, y, psi, kappa, v) among obstacles.
 
         ``previous_control`` is the command applied during the last control period (it anchors the first rate
-        limit); when None the last command this object returned is used. Never raises on solver failure;
-        raises ValueError only for a reference of the wrong shape.
+        limit); when None the last command this object returned is used. ``road`` = (y_min, y_max) are the
+        edges [m] of a road along +x (default ``MPCConfig.road``; None: no road rows). Never raises on solver
+        failure; raises ValueError only for a reference of the wrong shape or malformed road edges.
         """
         t_start = time.perf_counter()
         self.solves += 1
@@ -478,19 +606,23 @@ class LTVMPC:
                 steer=float(np.clip(u_prev.steer, -self.params.steer_max, self.params.steer_max)),
             )
         ref = _validate_reference(reference)
+        road_now = road if road is not None else self.config.road
+        if road_now is not None:
+            road_now = _check_road(road_now, "road")
         st = np.array([state.x, state.y, state.psi, state.v], dtype=float)
         if not np.all(np.isfinite(st)) or not np.all(np.isfinite(ref)):
             return self._fallback(state, u_prev, "non-finite state or reference", t_start, 0.0)
         try:
             href = horizon_reference(state, ref, self._h, self.config.dt)
-            obs = self._select_obstacles(state, obstacles)
+            obs, ids = self._select_obstacles(state, obstacles)
+            sides = self._passing_sides(state, obs, ids, href, road_now)
             passes = 1 if self._plan_inputs is not None else self.config.cold_start_iterations
             t_qp = time.perf_counter()
             ubar = self._nominal_inputs(href)
             status, status_val, iters, x = "", None, 0, None
             for _ in range(passes):
                 zbar = self._rollout(state, ubar)
-                self._update_qp(st, zbar, ubar, href, obs, u_prev)
+                self._update_qp(st, zbar, ubar, href, obs, sides, road_now, u_prev)
                 res = self._solver.solve(raise_error=False)
                 status, status_val, iters = res.info.status, res.info.status_val, res.info.iter
                 x = None if res.x is None else res.x + self._xbar
@@ -533,19 +665,133 @@ class LTVMPC:
         )
 
     # -- internals
-    def _select_obstacles(self, state: VehicleState, obstacles: Sequence[ObstacleCircle]) -> np.ndarray:
+    def _select_obstacles(
+        self, state: VehicleState, obstacles: Sequence[ObstacleCircle]
+    ) -> tuple[np.ndarray, list[int | None]]:
         if self._m == 0 or len(obstacles) == 0:
-            return np.zeros((0, 5))
+            return np.zeros((0, 5)), []
         arr = np.array([[o.x, o.y, o.radius, o.vx, o.vy] for o in obstacles], dtype=float)
-        arr = arr[np.all(np.isfinite(arr), axis=1)]
-        if arr.shape[0] > self._m:
+        ids = [o.obstacle_id for o in obstacles]
+        finite = np.flatnonzero(np.all(np.isfinite(arr), axis=1))
+        if finite.size > self._m:
             if not self._warned_obstacles:
                 logger.warning("more obstacles than MPC slots; keeping the nearest",
-                               extra={"obstacles": arr.shape[0], "slots": self._m})
+                               extra={"obstacles": finite.size, "slots": self._m})
                 self._warned_obstacles = True
-            gap = np.hypot(arr[:, 0] - state.x, arr[:, 1] - state.y) - arr[:, 2]
-            arr = arr[np.argsort(gap, kind="stable")[: self._m]]
-        return arr
+            gap = np.hypot(arr[finite, 0] - state.x, arr[finite, 1] - state.y) - arr[finite, 2]
+            finite = finite[np.argsort(gap, kind="stable")[: self._m]]
+        return arr[finite], [ids[i] for i in finite]
+
+    def _recall_side(self, x: float, y: float, obstacle_id: int | None) -> _SideMemory | None:
+        """The memory entry of this obstacle: same id, or (without id) the nearest predicted position."""
+        best, best_d = None, self.config.side_match_distance
+        for entry in self._side_memory:
+            if obstacle_id is not None or entry.obstacle_id is not None:
+                if entry.obstacle_id == obstacle_id:
+                    return entry
+                continue
+            elapsed = (self.solves - entry.seen) * self.config.control_period
+            d = math.hypot(entry.x + entry.vx * elapsed - x, entry.y + entry.vy * elapsed - y)
+            if d <= best_d:
+                best, best_d = entry, d
+        return best
+
+    def _passing_sides(self, state: VehicleState, obs: np.ndarray, ids: list[int | None],
+                       href: np.ndarray, road: tuple[float, float] | None) -> np.ndarray:
+        """Committed passing side per obstacle: +1 left, -1 right, 0 ordinary normal (module docstring)."""
+        cfg, prm = self.config, self.params
+        n = obs.shape[0]
+        sides = np.zeros(n, dtype=int)
+        now = self.solves
+        half_len = 0.5 * prm.length
+        # forget sides of obstacles not seen for a while or left behind
+        self._side_memory = [
+            e for e in self._side_memory
+            if now - e.seen <= cfg.side_memory_solves
+            and e.x + e.vx * (now - e.seen) * cfg.control_period > state.x - half_len - 10.0
+        ]
+        if n == 0:
+            self.last_sides, self.last_obstacles = sides, obs
+            return sides
+        ox, oy, rad = obs[:, 0], obs[:, 1], obs[:, 2]
+        clear_e = self._disc_radius + cfg.safety_distance
+        reach = max(state.v, float(href[:, 4].max())) * self._h * cfg.dt + 2.0 * prm.length
+        ahead = (ox + rad > state.x - half_len) & (ox - rad - state.x < reach)
+        slow = np.hypot(obs[:, 3], obs[:, 4]) <= cfg.pass_speed_max
+        if not np.any(ahead):
+            self.last_sides, self.last_obstacles = sides, obs
+            return sides
+        # the ego's lateral corridor at each obstacle: from where it is to where the reference is there
+        ref_y = np.interp(ox, href[:, 0], href[:, 1]) if np.all(np.diff(href[:, 0]) > 0) else \
+            np.full(n, href[-1, 1])
+        cor_lo, cor_hi = np.minimum(state.y, ref_y), np.maximum(state.y, ref_y)
+        in_corridor = ahead & (oy + rad + clear_e > cor_lo) & (oy - rad - clear_e < cor_hi)
+        blocking = in_corridor & slow
+        sides[in_corridor & ~slow] = FOLLOW  # moving traffic in the way is followed, not swerved around
+        # obstacles at a similar x that the ego cannot pass between form one cluster
+        near_x = np.abs(ox[:, None] - ox[None, :]) < rad[:, None] + rad[None, :] + prm.length
+        near_x &= ahead[:, None] & ahead[None, :]
+        gap_y = np.abs(oy[:, None] - oy[None, :]) - rad[:, None] - rad[None, :]
+        linked = near_x & (gap_y < 2.0 * clear_e)
+        label = np.full(n, -1)
+        y_min, y_max = road if road is not None else (-_INF, _INF)
+        side_lo = y_min + 0.5 * prm.width + cfg.road_margin  # lowest / highest centre the road allows
+        side_hi = y_max - 0.5 * prm.width - cfg.road_margin
+        for seed in np.flatnonzero(blocking):
+            if label[seed] >= 0:
+                continue
+            members = [int(seed)]
+            label[seed] = seed
+            for i in members:
+                for j in np.flatnonzero(linked[i] & (label < 0)):
+                    label[j] = seed
+                    members.append(int(j))
+            mem = np.array(members)
+            lo_c, hi_c = float(np.min(oy[mem] - rad[mem])), float(np.max(oy[mem] + rad[mem]))
+            centre = 0.5 * (lo_c + hi_c)
+            others = np.any(near_x[mem], axis=0)
+            others[mem] = False
+            above, below = others & (oy > centre), others & (oy <= centre)
+            left_top = min(side_hi, float(np.min(oy[above] - rad[above], initial=_INF)) - clear_e)
+            right_bottom = max(side_lo, float(np.max(oy[below] + rad[below], initial=-_INF)) + clear_e)
+            room = {1: left_top - (hi_c + clear_e), -1: (lo_c - clear_e) - right_bottom}
+            feasible = [sd for sd in (1, -1) if room[sd] >= 0.0]
+            entries = [self._recall_side(float(ox[i]), float(oy[i]), ids[i]) for i in members]
+            remembered = [e.side for e in entries if e is not None]
+            ref_here = float(np.mean(ref_y[mem]))
+            side = 0
+            if remembered and int(np.sign(sum(remembered))) in feasible:
+                side = int(np.sign(sum(remembered)))  # hysteresis: keep the side while it stays passable
+            elif ref_here >= hi_c and 1 in feasible:
+                side = 1  # the reference itself passes on that side
+            elif ref_here <= lo_c and -1 in feasible:
+                side = -1
+            elif len(feasible) == 1:
+                side = feasible[0]
+            elif feasible:
+                if abs(room[1] - room[-1]) > cfg.side_room_tie:
+                    side = 1 if room[1] > room[-1] else -1
+                elif abs(state.y - centre) > 0.05:
+                    side = 1 if state.y > centre else -1
+                else:
+                    side = 1
+            if remembered and side != int(np.sign(sum(remembered))):
+                logger.info("MPC passing side changed", extra={"side": side, "room": room})
+            for i, entry in zip(members, entries, strict=True):
+                if not slow[i]:
+                    continue
+                sides[i] = side if side != 0 else (FOLLOW if in_corridor[i] else 0)
+                if side == 0:
+                    if entry is not None and entry in self._side_memory:
+                        self._side_memory.remove(entry)
+                    continue
+                if entry is None:
+                    entry = _SideMemory(ids[i], 0.0, 0.0, 0.0, 0.0, side, now)
+                    self._side_memory.append(entry)
+                entry.x, entry.y, entry.vx, entry.vy = (float(v) for v in obs[i, [0, 1, 3, 4]])
+                entry.side, entry.seen = side, now
+        self.last_sides, self.last_obstacles = sides, obs
+        return sides
 
     def _nominal_inputs(self, href: np.ndarray) -> np.ndarray:
         h, dt = self._h, self.config.dt
@@ -569,7 +815,8 @@ class LTVMPC:
         return out
 
     def _update_qp(self, st: np.ndarray, zbar: np.ndarray, ubar: np.ndarray, href: np.ndarray,
-                   obs: np.ndarray, u_prev: Control | None) -> None:
+                   obs: np.ndarray, sides: np.ndarray, road: tuple[float, float] | None,
+                   u_prev: Control | None) -> None:
         cfg, prm = self.config, self.params
         h, m, dt, lr = self._h, self._m, cfg.dt, prm.lr
         # --- dynamics linearisation (explicit Euler)
@@ -632,6 +879,19 @@ class LTVMPC:
                 rxs = np.where(degenerate, -ca[:, None], rxs)
                 rys = np.where(degenerate, -sa[:, None], rys)
                 dn = np.where(degenerate, 1.0, dn)
+            follow = (sides == FOLLOW)[None, :] & (rxs < 0.0)
+            if np.any(follow):  # behind a followed obstacle: the normal points straight back
+                rys = np.where(follow, 0.0, rys)
+                dn = np.where(follow, np.abs(rxs), dn)
+            committed = np.abs(sides) == 1
+            if np.any(committed):
+                # tangent to the inflated disc on the committed side: the lateral offset is floored at the
+                # clearance, so behind the obstacle the normal leans to that side and beside it is lateral
+                clear = obs[:, 2] + self._disc_radius + cfg.safety_distance
+                sgn = np.where(committed, sides, 0)
+                floored = sgn * np.maximum(sgn * rys, cfg.pass_lean * clear)
+                rys = np.where(committed[None, :], floored, rys)
+                dn = np.hypot(rxs, rys)
             nx, ny = rxs / dn, rys / dn
             # disc centre c = p + off * e(psi) ~ cbar + (p - pbar) + off * t(psibar) * (psi - psibar)
             nt = off * (-nx * sa[:, None] + ny * ca[:, None])
@@ -645,6 +905,24 @@ class LTVMPC:
             cx[:, :n_obs], cy[:, :n_obs], cpsi[:, :n_obs], lb[:, :n_obs] = nx, ny, nt, rhs
             av[g["obs_x"]], av[g["obs_y"]], av[g["obs_psi"]] = cx.ravel(), cy.ravel(), cpsi.ravel()
             lo[self._r_obs : self._r_slk] = lb.ravel()
+
+        # --- road edges on the body's corners (rows always present; +-inf bounds leave them inactive).
+        # Corner lateral position y + f L/2 sin(psi) + l W/2 cos(psi), linearised in psi at the nominal.
+        if road is not None:
+            edge_lo, edge_hi = road[0] + cfg.road_margin, road[1] - cfg.road_margin
+            if edge_hi - edge_lo < prm.width:  # a road narrower than the car: aim for its middle
+                edge_lo = edge_hi = 0.5 * (road[0] + road[1])
+            psi_n = zbar[1:, 2]
+            sn, cn = np.sin(psi_n), np.cos(psi_n)
+            for c, (front, left) in enumerate(_CORNERS):
+                slope = front * 0.5 * prm.length * cn - left * 0.5 * prm.width * sn
+                offset = front * 0.5 * prm.length * sn + left * 0.5 * prm.width * cn - slope * psi_n
+                av[g[f"road{c}_psi"]] = slope
+                rows = slice(self._r_road + c * h, self._r_road + (c + 1) * h)
+                if left > 0:
+                    up[rows] = edge_hi - offset
+                else:
+                    lo[rows] = edge_lo - offset
 
         # --- cost
         pv = np.zeros(self._pp.size)
@@ -683,7 +961,9 @@ class LTVMPC:
                 q[self._u(0, jn)] += -2 * w_rate * (u_prev.accel if jn == 0 else u_prev.steer)
         if m > 0:
             pv[gp["ss"]] = 2 * cfg.slack_quadratic
-            q[self._is :] = cfg.slack_weight
+            q[self._is : self._ir] = cfg.slack_weight
+        pv[gp["rr"]] = 2 * cfg.road_slack_quadratic
+        q[self._ir :] = cfg.road_slack_weight
 
         # The QP is solved in deviations d = x - xbar from the nominal (slacks: xbar = 0), so every variable
         # is O(1) wherever the car is on the map: 0.5 d'Pd + (q + P xbar)'d, l - A xbar <= A d <= u - A xbar.

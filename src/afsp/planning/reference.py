@@ -14,10 +14,12 @@ arc length, at most ``spacing`` (default 0.5 m) apart, from ``lead_in`` behind t
 goal so that the MPC horizon never runs off the end.
 
 A step never begins before the start: a change the grid makes in its first rows is pushed forward until it
-fits, since no vehicle can change lanes within one 3 m cell. When a lane change is followed by the opposite
-one less than D later (a short visit to a lane, typically to pass an obstacle), the two would overlap and
-cancel, and the path would never reach the visited lane; they are moved apart to D about their midpoint so
-the excursion is complete. Because a step spans more than one cell,
+fits, since no vehicle can change lanes within one 3 m cell. Two changes in the same direction are kept at
+least D/2 apart, which keeps their sum within the single-step curvature bound. When a lane change is followed
+by the opposite one less than D later (a short visit to a lane, typically to pass an obstacle), the two would
+overlap and cancel, and the path would never reach the visited lane; they are moved apart to D about their
+midpoint so the excursion is complete. A visit the grid makes in its very first rows, where the start leaves
+no room to spread it, cannot be driven at all and is dropped. Because a step spans more than one cell,
 the smooth path still cuts the corners of the grid path: it leaves a lane up to D/2 before the grid move.
 Keeping clear of obstacles at that scale is the MPC's job.
 """
@@ -94,25 +96,39 @@ def _lateral_profile(x: np.ndarray, y0: float, changes: Sequence[tuple[float, fl
 
 
 def _place_changes(changes: Sequence[tuple[float, float]], length: float, start: float) -> list[tuple[float, float]]:
-    """Where the lane-change steps go, left to right: none begins before ``start`` (the ego cannot change lanes
-    behind itself), order is kept, and a change followed by the opposite one less than ``length`` later is
-    spread to ``length`` about their midpoint, as far as the steps before it allow."""
+    """Where the lane-change steps go, left to right.
+
+    - None is centred before ``start + length/2``: the ego cannot change lanes behind itself.
+    - Two steps in the same direction are at least ``length/2`` apart: the second one's rising curvature then
+      cancels the first one's falling curvature, and the pair stays within the single-step bound.
+    - A step followed by the opposite one less than ``length`` later is spread to ``length`` about their
+      midpoint, so the visited lane is reached. When the start leaves no room for that (a visit the grid makes in
+      its first rows, which no vehicle can drive), the pair is dropped.
+    """
     placed: list[tuple[float, float]] = []
-
-    def earliest(n: int) -> float:
-        bound = start + 0.5 * length
-        if n > 0:
-            before_x, before_offset = placed[n - 1]
-            bound = max(bound, before_x + (length if before_offset * placed[n][1] < 0 else 0.0))
-        return bound
-
+    first = start + 0.5 * length
     for x, offset in changes:
-        x = max(x, start + 0.5 * length, placed[-1][0] if placed else -math.inf)
-        if placed and placed[-1][1] * offset < 0 and x - placed[-1][0] < length:
-            previous = max(0.5 * (placed[-1][0] + x) - 0.5 * length, earliest(len(placed) - 1))
-            placed[-1] = (previous, placed[-1][1])
-            x = previous + length
-        placed.append((x, offset))
+        if not placed:
+            placed.append((max(x, first), offset))
+            continue
+        before_x, before_offset = placed[-1]
+        if before_offset * offset > 0:
+            placed.append((max(x, before_x + 0.5 * length), offset))
+            continue
+        x = max(x, before_x)
+        if x - before_x >= length:
+            placed.append((x, offset))
+            continue
+        earliest = first
+        if len(placed) > 1:
+            x2, o2 = placed[-2]
+            earliest = max(earliest, x2 + (0.5 * length if o2 * before_offset > 0 else length))
+        spread = 0.5 * (before_x + x) - 0.5 * length
+        if spread < earliest and len(placed) == 1 and before_x <= first + 1e-9:
+            placed.pop()
+            continue
+        placed[-1] = (max(spread, earliest), before_offset)
+        placed.append((placed[-1][0] + length, offset))
     return placed
 
 

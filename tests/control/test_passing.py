@@ -1,0 +1,189 @@
+"""Passing side selection and road edges: the pure-MPC baseline swerves around stopped cars on its lane.
+
+Closed loop at 10 Hz against the bicycle integrated at 20 Hz on a 3-lane road (lanes 3 m wide at y = 0, 3, 6;
+edges at y = -1.5 and 7.5); the lane-keeping reference stays in lane 1 at 4.2 m/s, so every swerve comes from
+the obstacle constraints alone.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from afsp.control import (
+    LTVMPC,
+    MPCConfig,
+    ObstacleCircle,
+    VehicleParams,
+    bicycle_step,
+    circles_for_box,
+    lane_keeping_reference,
+)
+from afsp.control.mpc import FOLLOW
+from afsp.scenario.state import Control, VehicleState
+
+SPEED = 4.2
+PARAMS = VehicleParams()
+ROAD = (-1.5, 7.5)
+LANE_Y = 3.0
+
+
+def stopped_car(x: float, y: float, obstacle_id: int | None = None) -> list[ObstacleCircle]:
+    return circles_for_box(x, y, 0.0, 4.5, 1.8, inflate=1.1, obstacle_id=obstacle_id)
+
+
+def drive(obstacles, steps=200, road=ROAD, lane_y=LANE_Y, y0=LANE_Y, config=None):
+    """Closed loop; returns the (steps, 4) states [x, y, psi, v] and the committed side of every obstacle."""
+    mpc = LTVMPC(PARAMS, config or MPCConfig())
+    state, prev = VehicleState(0.0, y0, 0.0, SPEED), None
+    states, sides = [], []
+    for _ in range(steps):
+        ref = lane_keeping_reference(state, lane_y, SPEED, length=60.0)
+        sol = mpc.solve(state, ref, obstacles, prev, road=road)
+        states.append((state.x, state.y, state.psi, state.v))
+        sides.append(mpc.last_sides.copy())
+        prev = sol.control
+        for _sub in range(2):
+            state = bicycle_step(state, prev, 0.05, PARAMS)
+    return np.array(states), sides, mpc
+
+
+def min_disc_clearance(states, obstacles):
+    """Smallest gap [m] between the ego's footprint discs and the obstacle discs (negative = overlap)."""
+    offsets, radius = PARAMS.footprint_circles(3)
+    x, y, psi = states[:, 0:1], states[:, 1:2], states[:, 2:3]
+    dx, dy = x + offsets * np.cos(psi), y + offsets * np.sin(psi)
+    return min(float(np.min(np.hypot(dx - o.x, dy - o.y))) - o.radius - radius for o in obstacles)
+
+
+def body_lateral_extent(states):
+    """Lowest and highest y [m] any corner of the ego's 5 x 2 m body reaches."""
+    half_l, half_w = PARAMS.length / 2, PARAMS.width / 2
+    reach = half_w * np.abs(np.cos(states[:, 2])) + half_l * np.abs(np.sin(states[:, 2]))
+    return float(np.min(states[:, 1] - reach)), float(np.max(states[:, 1] + reach))
+
+
+def time_to(states, x):
+    hit = np.flatnonzero(states[:, 0] >= x)
+    return 0.1 * hit[0] if hit.size else math.inf
+
+
+def committed_sides(sides, count):
+    """The non-zero passing sides the MPC kept for the first ``count`` obstacles over the run."""
+    return {int(s) for row in sides for s in row[:count] if s in (-1, 1)}
+
+
+@pytest.mark.parametrize(("offset", "expected_side"), [(0.0, None), (0.4, -1), (-0.4, 1)])
+def test_passes_a_stopped_car_in_its_lane_and_returns(offset, expected_side):
+    car = stopped_car(20.0, LANE_Y + offset)
+    states, sides, mpc = drive(car)
+    assert min_disc_clearance(states, car) > 0.0  # the discs never overlap
+    y_lo, y_hi = body_lateral_extent(states)
+    assert ROAD[0] <= y_lo and y_hi <= ROAD[1]  # the body never leaves the road
+    assert time_to(states, 60.0) <= 20.0
+    beside = np.argmin(np.abs(states[:, 0] - 20.0))
+    side_taken = int(np.sign(states[beside, 1] - (LANE_Y + offset)))
+    assert abs(states[beside, 1] - LANE_Y) > 2.5  # it really swerved around it, by about a lane
+    if expected_side is not None:  # a car offset to one side is passed on the other
+        assert side_taken == expected_side
+    # one committed side for the whole manoeuvre, and the one it drove on
+    assert committed_sides(sides, len(car)) == {side_taken}
+    after = states[:, 0] > 45.0
+    assert after.any() and np.abs(states[after, 1] - LANE_Y).max() < 0.3  # back in its lane
+    assert mpc.fallbacks <= 2
+
+
+def test_passes_two_cars_side_by_side_through_the_free_lane():
+    cars = stopped_car(20.0, 3.0) + stopped_car(20.0, 6.0)
+    states, sides, _ = drive(cars)
+    assert min_disc_clearance(states, cars) > 0.0
+    y_lo, y_hi = body_lateral_extent(states)
+    assert ROAD[0] <= y_lo and y_hi <= ROAD[1]
+    assert time_to(states, 60.0) <= 20.0
+    beside = np.argmin(np.abs(states[:, 0] - 20.0))
+    assert states[beside, 1] < 0.5  # in lane 0
+    assert states[:, 1].max() < 3.5  # never tried the blocked left side
+    assert committed_sides(sides, len(cars)) == {-1}
+    assert abs(states[-1, 1] - LANE_Y) < 0.3
+
+
+def test_stops_without_collision_when_all_lanes_are_blocked():
+    cars = stopped_car(20.0, 0.0) + stopped_car(20.0, 3.0) + stopped_car(20.0, 6.0)
+    states, sides, _ = drive(cars, steps=150)
+    assert min_disc_clearance(states, cars) > 0.0
+    assert abs(states[-1, 3]) < 0.05  # stopped
+    assert states[:, 3].min() > -0.05  # without reversing
+    assert states[:, 0].max() + PARAMS.length / 2 < 20.0 - 2.25  # behind the cars' rear bumpers
+    assert committed_sides(sides, len(cars)) == set()  # no side to pass on
+
+
+def test_road_edges_bound_the_body_even_against_the_reference():
+    # the reference lies beyond the left edge: the body stops at the edge (minus the margin)
+    states, _, _ = drive([], steps=80, lane_y=9.0)
+    cfg = MPCConfig()
+    y_max = ROAD[1] - PARAMS.width / 2 - cfg.road_margin
+    assert states[:, 1].max() <= y_max + 0.05
+    assert abs(states[-1, 1] - y_max) < 0.05
+    free, _, _ = drive([], steps=80, lane_y=9.0, road=None)  # without a road it goes there
+    assert abs(free[-1, 1] - 9.0) < 0.1
+
+
+def test_road_given_in_the_config_is_the_default():
+    mpc = LTVMPC(PARAMS, MPCConfig(road=ROAD))
+    state = VehicleState(0.0, 6.0, 0.0, SPEED)
+    ref = lane_keeping_reference(state, 9.0, SPEED)
+    sol = mpc.solve(state, ref, [], None)
+    assert sol.predicted[:, 1].max() <= ROAD[1] - PARAMS.width / 2 - mpc.config.road_margin + 0.05
+
+
+@pytest.mark.parametrize("road", [(3.0, 1.0), (0.0, float("nan")), (1.0,), "edge"])
+def test_malformed_road_is_rejected_with_the_field_name(road):
+    mpc = LTVMPC()
+    state = VehicleState(0.0, 0.0, 0.0, SPEED)
+    with pytest.raises(ValueError, match="road"):
+        mpc.solve(state, lane_keeping_reference(state, 0.0, SPEED), [], None, road=road)
+    with pytest.raises(ValueError, match="MPCConfig.road"):
+        MPCConfig(road=road)
+
+
+def _side_after(mpc, ego_y, car):
+    state = VehicleState(5.0, ego_y, 0.0, SPEED)
+    mpc.solve(state, lane_keeping_reference(state, LANE_Y, SPEED), car, Control(0.0, 0.0), road=ROAD)
+    return set(mpc.last_sides[: len(car)].tolist())
+
+
+def test_side_is_chosen_by_room_and_kept_by_memory():
+    centred = stopped_car(20.0, LANE_Y)
+    # equal room on both sides: the ego's own side decides
+    assert _side_after(LTVMPC(), LANE_Y - 0.3, centred) == {-1}
+    assert _side_after(LTVMPC(), LANE_Y + 0.3, centred) == {1}
+    # once committed to the left, a small drift to the right does not flip it
+    mpc = LTVMPC()
+    assert _side_after(mpc, LANE_Y + 0.3, centred) == {1}
+    assert _side_after(mpc, LANE_Y - 0.3, centred) == {1}
+    # perception noise moves the car's discs a little: they are matched by position
+    jittered = [ObstacleCircle(o.x + 0.3, o.y - 0.2, o.radius) for o in centred]
+    assert _side_after(mpc, LANE_Y - 0.3, jittered) == {1}
+    # unless the remembered side gets blocked: a car appears in lane 2 beside it
+    assert _side_after(mpc, LANE_Y - 0.3, jittered + stopped_car(20.0, 6.0)) == {-1}
+    # with ids the memory follows the id, even across a jump larger than the matching distance
+    mpc = LTVMPC()
+    assert _side_after(mpc, LANE_Y + 0.3, stopped_car(20.0, LANE_Y, obstacle_id=7)) == {1}
+    assert _side_after(mpc, LANE_Y - 0.3, stopped_car(22.0, LANE_Y, obstacle_id=7)) == {1}
+    # reset forgets
+    mpc.reset()
+    assert _side_after(mpc, LANE_Y - 0.3, stopped_car(22.0, LANE_Y, obstacle_id=7)) == {-1}
+
+
+def test_obstacles_off_the_path_or_moving_keep_the_ordinary_normal():
+    mpc = LTVMPC()
+    # a stopped car in the lane beyond the next, well clear of the ego's corridor (a car in the very next lane
+    # is 3 m away, less than r_o + r_e + d0 = 3.09 m, so it does count: the ego keeps its distance from it)
+    side_lane = stopped_car(20.0, LANE_Y - 4.0)
+    assert _side_after(mpc, LANE_Y, side_lane) == {0}
+    behind = stopped_car(-10.0, LANE_Y)  # already passed
+    assert _side_after(LTVMPC(), LANE_Y, behind) == {0}
+    moving = circles_for_box(20.0, LANE_Y, 0.0, 4.5, 1.8, inflate=1.1, speed=2.0)
+    assert _side_after(LTVMPC(), LANE_Y, moving) == {FOLLOW}
