@@ -2,7 +2,18 @@
 
 from __future__ import annotations
 
-from afsp.cli import bench, decision, exp2, exp3, plan, refine, run, scenarios  # noqa: F401  (registers commands)
+from afsp.cli import (  # noqa: F401  (imported for the commands they register)
+    bench,
+    decision,
+    exp2,
+    exp3,
+    plan,
+    refine,
+    run,
+    scenarios,
+    serve,
+    vlm,
+)
 from afsp.cli.app import app
 
 

@@ -1,0 +1,97 @@
+"""``afsp serve``: the cloud side as an HTTP service; ``afsp bench serve``: its load test."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from afsp.cli.app import app, configure_logging, print_json, user_errors
+from afsp.cli.bench import bench_app
+
+
+@app.command()
+@user_errors
+def serve(
+    host: str = typer.Option("127.0.0.1", "--host", help="Address to listen on. Any host other than loopback "
+                             "needs a bearer token."),
+    port: int = typer.Option(8765, "--port", help="TCP port (0: a free one)."),
+    memory: Path | None = typer.Option(None, "--memory", help="Shared refinement memory (SQLite; default "
+                                       "$AFSP_MEMORY, else ~/.cache/afsp/memory.sqlite)."),
+    no_memory: bool = typer.Option(False, "--no-memory", help="Refine without a memory (nothing is saved)."),
+    decider: str = typer.Option("rules", "--decider", help="rules (offline, default), openai or replay."),
+    base_url: str | None = typer.Option(None, "--base-url", help="openai/replay: OpenAI-compatible endpoint "
+                                        "(default $OPENAI_BASE_URL)."),
+    model: str | None = typer.Option(None, "--model", help="openai/replay: model name."),
+    cassette: str | None = typer.Option(None, "--cassette", help="replay: recorded answers (JSON lines)."),
+    refiner: str = typer.Option("rules", "--refiner", help="rules (offline, default) or llm."),
+    token_file: Path | None = typer.Option(None, "--token-file", help="File whose first line is the bearer "
+                                           "token (default: $AFSP_SERVICE_TOKEN; none: no authentication)."),
+    max_body: int = typer.Option(256 * 1024, "--max-body", help="Largest request body [bytes]."),
+    max_concurrency: int = typer.Option(64, "--max-concurrency", help="Requests served at once; more are "
+                                        "answered 503."),
+    access_log: bool = typer.Option(False, "--access-log", help="Log every request line (never the token)."),
+    openapi: bool = typer.Option(False, "--openapi", help="Print the OpenAPI schema as JSON and exit."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Log at INFO level."),
+) -> None:
+    """Serve decision, planning, refinement and the shared memory over HTTP (versioned endpoints under /v1)."""
+    from afsp.service import ServiceConfig, openapi_schema, read_token
+    from afsp.service import serve as run_service
+
+    if openapi:
+        print_json(openapi_schema())
+        return
+    configure_logging(verbose)
+    if decider not in ("rules", "openai", "replay"):
+        raise ValueError(f"--decider: expected rules, openai or replay, got {decider!r}")
+    options: dict[str, object] = {}
+    if decider in ("openai", "replay"):
+        options.update({k: v for k, v in (("base_url", base_url), ("model", model)) if v})
+    if decider == "replay":
+        if not cassette:
+            raise ValueError("--cassette: the replay decider needs a cassette file (JSON lines)")
+        options["cassette"] = cassette
+    store = None
+    if not no_memory:
+        from afsp.planning.refinement import Memory, default_memory_path
+
+        store = Memory.open(memory or default_memory_path()).path  # refuses a foreign or corrupt file now
+    config = ServiceConfig(host=host, port=port, token=read_token(token_file), memory=store, decider=decider,
+                           decider_options=options, refiner=refiner, max_body_bytes=max_body,
+                           max_concurrency=max_concurrency, access_log=access_log).check()
+    run_service(config)
+
+
+@bench_app.command("serve")
+@user_errors
+def bench_serve_command(
+    url: str | None = typer.Option(None, "--url", help="A running service on loopback (default: start one on "
+                                   "127.0.0.1 in a child process for the run)."),
+    clients: int = typer.Option(50, "--clients", help="Concurrent simulated vehicles."),
+    requests: int = typer.Option(20, "--requests", help="Requests per vehicle."),
+    rate: float = typer.Option(0.0, "--rate", help="Requests per second per vehicle (0: back to back)."),
+    timeout: float = typer.Option(10.0, "--timeout", help="Per-request limit [s]; later answers count as lost."),
+    token_file: Path | None = typer.Option(None, "--token-file", help="Bearer token file (default "
+                                           "$AFSP_SERVICE_TOKEN)."),
+    json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
+) -> None:
+    """Load test: N vehicles ask /v1/decide (offline decider) M times each; p50/p99, throughput, lost, errors."""
+    import tempfile
+
+    from afsp.service import ServiceProcess, read_token
+    from afsp.service.loadtest import run_load
+
+    token = read_token(token_file)
+    if url is not None:
+        result = run_load(url, clients, requests, token=token, rate_hz=rate, timeout_s=timeout)
+        result["server"] = "external"
+    else:
+        with tempfile.TemporaryDirectory(prefix="afsp-bench-") as tmp, \
+                ServiceProcess(memory=Path(tmp) / "memory.sqlite", max_concurrency=max(64, clients)) as service:
+            result = run_load(service.url, clients, requests, rate_hz=rate, timeout_s=timeout)
+        result["server"] = "child process (afsp serve on 127.0.0.1, rules decider)"
+    if json_out:
+        print_json(result)
+        return
+    typer.echo(json.dumps(result, indent=2))
