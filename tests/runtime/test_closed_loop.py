@@ -10,7 +10,7 @@ from afsp.planning import SemanticCosts
 from afsp.runtime import NoiseModel, RunConfig, RunTrace, run_closed_loop
 from afsp.scenario import Directive, load_scenario
 
-TIMING_KEYS = {"wall_s", "mpc_ms_median", "mpc_ms_p99", "step_ms_median", "missed_deadlines"}
+TIMING_KEYS = {"wall_s", "mpc_ms_median", "mpc_ms_p99", "step_ms_median", "step_ms_max", "missed_deadlines"}
 
 
 @pytest.mark.parametrize("method", ["mpc", "astar", "afsp"])

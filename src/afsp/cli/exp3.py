@@ -10,8 +10,17 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from afsp.cli.app import app, ensure_out_dir, print_json, user_errors
-from afsp.cli.options import decision_source, parse_methods, parse_theta
-from afsp.experiments.exp3 import METHOD_LABEL, SCENARIOS, Exp3Result, run_exp3, write_outputs
+from afsp.cli.options import decision_source, parse_latencies, parse_methods, parse_theta, runtime_config
+from afsp.experiments.exp3 import (
+    METHOD_LABEL,
+    SCENARIOS,
+    Exp3Result,
+    SweepResult,
+    run_exp3,
+    run_latency_sweep,
+    write_outputs,
+    write_sweep_outputs,
+)
 from afsp.runtime import RunConfig
 
 console = Console(stderr=True)
@@ -41,6 +50,20 @@ def print_exp3(result: Exp3Result) -> None:
               f"(real-time factor {result.real_time_factor:.0f}x)")
 
 
+def print_sweep(result: SweepResult) -> None:
+    out = Console(width=140)
+    table = Table(title=f"Experiment 3 against slow-layer latency ({len(result.records)} runs; mean over scenarios)")
+    for column in ("L s", "method", "success", "coll.", "FTime s", "MLat m", "z mean", "cloud from s"):
+        table.add_column(column)
+    for row in result.rows:
+        first = "-" if row["cloud_first_used_s"] is None else f"{row['cloud_first_used_s']:.2f}"
+        table.add_row(f"{row['latency_s']:g}", METHOD_LABEL[row["method"]], f"{row['success']}/{row['runs']}",
+                      str(row["collisions"]), _fmt(row["ftime"], row["ftime_std"]), _fmt(row["mlat"], row["mlat_std"]),
+                      f"{row['z_mean']:.2f}", first)
+    out.print(table)
+    out.print(f"wall time {result.wall_s:.1f} s")
+
+
 @app.command()
 @user_errors
 def exp3(
@@ -56,18 +79,46 @@ def exp3(
     model: str | None = typer.Option(None, "--model", help="Model name for --decider openai/replay."),
     cassette: str | None = typer.Option(None, "--cassette", help="Recorded answers for --decider replay."),
     theta: str | None = typer.Option(None, "--theta", help="C_CORR,C_DELAY,C_WRONG,C_OVER for afsp."),
+    latency: str = typer.Option("zero", "--latency", help="Slow-layer latency: zero (the paper's setting: the "
+                                "reference is ready at the start), paper (4.13 s mean LLM latency), measured "
+                                "(real call times) or seconds."),
+    latency_sweep: str | None = typer.Option(None, "--latency-sweep", help="Run the experiment at each fixed "
+                                             "slow-layer latency, e.g. 0,1,2,4,8 [s] (overrides --latency)."),
+    slow_delay: float = typer.Option(0.0, "--slow-delay", min=0.0, help="Extra fixed delay per slow call [s]."),
+    fault: str | None = typer.Option(None, "--fault", help="Inject faults: KIND[:P],... (timeout, drop, garbage, "
+                                     "planner-fail)."),
+    refine: bool = typer.Option(True, "--refine/--no-refine", help="Refine theta in afsp's slow layer."),
+    jpeg: bool = typer.Option(True, "--jpeg/--no-jpeg", help="Record the JPEG size of each decision's front frame."),
     out: Path = typer.Option(Path("afsp-out/exp3"), "--out", help="Directory for records, CSV and figures."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run MPC, A*-MPC and AFSP on the paper's three scenarios; print the paper's table and write the plots."""
     config = RunConfig(simulator=sim, theta=parse_theta(theta),
-                       **decision_source(guide, decider, base_url, model, cassette))
+                       **decision_source(guide, decider, base_url, model, cassette),
+                       runtime=runtime_config("sim", latency, slow_delay, fault, refine=refine and theta is None,
+                                              jpeg_compare=jpeg))
     names = [s.strip() for s in scenarios.split(",") if s.strip()]
+    stacks = parse_methods(methods)
+    latencies = parse_latencies(latency_sweep) if latency_sweep is not None else None
+    total = len(names) * len(stacks) * repeats * (len(latencies) if latencies else 1)
+    if latencies and "mpc" in stacks:
+        total -= len(names) * repeats * (len(latencies) - 1)
     with Progress(TextColumn("exp3"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console,
                   transient=json_out) as bar:
-        task = bar.add_task("runs", total=len(names) * len(parse_methods(methods)) * repeats)
-        result = run_exp3(names, parse_methods(methods), repeats, config, workers or None,
-                          progress=lambda done, total: bar.update(task, completed=done))
+        task = bar.add_task("runs", total=total)
+        tick = lambda done, _total: bar.update(task, completed=done)  # noqa: E731
+        if latencies:
+            sweep = run_latency_sweep(latencies, names, stacks, repeats, config, workers or None, progress=tick)
+        else:
+            result = run_exp3(names, stacks, repeats, config, workers or None, progress=tick)
+    if latencies:
+        write_sweep_outputs(sweep, ensure_out_dir(out))
+        if json_out:
+            print_json(sweep.to_json())
+            return
+        print_sweep(sweep)
+        typer.echo(f"wrote {out}/sweep-runs.jsonl, sweep.csv, sweep.json and latency-sweep.png")
+        return
     write_outputs(result, ensure_out_dir(out))
     if json_out:
         print_json(result.to_json())

@@ -2,8 +2,18 @@
 
 from __future__ import annotations
 
+import math
+
 from afsp.planning import SemanticCosts, parse_guide
-from afsp.runtime import METHODS
+from afsp.runtime import (
+    CLOCKS,
+    METHODS,
+    FaultPlan,
+    LatencyModel,
+    RefineConfig,
+    RuntimeConfig,
+    TriggerConfig,
+)
 
 
 def parse_method(text: str) -> str:
@@ -16,8 +26,44 @@ def parse_methods(text: str) -> tuple[str, ...]:
     return tuple(parse_method(part.strip()) for part in text.split(",") if part.strip())
 
 
-def parse_theta(text: str | None) -> SemanticCosts:
-    return SemanticCosts.parse(text) if text else SemanticCosts()
+def parse_theta(text: str | None) -> SemanticCosts | None:
+    """θ from ``C_CORR,C_DELAY,C_WRONG,C_OVER``; None when not given (θ0, refined by the AFSP stack)."""
+    return SemanticCosts.parse(text) if text else None
+
+
+def parse_latencies(text: str) -> tuple[float, ...]:
+    """``0,1,2,4,8`` → latencies [s] for ``--latency-sweep``."""
+    values = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        try:
+            value = float(part)
+        except ValueError:
+            raise ValueError(f"--latency-sweep: expected comma-separated latencies in seconds such as 0,1,2,4,8, "
+                             f"got {part!r}") from None
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"--latency-sweep: expected latencies >= 0 s, got {part!r}")
+        values.append(value)
+    if not values:
+        raise ValueError("--latency-sweep: expected at least one latency in seconds, e.g. 0,1,2,4,8")
+    return tuple(dict.fromkeys(values))
+
+
+def runtime_config(clock: str = "sim", latency: str = "zero", slow_delay: float = 0.0, fault: str | None = None,
+                   uplink_kbps: float | None = None, rtt_ms: float | None = None,
+                   replan_period: float | None = None, refine: bool = True, job_timeout: float | None = None,
+                   jpeg_compare: bool = True) -> RuntimeConfig:
+    """The RuntimeConfig of the runtime options of ``afsp run`` / ``afsp exp3``."""
+    if clock not in CLOCKS:
+        raise ValueError(f"--clock: expected one of {', '.join(CLOCKS)}, got {clock!r}")
+    if job_timeout is not None and not (math.isfinite(job_timeout) and job_timeout > 0):
+        raise ValueError(f"--job-timeout: expected a timeout > 0 s, got {job_timeout!r}")
+    model = LatencyModel.parse(latency).with_delay(slow_delay).with_network(uplink_kbps, rtt_ms)
+    triggers = TriggerConfig(period_s=replan_period,
+                             **({"job_timeout_s": job_timeout} if job_timeout is not None else {}))
+    return RuntimeConfig(clock=clock, latency=model, faults=FaultPlan.parse(fault), triggers=triggers,
+                         refine=RefineConfig(enabled=refine), jpeg_compare=jpeg_compare)
 
 
 DECIDER_CHOICES = ("rules", "scenario", "openai", "replay")

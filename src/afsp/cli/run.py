@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from afsp.cli.app import app, print_json, user_errors
-from afsp.cli.options import decision_source, parse_method, parse_theta
+from afsp.cli.options import decision_source, parse_method, parse_theta, runtime_config
 from afsp.experiments.metrics import run_record
 from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import load_scenario
@@ -30,6 +30,25 @@ def run(
     cassette: str | None = typer.Option(None, "--cassette", help="Recorded answers for --decider replay."),
     theta: str | None = typer.Option(None, "--theta", help="C_CORR,C_DELAY,C_WRONG,C_OVER for afsp."),
     max_time: float = typer.Option(45.0, "--max-time", min=1.0, help="Simulated time limit [s]."),
+    clock: str = typer.Option("sim", "--clock", help="sim: deterministic simulated time (default); wall: slow "
+                              "stages in worker threads, the loop keeps a real 100 ms period."),
+    latency: str = typer.Option("zero", "--latency", help="Slow-layer latency model: zero (reference ready at the "
+                                "start, the paper's setting), paper (4.13 s mean LLM latency), measured (real "
+                                "call times) or a fixed latency in seconds."),
+    slow_delay: float = typer.Option(0.0, "--slow-delay", min=0.0, help="Extra fixed delay on every slow-layer "
+                                     "call [s] (a real sleep with --clock wall)."),
+    fault: str | None = typer.Option(None, "--fault", help="Inject faults: KIND[:P][,KIND[:P]...] with kinds "
+                                     "timeout, drop, garbage, planner-fail and P the probability per slow job."),
+    uplink_kbps: float | None = typer.Option(None, "--uplink-kbps", help="Uplink bandwidth [kbit/s] (latency "
+                                             "+= bytes / bandwidth)."),
+    rtt_ms: float | None = typer.Option(None, "--rtt-ms", help="Vehicle-cloud round-trip time [ms]."),
+    replan_period: float | None = typer.Option(None, "--replan-period", help="Also re-plan every this many "
+                                               "seconds."),
+    job_timeout: float | None = typer.Option(None, "--job-timeout", help="Give up on a slow job after this "
+                                             "many seconds (default 12)."),
+    refine: bool = typer.Option(True, "--refine/--no-refine", help="Refine theta in afsp's slow layer (rules "
+                                "refiner; off when --theta is given)."),
+    timeline: Path | None = typer.Option(None, "--timeline", help="Write a PNG of z_t and the reference age."),
     gif: Path | None = typer.Option(None, "--gif", help="Write an animated GIF of the top-down view."),
     out: Path | None = typer.Option(None, "--out", help="Directory to write the run record (run.json) into."),
     json_out: bool = typer.Option(False, "--json", help="Print the run record as JSON."),
@@ -38,7 +57,9 @@ def run(
     loaded = load_scenario(scenario)
     config = RunConfig(method=parse_method(method), seed=seed, simulator=sim, max_time=max_time,
                        theta=parse_theta(theta), **decision_source(guide, decider, base_url, model, cassette),
-                       record_frames=gif is not None)
+                       record_frames=gif is not None,
+                       runtime=runtime_config(clock, latency, slow_delay, fault, uplink_kbps, rtt_ms, replan_period,
+                                              refine and theta is None, job_timeout))
     trace = run_closed_loop(loaded, config)
     record = run_record(trace)
     if gif is not None:
@@ -46,6 +67,10 @@ def run(
 
         write_gif(trace.frames, gif)
         record["gif"] = str(gif)
+    if timeline is not None:
+        from afsp.experiments.timeline import save_timeline
+
+        record["timeline"] = str(save_timeline(timeline, trace))
     if out is not None:
         import json
 
@@ -57,10 +82,14 @@ def run(
     typer.echo(f"{record['scenario']} {record['method']} seed {seed}: "
                f"{'success' if record['success'] else 'FAILED'}, collisions {record['collisions']}")
     for key in ("ftime", "tlen", "avg_ld", "svar", "mlat", "min_clearance", "mpc_ms_median", "mpc_ms_p99",
-                "missed_deadlines", "steps"):
+                "missed_deadlines", "steps", "z_mean", "cloud_first_used_s", "reference_age_max_s", "uplink_bytes",
+                "jpeg_bytes_per_decision", "invalid_llm_answers", "fallbacks"):
         value = record[key]
-        typer.echo(f"  {key:<16} {value:.3f}" if isinstance(value, float) else f"  {key:<16} {value}")
+        typer.echo(f"  {key:<24} {value:.3f}" if isinstance(value, float) else f"  {key:<24} {value}")
     if record["directives"] is not None:
         typer.echo(f"  directives       {','.join(record['directives']) or '(none)'} from {record['decider']}")
-    if gif is not None:
-        typer.echo(f"wrote {gif}")
+    if record["faults"]:
+        typer.echo("  faults           " + ", ".join(f"{k} {v}" for k, v in record["faults"].items()))
+    for path in (gif, timeline):
+        if path is not None:
+            typer.echo(f"wrote {path}")

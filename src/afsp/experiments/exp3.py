@@ -3,6 +3,10 @@
 Every run is independent (its own simulator and seed), so the sweep fans out over worker processes. Each run
 writes one record (JSON line); the sweep writes a CSV of all runs, the table of mean ± std, the average
 relative change of AFSP against MPC and A* next to the paper's, and the figures.
+
+The latency sweep (:func:`run_latency_sweep`) repeats the experiment with a fixed slow-layer latency L per job
+(each stack's cloud reference is usable only from request time + L) and reports FTime, MLat and collisions
+against L. The MPC stack has no slow layer, so its runs are made once and listed under every L.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from afsp.experiments.metrics import METRIC_KEYS, run_record
-from afsp.runtime import RunConfig, run_closed_loop
+from afsp.runtime import LatencyModel, RunConfig, run_closed_loop
 from afsp.scenario import load_scenario
 
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3")
@@ -49,12 +53,16 @@ class RunSpec:
     seed: int
     config: RunConfig
     keep_trajectory: bool = False
+    latency_s: float | None = None
+    """The sweep's latency L [s], written into the record (None outside a latency sweep)."""
 
 
 def run_spec(spec: RunSpec) -> dict:
     """One run in a worker: the run record, plus the driven path when asked (for the figures)."""
     trace = run_closed_loop(load_scenario(spec.scenario), replace(spec.config, method=spec.method, seed=spec.seed))
     record = run_record(trace)
+    if spec.latency_s is not None:
+        record["latency_s"] = spec.latency_s
     if spec.keep_trajectory:
         record["trajectory"] = np.round(trace.states[:, :2], 3).tolist()
         if trace.plan is not None and trace.plan.reference is not None:
@@ -143,8 +151,16 @@ def run_exp3(
              for s in scenarios for m in methods for seed in range(repeats)]
     for name in dict.fromkeys(scenarios):
         load_scenario(name)  # fail fast on a bad name, before starting workers
-    workers = workers or os.cpu_count() or 1
     started = time.perf_counter()
+    records = _run_specs(specs, workers, progress)
+    wall = time.perf_counter() - started
+    summary = summarize(records)
+    return Exp3Result(records, summary, relative_changes(summary), wall, sum(r["sim_time"] for r in records))
+
+
+def _run_specs(specs: Sequence[RunSpec], workers: int | None,
+               progress: Callable[[int, int], None] | None) -> list[dict]:
+    workers = workers or os.cpu_count() or 1
     records: list[dict] = []
     if workers == 1:
         for spec in specs:
@@ -157,9 +173,103 @@ def run_exp3(
                 records.append(record)
                 if progress:
                     progress(len(records), len(specs))
-    wall = time.perf_counter() - started
-    summary = summarize(records)
-    return Exp3Result(records, summary, relative_changes(summary), wall, sum(r["sim_time"] for r in records))
+    return records
+
+
+@dataclass
+class SweepResult:
+    """The latency sweep: every run's record, summaries per (L, stack) and per (L, scenario, stack)."""
+
+    latencies: tuple[float, ...]
+    records: list[dict]
+    rows: list[dict]
+    by_scenario: list[dict]
+    wall_s: float
+    files: dict[str, str] = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        return {"latencies_s": list(self.latencies), "runs": len(self.records), "rows": self.rows,
+                "by_scenario": self.by_scenario, "wall_s": self.wall_s, "files": self.files}
+
+
+def _sweep_row(group: Sequence[dict], **keys: object) -> dict:
+    row: dict = dict(keys)
+    row.update({"runs": len(group), "success": sum(r["success"] for r in group),
+                "collisions": sum(r["collisions"] for r in group)})
+    for key in ("ftime", "mlat", "avg_ld", "z_mean", "cloud_first_used_s", "reference_age_max_s"):
+        values = [r[key] for r in group if not (key == "ftime" and not r["success"])]
+        row[key], row[f"{key}_std"] = _mean_std(values)
+    row["faults"] = sum(sum(r.get("faults", {}).values()) for r in group)
+    return row
+
+
+def summarize_sweep(records: Sequence[dict]) -> tuple[list[dict], list[dict]]:
+    """Rows per (L, method) over all scenarios, and per (L, scenario, method)."""
+    rows, by_scenario = [], []
+    for latency in sorted(dict.fromkeys(r["latency_s"] for r in records)):
+        for method in METHOD_ORDER:
+            group = [r for r in records if r["latency_s"] == latency and r["method"] == method]
+            if group:
+                rows.append(_sweep_row(group, latency_s=latency, method=method))
+            for scenario in dict.fromkeys(r["scenario"] for r in group):
+                sub = [r for r in group if r["scenario"] == scenario]
+                by_scenario.append(_sweep_row(sub, latency_s=latency, scenario=scenario, method=method))
+    return rows, by_scenario
+
+
+def run_latency_sweep(
+    latencies: Sequence[float],
+    scenarios: Sequence[str] = SCENARIOS,
+    methods: Sequence[str] = METHOD_ORDER,
+    repeats: int = 10,
+    config: RunConfig = RunConfig(),
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> SweepResult:
+    """Experiment 3 at each fixed slow-layer latency L [s] (module docstring). The sweep's L replaces the
+    config's latency model; its faults and other runtime options stay."""
+    for name in dict.fromkeys(scenarios):
+        load_scenario(name)
+    specs: list[RunSpec] = []
+    for latency in latencies:
+        runtime = replace(config.runtime, latency=LatencyModel.fixed(latency))
+        for s in scenarios:
+            for m in methods:
+                if m == "mpc" and latency != latencies[0]:
+                    continue  # no slow layer: the same run at every L
+                specs.extend(RunSpec(s, m, seed, replace(config, runtime=runtime), latency_s=float(latency))
+                             for seed in range(repeats))
+    started = time.perf_counter()
+    records = _run_specs(specs, workers, progress)
+    for record in [r for r in records if r["method"] == "mpc"]:
+        records.extend({**record, "latency_s": float(latency)} for latency in latencies[1:])
+    rows, by_scenario = summarize_sweep(records)
+    return SweepResult(tuple(float(v) for v in latencies), records, rows, by_scenario,
+                       time.perf_counter() - started)
+
+
+def write_sweep_outputs(result: SweepResult, out: Path) -> dict[str, str]:
+    """sweep-runs.jsonl, sweep.csv (one row per L and stack), sweep.json and latency-sweep.png."""
+    from afsp.experiments.timeline import save_latency_sweep_plot
+
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, str] = {}
+    with (out / "sweep-runs.jsonl").open("w", encoding="utf-8") as handle:
+        for record in result.records:
+            handle.write(json.dumps(record) + "\n")
+    files["runs_jsonl"] = str(out / "sweep-runs.jsonl")
+    columns = ["latency_s", "method", "runs", "success", "collisions", "ftime", "ftime_std", "mlat", "mlat_std",
+               "avg_ld", "z_mean", "cloud_first_used_s", "reference_age_max_s", "faults"]
+    with (out / "sweep.csv").open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(result.rows)
+    files["sweep_csv"] = str(out / "sweep.csv")
+    files["plot"] = str(save_latency_sweep_plot(out / "latency-sweep.png", result.rows))
+    result.files = files
+    (out / "sweep.json").write_text(json.dumps(result.to_json(), indent=2) + "\n", encoding="utf-8")
+    files["sweep_json"] = str(out / "sweep.json")
+    return files
 
 
 def write_outputs(result: Exp3Result, out: Path) -> dict[str, str]:
@@ -175,7 +285,9 @@ def write_outputs(result: Exp3Result, out: Path) -> dict[str, str]:
                          + "\n")
     files["runs_jsonl"] = str(jsonl)
     columns = ["scenario", "method", "seed", "success", "collisions", *METRIC_KEYS, "min_clearance",
-               "mpc_ms_median", "mpc_ms_p99", "missed_deadlines", "mpc_fallbacks", "steps", "wall_s"]
+               "mpc_ms_median", "mpc_ms_p99", "missed_deadlines", "mpc_fallbacks", "steps", "wall_s", "latency",
+               "z_mean", "cloud_first_used_s", "reference_age_max_s", "uplink_bytes", "jpeg_bytes_per_decision",
+               "invalid_llm_answers", "fallbacks", "refine_trials"]
     table = out / "runs.csv"
     with table.open("w", newline="", encoding="utf-8") as handle:
         writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")

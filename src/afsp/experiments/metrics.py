@@ -5,7 +5,14 @@ driven until then (or until the run ended). AvgLD and MLat [m]: mean and max of 
 span, with y_route the centre of the start lane. SVar [m/s]: standard deviation of the speed over the span.
 Minimum clearance [m]: smallest distance between the ego's covering discs and a true obstacle footprint.
 MPC solve times are the QP times of every control step; a missed deadline is a control step whose whole compute
-(perception, reference, MPC) took longer than the 100 ms period.
+(perception, reference, MPC) took longer than the 100 ms period (on the wall clock: counted from the step's
+scheduled start, so a late start counts too).
+
+Runtime fields: ``z_mean`` (mean weight of τ_cloud), ``reference_age_max_s`` / ``reference_age_mean_s`` (age of
+the cloud reference whenever the MPC used it, from the time of its observation), ``cloud_first_used_s``,
+``faults`` ({kind: count}, every configured kind listed), ``slow_jobs`` (one line per resolved slow job),
+``uplink_bytes`` (topology text sent up, all decisions) and, per decision, ``uplink_bytes_per_decision``
+against ``jpeg_bytes_per_decision`` (a JPEG of the front camera frame of the same observation).
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ import numpy as np
 
 from afsp.runtime import CONTROL_BUDGET_MS, RunTrace
 
-RECORD_VERSION = 1
+RECORD_VERSION = 2
 METRIC_KEYS = ("ftime", "tlen", "avg_ld", "svar", "mlat")
 
 
@@ -33,12 +40,30 @@ def run_record(trace: RunTrace) -> dict:
     tlen = float(np.sum(np.hypot(np.diff(x), np.diff(y))))
     decision = trace.decision
     plan = trace.plan
+    runtime = config.runtime
+    slow = trace.slow
+    first = slow.first if slow is not None else None
+    ages = trace.ref_age if trace.ref_age is not None else np.array([])
+    used = ages[np.isfinite(ages)]
+    used_steps = np.flatnonzero(trace.z > 0) if len(trace.z) else np.array([], dtype=int)
+    theta = None
+    if config.method == "afsp":
+        theta = list(first.theta) if first is not None and first.theta is not None else (
+            list(config.theta) if config.theta is not None else None)
+    faults = {kind: 0 for kind in runtime.faults.kinds}
+    if slow is not None:
+        faults.update(slow.faults)
+    jpeg = slow.jpeg_bytes if slow is not None else []
+    per_decision = slow.uplink_bytes / slow.decisions if slow is not None and slow.decisions else None
     record = {
         "version": RECORD_VERSION,
         "scenario": scenario.name,
         "method": config.method,
         "seed": config.seed,
         "simulator": config.simulator,
+        "clock": runtime.clock,
+        "latency": runtime.latency.name,
+        "slow_delay_s": runtime.latency.fixed_s,
         "success": bool(trace.reached_goal),
         "collisions": int(trace.collided),
         "ftime": trace.goal_time,
@@ -50,19 +75,33 @@ def run_record(trace: RunTrace) -> dict:
         "mpc_ms_median": _percentile(trace.mpc_ms, 50),
         "mpc_ms_p99": _percentile(trace.mpc_ms, 99),
         "step_ms_median": _percentile(trace.step_ms, 50),
+        "step_ms_max": float(trace.step_ms.max()) if len(trace.step_ms) else None,
+        "deadline_ms": CONTROL_BUDGET_MS,
         "missed_deadlines": int(np.sum(trace.step_ms > CONTROL_BUDGET_MS)),
         "mpc_fallbacks": int(trace.fallbacks),
         "steps": int(len(trace.mpc_ms)),
         "sim_time": float(trace.t[-1]) if len(trace.t) else 0.0,
         "wall_s": trace.wall_s,
         "z_mean": float(trace.z.mean()) if len(trace.z) else 0.0,
+        "cloud_first_used_s": float(trace.t[used_steps[0]]) if len(used_steps) else None,
+        "reference_age_max_s": float(used.max()) if len(used) else None,
+        "reference_age_mean_s": float(used.mean()) if len(used) else None,
+        "local_fallbacks": int(trace.local_fallbacks),
         "decider": decision.source if decision is not None else None,
         "directives": [d.value for d in decision.directives] if decision is not None else None,
-        "theta": list(config.theta) if config.method == "afsp" else None,
+        "theta": theta,
+        "refine_trials": (first.refine or {}).get("trials", 0) if first is not None and config.method == "afsp"
+        else None,
+        "refine_accepted": (first.refine or {}).get("accepted") if first is not None else None,
         "decision_latency_s": decision.latency_s if decision is not None else None,
-        "uplink_bytes": decision.uplink_bytes if decision is not None else 0,
-        "invalid_llm_answers": decision.invalid_answers if decision is not None else 0,
-        "fallbacks": decision.fallbacks if decision is not None else 0,
+        "uplink_bytes": slow.uplink_bytes if slow is not None else 0,
+        "uplink_bytes_per_decision": per_decision,
+        "jpeg_bytes_per_decision": float(np.mean(jpeg)) if jpeg else None,
+        "downlink_bytes": slow.downlink_bytes if slow is not None else 0,
+        "invalid_llm_answers": slow.invalid_answers if slow is not None else 0,
+        "fallbacks": slow.fallbacks if slow is not None else 0,
+        "faults": faults,
+        "slow_jobs": slow.jobs if slow is not None else [],
         "plan": None if plan is None else {
             "found": plan.result.found, "complete": plan.result.complete, "reason": plan.result.reason,
             "moves": [m.name for m in plan.result.moves], "realized": [r.to_json() for r in plan.result.realized]},

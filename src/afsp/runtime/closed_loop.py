@@ -8,32 +8,44 @@ The three stacks differ only in the reference the MPC tracks (DESIGN §5):
 - ``afsp``: τ_cloud from the Semantic-Guided A* with directives (the scenario's guide, or a decision maker)
   and θ.
 
-The slow layer here is computed before the first control step and is usable from t = 0, which is the paper's
-setting. The MPC always perceives the obstacles where they are in the world (plus seeded noise), whatever map
-the planner believed.
+The cloud stacks get τ_cloud from the asynchronous slow layer (:mod:`afsp.runtime.orchestrator`): a
+reference is usable only from its request time + latency; with the default ``zero`` latency model it is ready
+at t = 0, the paper's setting. Before it arrives, and whenever it is not valid, the MPC tracks τ_local
+(:mod:`afsp.runtime.switching`). The MPC always perceives the obstacles where they are in the world (plus
+seeded noise), whatever map the planner believed.
 """
 
 from __future__ import annotations
 
+import inspect
 import logging
 import math
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from afsp.control import LTVMPC, MPCConfig, ObstacleCircle, VehicleParams, circles_for_box, lane_keeping_reference
-from afsp.planning import (
-    DEFAULT_COSTS,
-    PlanResult,
-    ScenarioPlan,
-    SemanticCosts,
-    build_grid,
-    plan_scenario,
+from afsp.control import (
+    LTVMPC,
+    MPCConfig,
+    ObstacleCircle,
+    VehicleParams,
+    blend_references,
+    circles_for_box,
+    lane_keeping_reference,
 )
+from afsp.planning import PlanResult, ScenarioPlan, SemanticCosts, build_grid
 from afsp.planning.grid import VEHICLE_INFLATION
+from afsp.runtime.config import RuntimeConfig
+from afsp.runtime.observation import Observation, current_lane
+from afsp.runtime.orchestrator import SlowLayer, SlowReport
+from afsp.runtime.scheduler import make_scheduler
+from afsp.runtime.slow import DecisionOutcome, PipelineContext
+from afsp.runtime.switching import ZSwitch
 from afsp.scenario import Control, Directive, ObjectKind, ObjectState, Scenario, VehicleState
 from afsp.sim import CONTROL_PERIOD, Overlay, Simulator, make_simulator
 
@@ -72,7 +84,8 @@ class RunConfig:
     simulator: str = "highway"
     max_time: float = 45.0
     """Give up after this much simulated time [s]."""
-    theta: SemanticCosts = DEFAULT_COSTS
+    theta: SemanticCosts | None = None
+    """Fixed θ for the AFSP stack; None: θ0 = DEFAULT_COSTS, refined by the slow layer when refinement is on."""
     guide: tuple[Directive, ...] | None = None
     """Fixed directives for the AFSP stack; when given, no decision maker is asked."""
     decider: str = "rules"
@@ -85,19 +98,10 @@ class RunConfig:
     record_frames: bool = False
     frame_every: int = 2
     """Record every n-th control step as a frame (when recording)."""
-
-
-@dataclass(frozen=True)
-class DecisionOutcome:
-    """What the slow layer's decision step hands the planner."""
-
-    directives: tuple[Directive, ...]
-    source: str
-    speed: float | None = None
-    latency_s: float = 0.0
-    uplink_bytes: int = 0
-    invalid_answers: int = 0
-    fallbacks: int = 0
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    """Clock, latency model, faults, triggers, switching and refinement of the fast-slow runtime."""
+    road_edges: bool = True
+    """Give the MPC the road edges (when its ``solve`` takes ``road``)."""
 
 
 @dataclass
@@ -124,6 +128,12 @@ class RunTrace:
     decision: DecisionOutcome | None
     frames: list[np.ndarray] = field(default_factory=list)
     wall_s: float = 0.0
+    ref_age: np.ndarray | None = None
+    """(N-1,) age of the cloud reference the MPC used at each step [s] (NaN when z = 0)."""
+    slow: SlowReport | None = None
+    """What the slow layer did (None for the MPC stack, which has none)."""
+    local_fallbacks: int = 0
+    """How often z fell back to 0 after following a cloud reference."""
 
 
 def jittered(scenario: Scenario, rng: np.random.Generator, noise: NoiseModel) -> Scenario:
@@ -166,98 +176,133 @@ def body_clearance(state: VehicleState, footprints, params: VehicleParams) -> fl
     return max(best, 0.0) if best != math.inf else math.inf
 
 
-def current_lane(scenario: Scenario, y: float) -> int:
-    return int(min(max(round(y / scenario.road.lane_width), 0), scenario.road.lanes - 1))
+def _cloud_stack_context(world: Scenario, config: RunConfig, memory_path: Path | None) -> PipelineContext:
+    runtime = config.runtime
+    return PipelineContext(
+        world=world, method=config.method, seed=config.seed, theta=config.theta, guide=config.guide,
+        decider=config.decider, decider_options=dict(config.decider_options), latency=runtime.latency,
+        refine=runtime.refine, memory_path=memory_path, move_threshold_m=runtime.triggers.move_threshold_m,
+        job_timeout_s=runtime.triggers.job_timeout_s, jpeg_compare=runtime.jpeg_compare,
+        jpeg_quality=runtime.jpeg_quality)
 
 
-def decide(scenario: Scenario, objects: list[ObjectState], ego: VehicleState, config: RunConfig) -> DecisionOutcome:
-    """The slow layer's decision: fixed directives, the scenario's guide, or a decision maker on the topology
-    graph that the oracle detector builds from what the simulator shows."""
-    if config.guide is not None:
-        return DecisionOutcome(config.guide, "guide")
-    if config.decider == "scenario":
-        return DecisionOutcome(scenario.guide or (), "scenario")
-    from afsp.decision import DecisionRequest, make_decision_maker
-    from afsp.perception import OracleDetector
-
-    maker = make_decision_maker(config.decider, **dict(config.decider_options))
-    request = DecisionRequest.from_state(scenario, objects, ego, OracleDetector(seed=config.seed))
-    result = maker.decide(request)
-    return DecisionOutcome(tuple(result.plan.directives), f"{config.decider}:{result.source}",
-                           speed=result.plan.reference_speed, latency_s=result.latency_s,
-                           uplink_bytes=request.topology.text_bytes, invalid_answers=result.invalid_answers,
-                           fallbacks=int(result.fallback_used))
+def _solve_kwargs(world: Scenario) -> dict:
+    """Road edges for MPCs that take them (``LTVMPC.solve(..., road=(y_min, y_max))``)."""
+    if "road" in inspect.signature(LTVMPC.solve).parameters:
+        return {"road": (world.road.y_min, world.road.y_max)}
+    return {}
 
 
-def plan_for(method: Method, scenario: Scenario, config: RunConfig, objects: list[ObjectState],
-             ego: VehicleState) -> tuple[ScenarioPlan | None, DecisionOutcome | None]:
-    """The slow layer, computed once before the loop starts (usable from t = 0)."""
-    if method == "mpc":
-        return None, None
-    if method == "astar":
-        return plan_scenario(scenario, vanilla=True), None
-    decision = decide(scenario, objects, ego, config)
-    plan = plan_scenario(scenario, decision.directives, config.theta, vanilla=not decision.directives,
-                         speed=decision.speed)
-    return plan, decision
+class _Period:
+    """The fast loop's clock: nothing to wait for in simulated time; a fixed 100 ms period on the wall clock."""
+
+    def __init__(self, clock: str) -> None:
+        self.wall = clock == "wall"
+        self.t0 = time.perf_counter()
+
+    def start(self, step: int) -> float:
+        """The (scheduled) start of ``step`` on the wall clock, or now in simulated time."""
+        return self.t0 + step * CONTROL_PERIOD if self.wall else time.perf_counter()
+
+    def wait_next(self, step: int) -> None:
+        if self.wall:
+            delay = self.t0 + (step + 1) * CONTROL_PERIOD - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
 
 
 def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
                     simulator: Simulator | None = None) -> RunTrace:
-    """Drive one scenario with one stack until the ego reaches the goal x, collides, or time runs out."""
+    """Drive one scenario with one stack until the ego reaches the goal x, collides, or time runs out.
+
+    Every control step: observe, let the slow layer deliver and request (:class:`SlowLayer`), choose the
+    reference with the switching rule (:mod:`afsp.runtime.switching`), perceive obstacles, solve the MPC, act.
+    In simulated time the slow jobs run inline, outside the step's timed compute; on the wall clock they run in
+    worker threads and the loop keeps a 100 ms period, each step's compute measured from its scheduled start.
+    """
     started = time.perf_counter()
+    runtime = config.runtime
     rng = np.random.default_rng(config.seed)
     world = jittered(scenario, rng, config.noise)
     bias = (rng.normal(0.0, config.noise.position_bias, size=(max(len(world.obstacles), 1), 2))
             if config.noise.position_bias > 0 else np.zeros((max(len(world.obstacles), 1), 2)))
     sim = simulator or make_simulator(config.simulator)
     state = sim.reset(world, config.seed)
-    plan, decision = plan_for(config.method, world, config, sim.objects(), state.ego)
-    cloud = plan.reference.samples if plan is not None and plan.reference is not None else None
-    if plan is not None and cloud is None:
-        log.warning("no cloud reference for %s on %s: %s; driving on the local reference", config.method,
-                    world.name, plan.result.reason)
     params = VehicleParams(length=world.ego.length, width=world.ego.width)
+    temp = (tempfile.TemporaryDirectory(prefix="afsp-memory-")
+            if config.method == "afsp" and runtime.refine.enabled and runtime.refine.memory is None
+            and config.theta is None else None)
+    slow: SlowLayer | None = None
+    if config.method != "mpc":
+        context = _cloud_stack_context(world, config, Path(temp.name) / "memory.sqlite" if temp else None)
+        slow = SlowLayer(runtime, make_scheduler(runtime.clock, context, runtime.triggers.job_timeout_s),
+                         config.seed, world.road.lane_width, 0.5 * world.ego.width, world.goal.x)
+    switch = ZSwitch(runtime.switching, CONTROL_PERIOD)
     mpc = LTVMPC(params, config.mpc)
+    solve_kwargs = _solve_kwargs(world) if config.road_edges else {}
     footprints = build_grid(world).obstacles
-    speed = decision.speed if decision is not None and decision.speed else world.target_speed
     goal_x = world.goal.x
-    rows_t, rows_state, rows_control, rows_mpc, rows_step, rows_clear, rows_z = [], [], [], [], [], [], []
+    rows_t, rows_state, rows_control, rows_mpc, rows_step, rows_clear, rows_z, rows_age = [], [], [], [], [], [], [], []
     frames: list[np.ndarray] = []
     previous: Control | None = None
     lane = current_lane(world, state.ego.y)
     goal_time = None
+    local_fallbacks = 0
     steps = int(round(config.max_time / CONTROL_PERIOD))
-    for step in range(steps + 1):
-        ego = state.ego
-        rows_t.append(state.time)
-        rows_state.append((ego.x, ego.y, ego.psi, ego.v))
-        rows_clear.append(body_clearance(ego, footprints, params))
-        if ego.x >= goal_x:
-            goal_time = state.time
-            break
-        if state.collided or step == steps:
-            break
-        tick = time.perf_counter()
-        # Lane keeping follows the lane the ego is in; the half-lane hysteresis stops it flickering on a line.
-        if abs(ego.y - world.road.lane_center(lane)) > 0.75 * world.road.lane_width:
-            lane = current_lane(world, ego.y)
-        if cloud is not None:
-            reference, z = cloud, 1.0
-        else:
-            reference, z = lane_keeping_reference(ego, world.road.lane_center(lane), speed), 0.0
-        obstacles = perceived_obstacles(sim.objects(), world, bias, config.noise.position_jitter, rng)
-        solution = mpc.solve(ego, reference, obstacles, previous)
-        control = solution.control
-        rows_step.append((time.perf_counter() - tick) * 1e3)
-        rows_mpc.append(solution.solve_ms)
-        rows_control.append((control.accel, control.steer))
-        rows_z.append(z)
-        if config.record_frames and step % config.frame_every == 0:
-            frames.append(sim.render([Overlay(reference[:, :2], (40, 110, 255), 2),
-                                      Overlay(solution.predicted[:, :2], (230, 40, 40), 3)]))
-        previous = control
-        state = sim.step(control)
+    clock = _Period(runtime.clock)
+    try:
+        for step in range(steps + 1):
+            ego = state.ego
+            rows_t.append(state.time)
+            rows_state.append((ego.x, ego.y, ego.psi, ego.v))
+            rows_clear.append(body_clearance(ego, footprints, params))
+            if ego.x >= goal_x:
+                goal_time = state.time
+                break
+            if state.collided or step == steps:
+                break
+            objects = sim.objects()
+            observation = Observation(state.time, step, ego, tuple(objects))
+            if slow is not None and not clock.wall:
+                slow.step(observation)  # simulated time: slow work is not the fast step's compute
+            tick = clock.start(step)
+            if slow is not None and clock.wall:
+                slow.step(observation)  # wall clock: only polls and hands jobs to worker threads
+            # Lane keeping follows the lane the ego is in; the half-lane hysteresis stops it flickering on a line.
+            if abs(ego.y - world.road.lane_center(lane)) > 0.75 * world.road.lane_width:
+                lane = current_lane(world, ego.y)
+            cloud = slow.current if slow is not None else None
+            z_before = switch.z
+            z = switch.update(slow.status if slow is not None else None)
+            if z == 0.0 and z_before:
+                local_fallbacks += 1
+            if z == 1.0:
+                reference = cloud.samples
+            else:
+                speed = world.target_speed
+                if cloud is not None and cloud.outcome.decision is not None and cloud.outcome.decision.speed:
+                    speed = cloud.outcome.decision.speed
+                local = lane_keeping_reference(ego, world.road.lane_center(lane), speed)
+                reference = local if z == 0.0 else _blend(local, cloud.samples, z)
+            rows_age.append(cloud.age(state.time) if z > 0.0 else math.nan)
+            obstacles = perceived_obstacles(objects, world, bias, config.noise.position_jitter, rng)
+            solution = mpc.solve(ego, reference, obstacles, previous, **solve_kwargs)
+            control = solution.control
+            rows_step.append((time.perf_counter() - tick) * 1e3)
+            rows_mpc.append(solution.solve_ms)
+            rows_control.append((control.accel, control.steer))
+            rows_z.append(z)
+            if config.record_frames and step % config.frame_every == 0:
+                frames.append(sim.render([Overlay(reference[:, :2], (40, 110, 255), 2),
+                                          Overlay(solution.predicted[:, :2], (230, 40, 40), 3)]))
+            previous = control
+            state = sim.step(control)
+            clock.wait_next(step)
+    finally:
+        if slow is not None:
+            slow.close()
+        if temp is not None:
+            temp.cleanup()
     if config.record_frames:
         frames.append(sim.render())
     collided = state.collided
@@ -265,12 +310,29 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
         sim.close()
     n = len(rows_t)
     controls = np.array(rows_control + [rows_control[-1] if rows_control else (0.0, 0.0)] * (n - len(rows_control)))
+    report = slow.report() if slow is not None else None
+    first = report.first if report is not None else None
+    decision = first.decision if first is not None else None
+    if report is not None and decision is None:
+        decision = next((item.outcome.decision for item in slow.resolved if item.outcome.decision), None)
+    if report is not None and first is None:
+        (log.info if runtime.faults.rates else log.warning)(
+            "no cloud reference for %s on %s; drove on the local reference", config.method, world.name)
     return RunTrace(
         scenario=world, config=config, t=np.array(rows_t), states=np.array(rows_state), controls=controls[:n],
         mpc_ms=np.array(rows_mpc), step_ms=np.array(rows_step), fallbacks=mpc.fallbacks,
         clearance=np.array(rows_clear), z=np.array(rows_z), collided=collided,
-        reached_goal=goal_time is not None and not collided, goal_time=goal_time, plan=plan, decision=decision,
-        frames=frames, wall_s=time.perf_counter() - started)
+        reached_goal=goal_time is not None and not collided, goal_time=goal_time,
+        plan=first.plan if first is not None else None, decision=decision,
+        frames=frames, wall_s=time.perf_counter() - started, ref_age=np.array(rows_age), slow=report,
+        local_fallbacks=local_fallbacks)
+
+
+def _blend(local: np.ndarray, cloud: np.ndarray, z: float) -> np.ndarray:
+    try:
+        return blend_references(local, cloud, z)
+    except ValueError:  # no overlap in x (the cloud path ends behind the local one): stay local
+        return local
 
 
 def plan_summary(result: PlanResult | None) -> dict:

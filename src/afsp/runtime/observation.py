@@ -1,0 +1,89 @@
+"""What the vehicle observed at one fast step, and how the slow layer reads it.
+
+An :class:`Observation` is the input of a slow job, stamped with its simulated time; every plan and reference
+carries the time of the observation it came from. :func:`changed_objects` says which objects are new or have
+moved since an earlier observation (the topology-change trigger and the "blocked" check both use it), and
+:func:`planner_view` turns an observation into the scenario the cloud planner plans on: the planner's own map
+(with its perturbation) with the ego moved to where it was seen and the new or moved objects put where they
+were seen.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from afsp.perception.detector import objects_from_scenario
+from afsp.scenario import ObjectState, Scenario, VehicleState
+from afsp.scenario.model import Obstacle
+
+
+@dataclass(frozen=True)
+class Observation:
+    """The ego and the objects as perceived locally at simulated time ``time`` [s] (control step ``step``)."""
+
+    time: float
+    step: int
+    ego: VehicleState
+    objects: tuple[ObjectState, ...]
+
+
+def predicted(obj: ObjectState, elapsed: float) -> tuple[float, float]:
+    """Where ``obj`` is [m] after ``elapsed`` seconds at constant speed and heading."""
+    return (obj.x + obj.speed * math.cos(obj.heading) * elapsed,
+            obj.y + obj.speed * math.sin(obj.heading) * elapsed)
+
+
+def changed_objects(current: Sequence[ObjectState], earlier: Sequence[ObjectState], elapsed: float,
+                    threshold: float) -> list[ObjectState]:
+    """Objects of ``current`` that ``earlier`` did not have, or that are more than ``threshold`` metres from
+    where ``earlier`` (``elapsed`` seconds ago, at constant velocity) predicted them."""
+    before = {o.object_id: o for o in earlier}
+    changed = []
+    for obj in current:
+        old = before.get(obj.object_id)
+        if old is None:
+            changed.append(obj)
+            continue
+        px, py = predicted(old, elapsed)
+        if math.hypot(obj.x - px, obj.y - py) > threshold:
+            changed.append(obj)
+    return changed
+
+
+def current_lane(scenario: Scenario, y: float) -> int:
+    """The lane whose centre is nearest to the lateral position ``y`` [m]."""
+    return int(min(max(round(y / scenario.road.lane_width), 0), scenario.road.lanes - 1))
+
+
+def obstacle_from(obj: ObjectState) -> Obstacle:
+    """A scenario obstacle at the object's observed pose and with its footprint."""
+    if obj.radius is not None:
+        return Obstacle(category=obj.category, x=obj.x, y=obj.y, radius=obj.radius, heading=obj.heading,
+                        speed=obj.speed)
+    return Obstacle(category=obj.category, x=obj.x, y=obj.y, length=obj.length, width=obj.width,
+                    heading=obj.heading, speed=obj.speed)
+
+
+def planner_view(world: Scenario, observation: Observation, threshold: float) -> Scenario:
+    """The scenario the planner plans on for ``observation`` (module docstring).
+
+    At the first step with an unchanged scene it is ``world`` itself, so a run whose only plan comes from the
+    start plans exactly what planning the scenario does. Objects keep their scenario index as ``object_id``;
+    those beyond the scenario's obstacles are appended. Raises ValueError when the ego is at or past the goal.
+    """
+    changed = {o.object_id: o for o in changed_objects(observation.objects, objects_from_scenario(world),
+                                                       observation.time, threshold)}
+    if observation.step == 0 and not changed:
+        return world
+    obstacles = list(world.obstacles)
+    for object_id, obj in sorted(changed.items()):
+        if 0 <= object_id < len(obstacles):
+            obstacles[object_id] = obstacle_from(obj)
+        else:
+            obstacles.append(obstacle_from(obj))
+    ego = observation.ego
+    moved = world.ego.model_copy(update={"x": ego.x, "y": ego.y, "heading": ego.psi, "speed": max(ego.v, 0.0),
+                                         "lane": current_lane(world, ego.y)})
+    return world.with_changes(ego=moved, obstacles=tuple(o.model_dump() for o in obstacles))

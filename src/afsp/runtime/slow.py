@@ -1,0 +1,303 @@
+"""The slow pipeline: topology → uplink → decision → planning + refinement → downlink, for one observation.
+
+:func:`run_slow_job` runs one job to completion and reports what it produced and how long each stage took in
+the latency model's terms (:class:`StageTiming`). It is a plain function of the job, so the simulated-time
+scheduler calls it inline and the wall-clock scheduler in a worker thread; in wall-clock mode it also *waits*
+out the modelled latencies (``wait``), so the result really arrives that late. It never raises: a fault, a
+planner without a path or an error in a stage ends the job with ``error`` set.
+
+Stages per stack: ``mpc`` has no slow layer; ``astar`` runs planning (vanilla A*) and the network round trip;
+``afsp`` runs all stages, with refinement of θ when enabled and θ is not fixed by the caller.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from afsp.planning import ScenarioPlan, SemanticCosts, plan_scenario
+from afsp.runtime.config import RefineConfig
+from afsp.runtime.faults import GARBAGE_ANSWERS, FaultKind
+from afsp.runtime.latency import LatencyModel, StageLatency
+from afsp.runtime.observation import Observation, planner_view
+from afsp.scenario import Directive, Scenario
+
+log = logging.getLogger(__name__)
+
+JOB_VERSION = 1
+
+
+@dataclass(frozen=True)
+class DecisionOutcome:
+    """What the slow layer's decision step hands the planner."""
+
+    directives: tuple[Directive, ...]
+    source: str
+    speed: float | None = None
+    """Reference speed of the plan [m/s] (None: the scenario's target speed)."""
+    latency_s: float = 0.0
+    """Latency the decision maker reported [s] (local work plus model calls)."""
+    uplink_bytes: int = 0
+    """Bytes of the topology text sent up for this decision."""
+    invalid_answers: int = 0
+    fallbacks: int = 0
+
+
+@dataclass(frozen=True)
+class StageTiming:
+    """One stage of one job: the latency charged in the latency model [s] and the wall time it computed [s]."""
+
+    stage: str
+    latency_s: float
+    compute_s: float
+
+
+@dataclass(frozen=True)
+class SlowJob:
+    """A request to the slow layer: the observation it plans from, why it was made, and its seeded draws."""
+
+    job: int
+    trigger: str
+    observation: Observation
+    fault: FaultKind | None
+    seed: int
+    """Seed of this job's latency samples and injected garbage."""
+
+
+@dataclass
+class SlowOutcome:
+    """What a slow job produced (module docstring)."""
+
+    job: SlowJob
+    stages: list[StageTiming] = field(default_factory=list)
+    decision: DecisionOutcome | None = None
+    plan: ScenarioPlan | None = None
+    theta: SemanticCosts | None = None
+    refine: dict | None = None
+    """``{"accepted", "trials", "theta", "stop_reason"}`` when θ was refined."""
+    uplink_bytes: int = 0
+    downlink_bytes: int = 0
+    jpeg_bytes: int | None = None
+    """Size of a JPEG of the front camera frame of the same observation (the bandwidth comparison)."""
+    invalid_answers: int = 0
+    error: str | None = None
+    hung: bool = False
+    """The job never answers (an injected timeout)."""
+    dropped: bool = False
+    """The answer was computed but never delivered (an injected drop)."""
+
+    @property
+    def latency_s(self) -> float:
+        """Request-to-usable latency [s]: the sum of the stage latencies (infinite when the job hangs)."""
+        return math.inf if self.hung else sum(s.latency_s for s in self.stages)
+
+    @property
+    def fault(self) -> FaultKind | None:
+        return self.job.fault
+
+    @property
+    def reference(self) -> np.ndarray | None:
+        return None if self.error or self.plan is None or self.plan.reference is None else self.plan.reference.samples
+
+    def summary(self) -> dict:
+        """A JSON-ready line for the run record."""
+        latency = self.latency_s
+        return {"job": self.job.job, "trigger": self.job.trigger, "observed_at": round(self.job.observation.time, 6),
+                "latency_s": None if math.isinf(latency) else round(latency, 6),
+                "fault": self.fault.value if self.fault else None, "error": self.error,
+                "directives": [d.value for d in self.decision.directives] if self.decision else None,
+                "theta": list(self.theta) if self.theta is not None else None,
+                "uplink_bytes": self.uplink_bytes, "jpeg_bytes": self.jpeg_bytes,
+                "stages": {s.stage: round(s.latency_s, 6) for s in self.stages}}
+
+
+@dataclass
+class PipelineContext:
+    """Everything a run's slow jobs share: the world, the stack and its options, the latency model."""
+
+    world: Scenario
+    method: str
+    seed: int
+    theta: SemanticCosts | None
+    """Fixed θ (no refinement); None: θ0, refined when refinement is on."""
+    guide: tuple[Directive, ...] | None
+    decider: str
+    decider_options: dict
+    latency: LatencyModel
+    refine: RefineConfig
+    memory_path: Path | None
+    move_threshold_m: float
+    job_timeout_s: float
+    jpeg_compare: bool = True
+    jpeg_quality: int = 90
+    _maker: object | None = None
+
+    def maker(self):
+        """The decision maker, built once per run (a replay cassette is read once)."""
+        if self._maker is None:
+            from afsp.decision import make_decision_maker
+
+            self._maker = make_decision_maker(self.decider, **self.decider_options)
+        return self._maker
+
+
+Wait = Callable[[float], object]
+"""Blocks for the given seconds (wall clock) — ``threading.Event.wait`` so a run's end can cut it short."""
+
+
+def _no_wait(_seconds: float) -> None:
+    return None
+
+
+class _Stages:
+    """Charges stage latencies; in wall-clock mode waits out what the model asks beyond the real compute."""
+
+    def __init__(self, outcome: SlowOutcome, rng: np.random.Generator, wait: Wait | None) -> None:
+        self.outcome, self.rng, self.wait = outcome, rng, wait or _no_wait
+
+    def charge(self, stage: str, compute_s: float, model: StageLatency | None = None,
+               latency_s: float | None = None) -> None:
+        latency = latency_s if latency_s is not None else (model or StageLatency()).latency(compute_s, self.rng)
+        self.outcome.stages.append(StageTiming(stage, latency, compute_s))
+        if latency > compute_s:
+            self.wait(latency - compute_s)
+
+
+def _decide(ctx: PipelineContext, job: SlowJob, outcome: SlowOutcome, stages: _Stages) -> DecisionOutcome | None:
+    """Topology, uplink and decision for the AFSP stack; None when the job ends here."""
+    world, obs = ctx.world, job.observation
+    if ctx.guide is not None:
+        return DecisionOutcome(ctx.guide, "guide")
+    if ctx.decider == "scenario":
+        return DecisionOutcome(world.guide or (), "scenario")
+    from afsp.decision import DecisionRequest, PlanParseError, parse_answer
+    from afsp.perception import OracleDetector
+
+    started = time.perf_counter()
+    # Job 0 uses the run's seed so that a run planned only at the start sees what the one-shot layer saw.
+    detector = OracleDetector(seed=ctx.seed if job.job == 0 else ctx.seed + 7919 * job.job)
+    request = DecisionRequest.from_state(world, list(obs.objects), obs.ego, detector)
+    stages.charge("topology", time.perf_counter() - started, ctx.latency.topology)
+    outcome.uplink_bytes = request.topology.text_bytes
+    if ctx.jpeg_compare:
+        outcome.jpeg_bytes = _jpeg_size(world, obs, ctx.jpeg_quality)
+    stages.charge("uplink", 0.0, latency_s=ctx.latency.network.uplink_s(outcome.uplink_bytes))
+    if job.fault is FaultKind.TIMEOUT:
+        return None
+    started = time.perf_counter()
+    result = ctx.maker().decide(request)
+    compute = time.perf_counter() - started
+    # The decision maker's own latency covers replayed model calls, which took no wall time here.
+    stages.charge("decision", max(compute, result.latency_s), ctx.latency.decision)
+    decision = DecisionOutcome(tuple(result.plan.directives), f"{ctx.decider}:{result.source}",
+                               speed=result.plan.reference_speed, latency_s=result.latency_s,
+                               uplink_bytes=outcome.uplink_bytes, invalid_answers=result.invalid_answers,
+                               fallbacks=int(result.fallback_used))
+    outcome.invalid_answers = result.invalid_answers
+    if job.fault is FaultKind.GARBAGE:
+        answer = GARBAGE_ANSWERS[int(stages.rng.integers(len(GARBAGE_ANSWERS)))]
+        try:
+            parse_answer(answer, request.target_speed)
+        except PlanParseError as exc:
+            outcome.invalid_answers += 1
+            outcome.decision = decision
+            outcome.error = f"garbage: malformed decision answer ({exc})"
+            return None
+    return decision
+
+
+def _jpeg_size(world: Scenario, obs: Observation, quality: int) -> int | None:
+    try:
+        from afsp.perception.render import jpeg_bytes, render_frame
+
+        return len(jpeg_bytes(render_frame(obs.objects, obs.ego, world.road), quality))
+    except Exception as exc:  # noqa: BLE001 - the comparison must never break a run
+        log.warning("could not render the front frame for the bandwidth comparison: %r", exc)
+        return None
+
+
+def _refined_theta(ctx: PipelineContext, scenario: Scenario, directives: tuple[Directive, ...],
+                   outcome: SlowOutcome) -> SemanticCosts:
+    from afsp.planning import DEFAULT_COSTS
+
+    if ctx.theta is not None:
+        return ctx.theta
+    if not ctx.refine.enabled or not directives:
+        return DEFAULT_COSTS
+    try:
+        from afsp.planning.refinement import Memory, refine_theta
+
+        memory = Memory.open(ctx.refine.memory or ctx.memory_path) if (ctx.refine.memory or ctx.memory_path) \
+            else None
+        refined = refine_theta(scenario, directives, ctx.refine.refiner, memory, ctx.refine.max_retries)
+    except Exception as exc:  # noqa: BLE001 - a refiner failure falls back to θ0, it does not end the job
+        log.warning("refinement failed, planning with the default theta: %r", exc)
+        outcome.refine = {"accepted": False, "trials": 0, "theta": list(DEFAULT_COSTS), "error": repr(exc)}
+        return DEFAULT_COSTS
+    outcome.refine = {"accepted": refined.accepted, "trials": len(refined.trials), "theta": list(refined.theta),
+                      "stop_reason": refined.stop_reason}
+    return refined.theta
+
+
+def run_slow_job(job: SlowJob, ctx: PipelineContext, wait: Wait | None = None) -> SlowOutcome:
+    """Run one slow job (module docstring)."""
+    outcome = SlowOutcome(job)
+    stages = _Stages(outcome, np.random.default_rng(job.seed), wait)
+    try:
+        _run(job, ctx, outcome, stages)
+    except Exception as exc:  # noqa: BLE001 - the slow layer never takes the fast loop down
+        log.warning("slow job %d failed: %r", job.job, exc)
+        outcome.error = f"error: {exc!r}"
+    if job.fault is FaultKind.TIMEOUT:
+        outcome.hung = True
+        outcome.error = "timeout: the cloud call never answered"
+        # A hung call holds its worker until the run ends (or well past the deadline).
+        (wait or _no_wait)(2.0 * ctx.job_timeout_s)
+    elif job.fault is FaultKind.DROP and outcome.error is None:
+        outcome.dropped = True
+        outcome.error = "drop: the answer never arrived"
+    return outcome
+
+
+def _run(job: SlowJob, ctx: PipelineContext, outcome: SlowOutcome, stages: _Stages) -> None:
+    world, obs = ctx.world, job.observation
+    decision: DecisionOutcome | None = None
+    if ctx.method == "afsp":
+        decision = _decide(ctx, job, outcome, stages)
+        if decision is None:
+            return
+        outcome.decision = decision
+    else:
+        stages.charge("uplink", 0.0, latency_s=ctx.latency.network.uplink_s(0))
+        if job.fault is FaultKind.TIMEOUT:
+            return
+    if ctx.latency.fixed_s > 0:
+        stages.charge("delay", 0.0, latency_s=ctx.latency.fixed_s)
+    started = time.perf_counter()
+    if job.fault is FaultKind.PLANNER_FAIL:
+        stages.charge("planning", time.perf_counter() - started, ctx.latency.planning)
+        outcome.error = "planner-fail: the planning stage failed"
+        return
+    scenario = planner_view(world, obs, ctx.move_threshold_m)
+    if ctx.method == "astar":
+        plan = plan_scenario(scenario, vanilla=True)
+    else:
+        assert decision is not None
+        theta = _refined_theta(ctx, scenario, decision.directives, outcome)
+        outcome.theta = theta
+        plan = plan_scenario(scenario, decision.directives, theta, vanilla=not decision.directives,
+                             speed=decision.speed)
+    stages.charge("planning", time.perf_counter() - started, ctx.latency.planning)
+    outcome.plan = plan
+    if plan.reference is None:
+        outcome.error = f"no path: {plan.result.reason}"
+        return
+    # The reference goes down as float32 samples [x, y, psi, kappa, v].
+    outcome.downlink_bytes = int(plan.reference.samples.astype(np.float32).nbytes)
+    stages.charge("downlink", 0.0, latency_s=ctx.latency.network.downlink_s(outcome.downlink_bytes))

@@ -1,0 +1,259 @@
+"""What the service computes, free of HTTP: decide, plan, refine and the whole slow job, on shared state.
+
+The slow job mirrors the in-process pipeline (:mod:`afsp.runtime.slow`) step for step — decide on the
+topology, refine θ on the planner's scene unless θ is fixed, plan with the plan's reference speed — so a
+vehicle that sends the scene it would have planned on gets the same reference from the service as from a
+local call.
+
+Shared memory. All clients of one service refine against one :class:`SharedMemory`: the library's SQLite store
+(WAL journal, one ``BEGIN IMMEDIATE`` transaction per write, so several processes may write) with, in addition,
+one writer at a time inside this process, so concurrent requests never queue on SQLite's busy timeout.
+
+Rebuilding the scene from a topology (:func:`scenario_from_request`): the ego at x = 0 in its lane with its
+offset and heading; the goal ``goal_distance`` ahead in the goal lane; the road ``goal_distance`` + 30 m long.
+Each node is placed on the road by :func:`afsp.decision.scene.perceive` (ego-polar → along-road s and world
+y) with its category's typical footprint (:func:`afsp.decision.scene.typical_size`); vehicles become boxes
+aligned with the road, static and dynamic objects circles of radius max(length, width)/2, all at rest (the
+topology has no velocities). Objects behind the ego, beyond the road's end or off its lateral edges are
+dropped (the scenario model refuses obstacles off the road).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from afsp.decision import DecisionMaker, DecisionRequest, DecisionResult, make_decision_maker
+from afsp.decision.scene import RoadContext, perceive
+from afsp.planning import DEFAULT_COSTS, SemanticCosts, plan_scenario
+from afsp.planning.refinement import Memory, MemoryRow, RefinementOutcome, refine_theta, scene_features
+from afsp.planning.refinement.refiners import Refiner, make_refiner
+from afsp.scenario import Directive, ObjectKind, Scenario, category_kind
+from afsp.service.models import (
+    NearestReply,
+    PlanBody,
+    PlanReply,
+    RefineBody,
+    RefineOutcomeModel,
+    RefineReply,
+    SlowBody,
+    SlowReply,
+    SlowTiming,
+    theta_of,
+)
+
+log = logging.getLogger(__name__)
+
+ROAD_TAIL_M = 30.0
+"""Road beyond the goal [m] in a scene rebuilt from a topology."""
+
+
+class SharedMemory(Memory):
+    """The library's memory with one writer at a time in this process (module docstring)."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path)
+        self._write_lock = threading.Lock()
+
+    @classmethod
+    def open_shared(cls, path: str | Path) -> SharedMemory:
+        opened = Memory.open(path)
+        return cls(opened.path)
+
+    def add_many(self, rows: Iterable[MemoryRow]) -> list[int]:
+        with self._write_lock:
+            return super().add_many(rows)
+
+
+def scenario_from_request(request: DecisionRequest, name: str = "topology") -> Scenario:
+    """The planner's scene rebuilt from a topology and its road context (module docstring)."""
+    road = RoadContext(ego_lane=request.ego_lane, lanes=request.lanes, lane_width=request.lane_width,
+                       goal_lane=request.goal_lane, goal_distance=request.goal_distance,
+                       ego_offset=request.ego_offset, ego_heading=request.ego_heading,
+                       ego_length=request.ego_length, ego_width=request.ego_width)
+    length = request.goal_distance + ROAD_TAIL_M
+    width = request.lane_width
+    y_min, y_max = -0.5 * width, (request.lanes - 0.5) * width
+    obstacles = []
+    for obj in perceive(request.topology, road):
+        if not (0.0 <= obj.s <= length and y_min <= obj.y <= y_max):
+            continue
+        if category_kind(obj.category) is ObjectKind.VEHICLE:
+            obstacles.append({"category": obj.category, "x": obj.s, "y": obj.y, "length": obj.length,
+                              "width": obj.width})
+        else:
+            obstacles.append({"category": obj.category, "x": obj.s, "y": obj.y,
+                              "radius": 0.5 * max(obj.length, obj.width)})
+    return Scenario.model_validate({
+        "name": request.scene or name,
+        "road": {"length": length, "lanes": request.lanes, "lane_width": width},
+        "ego": {"lane": request.ego_lane, "x": 0.0, "y": request.ego_lane * width + request.ego_offset,
+                "heading": request.ego_heading, "length": request.ego_length, "width": request.ego_width},
+        "goal": {"lane": request.goal_lane, "x": request.goal_distance},
+        "target_speed": request.target_speed,
+        "obstacles": obstacles,
+    })
+
+
+def outcome_model(outcome: RefinementOutcome) -> RefineOutcomeModel:
+    return RefineOutcomeModel.model_validate(outcome.to_json())
+
+
+@dataclass
+class Counters:
+    """Domain counters of the service (the HTTP ones live in :mod:`afsp.service.metrics`)."""
+
+    decisions: int = 0
+    llm_fallbacks: int = 0
+    invalid_answers: int = 0
+    backend_errors: int = 0
+    sources: dict[str, int] = field(default_factory=dict)
+    plans: int = 0
+    no_path: int = 0
+    refinements: int = 0
+    refine_accepted: int = 0
+    refine_trials: int = 0
+    refine_errors: int = 0
+    memory_saves: int = 0
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def to_json(self) -> dict:
+        with self.lock:
+            return {"decisions": self.decisions, "llm_fallbacks": self.llm_fallbacks,
+                    "invalid_answers": self.invalid_answers, "backend_errors": self.backend_errors,
+                    "decision_sources": dict(self.sources), "plans": self.plans, "no_path": self.no_path,
+                    "refinements": self.refinements, "refine_accepted": self.refine_accepted,
+                    "refine_trials": self.refine_trials, "refine_errors": self.refine_errors,
+                    "memory_saves": self.memory_saves}
+
+
+class Engine:
+    """The service's decision maker, refiner and shared memory (one per service process)."""
+
+    def __init__(self, decider: str = "rules", decider_options: dict | None = None, refiner: str = "rules",
+                 memory: SharedMemory | None = None, refiner_llm: object | None = None) -> None:
+        self.decider_name = decider
+        self.maker: DecisionMaker = make_decision_maker(decider, **(decider_options or {}))
+        self.refiner_name = refiner
+        self._refiner: Refiner = make_refiner(refiner, refiner_llm)
+        self.memory = memory
+        self.counters = Counters()
+
+    # ---- decide ------------------------------------------------------------------------------------------------
+
+    def decide(self, request: DecisionRequest) -> DecisionResult:
+        result = self.maker.decide(request)
+        c = self.counters
+        with c.lock:
+            c.decisions += 1
+            c.llm_fallbacks += int(result.fallback_used)
+            c.invalid_answers += result.invalid_answers
+            c.backend_errors += result.backend_errors
+            c.sources[result.source] = c.sources.get(result.source, 0) + 1
+        return result
+
+    # ---- plan --------------------------------------------------------------------------------------------------
+
+    @staticmethod
+    def scene_of(body: PlanBody) -> Scenario:
+        if body.scenario is not None:
+            return body.scenario
+        assert body.request is not None
+        return scenario_from_request(body.request.decision_request())
+
+    def plan(self, scenario: Scenario, directives: Sequence[Directive] | None, theta: SemanticCosts | None,
+             *, vanilla: bool = False, heuristic: str = "default", speed: float | None = None) -> PlanReply:
+        plan = plan_scenario(scenario, directives, theta or DEFAULT_COSTS, vanilla=vanilla,
+                             heuristic=heuristic, speed=speed)  # type: ignore[arg-type]
+        with self.counters.lock:
+            self.counters.plans += 1
+            self.counters.no_path += int(plan.reference is None)
+        return PlanReply.from_plan(plan)
+
+    def plan_body(self, body: PlanBody) -> PlanReply:
+        return self.plan(self.scene_of(body), body.directives, theta_of(body.theta), vanilla=body.vanilla,
+                         heuristic=body.heuristic, speed=body.speed)
+
+    # ---- refine ------------------------------------------------------------------------------------------------
+
+    def refine(self, scenario: Scenario, directives: Sequence[Directive] | None, max_retries: int
+               ) -> RefinementOutcome:
+        outcome = refine_theta(scenario, tuple(directives) if directives is not None else None, self._refiner,
+                               self.memory, max_retries)
+        with self.counters.lock:
+            self.counters.refinements += 1
+            self.counters.refine_accepted += int(outcome.accepted)
+            self.counters.refine_trials += len(outcome.trials)
+            self.counters.memory_saves += int(outcome.saved)
+        return outcome
+
+    def refine_body(self, body: RefineBody) -> RefineReply:
+        scenario = self.scene_of(body)
+        outcome = self.refine(scenario, body.directives, body.max_retries)
+        plan = self.plan(scenario, outcome.guidance, outcome.theta, heuristic=body.heuristic, speed=body.speed)
+        return RefineReply(outcome=outcome_model(outcome), plan=plan)
+
+    # ---- the whole slow job ------------------------------------------------------------------------------------
+
+    def slow(self, body: SlowBody) -> SlowReply:
+        """Decide, refine and plan as the in-process slow pipeline does (module docstring)."""
+        started = time.perf_counter()
+        timing = SlowTiming()
+        scenario = body.scenario
+        if scenario is None:
+            assert body.request is not None
+            scenario = scenario_from_request(body.request.decision_request())
+        if body.vanilla:
+            t0 = time.perf_counter()
+            plan = self.plan(scenario, None, None, vanilla=True)
+            timing.plan_ms = 1e3 * (time.perf_counter() - t0)
+            timing.total_ms = 1e3 * (time.perf_counter() - started)
+            return SlowReply(decision=None, directives=[], theta=None, plan=plan, timing=timing)
+        decision: DecisionResult | None = None
+        speed: float | None = None
+        if body.guide is not None:
+            directives = tuple(body.guide)
+        else:
+            assert body.request is not None
+            t0 = time.perf_counter()
+            decision = self.decide(body.request.decision_request())
+            timing.decide_ms = 1e3 * (time.perf_counter() - t0)
+            directives, speed = tuple(decision.plan.directives), decision.plan.reference_speed
+        refined: RefineOutcomeModel | None = None
+        refine_error: str | None = None
+        theta = theta_of(body.theta)
+        if theta is None:
+            theta = DEFAULT_COSTS
+            if body.refine and directives:
+                t0 = time.perf_counter()
+                try:
+                    outcome = self.refine(scenario, directives, body.max_retries)
+                    theta, refined = outcome.theta, outcome_model(outcome)
+                except Exception as exc:  # noqa: BLE001 - as in-process: a refiner failure plans with θ0
+                    log.warning("refinement failed, planning with the default theta: %s", type(exc).__name__)
+                    refine_error = f"{type(exc).__name__}: {exc}"[:300]
+                    with self.counters.lock:
+                        self.counters.refine_errors += 1
+                timing.refine_ms = 1e3 * (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        plan = self.plan(scenario, directives, theta, vanilla=not directives, speed=speed)
+        timing.plan_ms = 1e3 * (time.perf_counter() - t0)
+        timing.total_ms = 1e3 * (time.perf_counter() - started)
+        return SlowReply(decision=decision, directives=list(directives),
+                         theta=tuple(theta) if directives else None, refine=refined, refine_error=refine_error,
+                         plan=plan, timing=timing)
+
+    # ---- memory ------------------------------------------------------------------------------------------------
+
+    def nearest(self, scenario: Scenario, guidance: Sequence[Directive]) -> NearestReply:
+        features = scene_features(scenario)
+        found = self.memory.nearest(features, guidance) if self.memory is not None else None
+        values = features.to_json()
+        if found is None:
+            return NearestReply(found=False, features=values)
+        row, distance = found
+        return NearestReply(found=True, row=row.to_json(), distance=distance, features=values)

@@ -1,0 +1,150 @@
+"""Running the service: in the foreground (``afsp serve``), in a background thread (tests, ``afsp bench serve``)
+or in a child process (the load test, so the load generator does not share the service's interpreter)."""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import uvicorn
+
+from afsp.service.app import create_app
+from afsp.service.config import TOKEN_ENV, ServiceConfig
+
+log = logging.getLogger(__name__)
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A listening TCP socket on ``host:port`` (port 0: a free one)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        raise ValueError(f"--port {port}: cannot listen on {host}:{port} ({exc.strerror})") from None
+    sock.listen(1024)
+    sock.set_inheritable(True)
+    return sock
+
+
+def _uvicorn_config(config: ServiceConfig, app: object | None = None) -> uvicorn.Config:
+    return uvicorn.Config(app or create_app(config), log_level="warning", access_log=config.access_log,
+                          timeout_keep_alive=30, backlog=1024, lifespan="on")
+
+
+def serve(config: ServiceConfig) -> None:
+    """Serve in the foreground until interrupted."""
+    config.check()
+    sock = bind(config.host, config.port)
+    host, port = sock.getsockname()[:2]
+    log.warning("afsp service on http://%s:%d/v1 (auth %s, memory %s, decider %s)", host, port,
+                "on" if config.token else "off", config.memory or "none", config.decider)
+    uvicorn.Server(_uvicorn_config(config)).run(sockets=[sock])
+
+
+class ServiceThread:
+    """The service in a background thread on ``127.0.0.1`` and a free port; use as a context manager."""
+
+    def __init__(self, config: ServiceConfig | None = None, app: object | None = None) -> None:
+        config = config or ServiceConfig()
+        self.config = ServiceConfig(**{**config.__dict__, "port": 0}) if config.port != 0 else config
+        self.config.check()
+        self._sock = bind(self.config.host, 0)
+        self.port = int(self._sock.getsockname()[1])
+        self.app = app or create_app(self.config)
+        self._server = uvicorn.Server(_uvicorn_config(self.config, self.app))
+        self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self._sock]},
+                                        name="afsp-service", daemon=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.config.host}:{self.port}"
+
+    def start(self, timeout_s: float = 10.0) -> ServiceThread:
+        self._thread.start()
+        deadline = time.monotonic() + timeout_s
+        while not self._server.started:
+            if not self._thread.is_alive() or time.monotonic() > deadline:
+                raise RuntimeError("the service did not start")
+            time.sleep(0.01)
+        return self
+
+    def stop(self) -> None:
+        self._server.should_exit = True
+        self._thread.join(timeout=10.0)
+        self._sock.close()
+
+    def __enter__(self) -> ServiceThread:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+class ServiceProcess:
+    """``afsp serve`` in a child process on ``127.0.0.1`` and a free port; use as a context manager."""
+
+    def __init__(self, memory: Path | None = None, token: str | None = None, decider: str = "rules",
+                 max_concurrency: int | None = None) -> None:
+        probe = bind("127.0.0.1", 0)
+        self.port = int(probe.getsockname()[1])
+        probe.close()
+        args = [sys.executable, "-m", "afsp.cli.main", "serve", "--host", "127.0.0.1", "--port", str(self.port),
+                "--decider", decider]
+        args += ["--memory", str(memory)] if memory is not None else ["--no-memory"]
+        if max_concurrency is not None:
+            args += ["--max-concurrency", str(max_concurrency)]
+        env = dict(os.environ)
+        env.pop(TOKEN_ENV, None)
+        if token:
+            env[TOKEN_ENV] = token  # the environment, not argv: argv is visible to every user
+        self._args, self._env = args, env
+        self._proc: subprocess.Popen | None = None
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def start(self, timeout_s: float = 30.0) -> ServiceProcess:
+        import httpx
+
+        self._proc = subprocess.Popen(self._args, env=self._env, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.PIPE)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self._proc.poll() is not None:
+                err = self._proc.stderr.read().decode(errors="replace").strip() if self._proc.stderr else ""
+                raise RuntimeError(f"the service exited at start: {err.splitlines()[-1] if err else '?'}")
+            try:
+                if httpx.get(f"{self.url}/v1/health", timeout=1.0).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        self.stop()
+        raise RuntimeError(f"the service did not answer on {self.url} within {timeout_s:g} s")
+
+    def stop(self) -> None:
+        if self._proc is not None and self._proc.poll() is None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=10.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+        if self._proc is not None and self._proc.stderr is not None:
+            self._proc.stderr.close()
+
+    def __enter__(self) -> ServiceProcess:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
