@@ -132,14 +132,6 @@ def test_cloud_vanilla_job_equals_the_in_process_astar_stack(client):
     assert np.array_equal(reply.plan.reference_samples(), local.plan.reference.samples)
 
 
-def _run_has_cloud_option() -> bool:
-    from afsp.cli.main import app
-
-    result = CliRunner().invoke(app, ["run", "--help"], terminal_width=200)
-    return "--cloud" in result.output
-
-
-@pytest.mark.skipif(not _run_has_cloud_option(), reason="afsp run has no --cloud option yet (runtime wiring)")
 def test_closed_loop_through_the_service_equals_in_process(service):
     import json
 
@@ -152,3 +144,16 @@ def test_closed_loop_through_the_service_equals_in_process(service):
     remote = json.loads(remote_run.output)
     for key in ("success", "collisions", "ftime", "tlen", "avg_ld", "svar", "mlat", "directives", "theta", "steps"):
         assert remote[key] == local[key], key
+
+
+def test_an_unreachable_cloud_is_counted_and_the_vehicle_drives_on_its_local_reference():
+    import json
+
+    from afsp.cli.main import app
+
+    result = CliRunner().invoke(app, ["run", "--scenario", "paper-s1", "--method", "afsp", "--sim", "kinematic",
+                                      "--max-time", "30", "--json", "--cloud", "http://127.0.0.1:9"])
+    assert result.exit_code == 0, result.output
+    record = json.loads(result.output)
+    assert record["collisions"] == 0 and record["success"]
+    assert record["faults"].get("drop", 0) >= 1 and record["z_mean"] == 0.0

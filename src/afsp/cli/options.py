@@ -53,7 +53,7 @@ def parse_latencies(text: str) -> tuple[float, ...]:
 def runtime_config(clock: str = "sim", latency: str = "zero", slow_delay: float = 0.0, fault: str | None = None,
                    uplink_kbps: float | None = None, rtt_ms: float | None = None,
                    replan_period: float | None = None, refine: bool = True, job_timeout: float | None = None,
-                   jpeg_compare: bool = True) -> RuntimeConfig:
+                   jpeg_compare: bool = True, cloud: str | None = None, detector: str = "oracle") -> RuntimeConfig:
     """The RuntimeConfig of the runtime options of ``afsp run`` / ``afsp exp3``."""
     if clock not in CLOCKS:
         raise ValueError(f"--clock: expected one of {', '.join(CLOCKS)}, got {clock!r}")
@@ -62,8 +62,13 @@ def runtime_config(clock: str = "sim", latency: str = "zero", slow_delay: float 
     model = LatencyModel.parse(latency).with_delay(slow_delay).with_network(uplink_kbps, rtt_ms)
     triggers = TriggerConfig(period_s=replan_period,
                              **({"job_timeout_s": job_timeout} if job_timeout is not None else {}))
+    if cloud is not None and not cloud.startswith(("http://", "https://")):
+        raise ValueError(f"--cloud: expected the service's URL, e.g. http://127.0.0.1:8765, got {cloud!r}")
+    if detector != "oracle" and not (detector.startswith("vlm:") and len(detector) > 4):
+        raise ValueError(f"--detector: expected oracle or vlm:PATH (a local checkpoint directory), got {detector!r}")
     return RuntimeConfig(clock=clock, latency=model, faults=FaultPlan.parse(fault), triggers=triggers,
-                         refine=RefineConfig(enabled=refine), jpeg_compare=jpeg_compare)
+                         refine=RefineConfig(enabled=refine), jpeg_compare=jpeg_compare, cloud_url=cloud,
+                         detector=detector)
 
 
 DECIDER_CHOICES = ("rules", "scenario", "openai", "replay")

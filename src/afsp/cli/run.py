@@ -20,7 +20,8 @@ def run(
     method: str = typer.Option("afsp", "--method", "-m", help="mpc (lane keeping), astar (vanilla A* reference) or "
                                "afsp (Semantic-Guided A* with directives)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the perception noise and the initial-state jitter."),
-    sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default) or kinematic."),
+    sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default), kinematic or carla "
+                              "(CARLA_HOST/CARLA_PORT, needs the [carla] extra)."),
     guide: str | None = typer.Option(None, "--guide", help="Fixed directives for afsp, e.g. right,keep,left."),
     decider: str = typer.Option("rules", "--decider", help="Where afsp's directives come from: rules (offline "
                                 "decision maker, default), scenario (the file's guide), openai, replay."),
@@ -48,6 +49,11 @@ def run(
                                              "many seconds (default 12)."),
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Refine theta in afsp's slow layer (rules "
                                 "refiner; off when --theta is given)."),
+    cloud: str | None = typer.Option(None, "--cloud", help="Run the slow layer on an `afsp serve` service at this "
+                                     "URL (token from $AFSP_SERVICE_TOKEN); the vehicle keeps its local reference "
+                                     "when the service fails."),
+    detector: str = typer.Option("oracle", "--detector", help="Topology detector: oracle (ground truth + noise) or "
+                                 "vlm:PATH (a local VLM checkpoint, needs the [vlm] extra)."),
     timeline: Path | None = typer.Option(None, "--timeline", help="Write a PNG of z_t and the reference age."),
     gif: Path | None = typer.Option(None, "--gif", help="Write an animated GIF of the top-down view."),
     out: Path | None = typer.Option(None, "--out", help="Directory to write the run record (run.json) into."),
@@ -59,7 +65,8 @@ def run(
                        theta=parse_theta(theta), **decision_source(guide, decider, base_url, model, cassette),
                        record_frames=gif is not None,
                        runtime=runtime_config(clock, latency, slow_delay, fault, uplink_kbps, rtt_ms, replan_period,
-                                              refine and theta is None, job_timeout))
+                                              refine and theta is None, job_timeout, cloud=cloud,
+                                              detector=detector))
     trace = run_closed_loop(loaded, config)
     record = run_record(trace)
     if gif is not None:

@@ -647,7 +647,9 @@ class LTVMPC:
             reason = f"time limit exceeded ({solve_ms:.2f} ms)"
         if reason:
             self.failures += 1
-            logger.warning("MPC failure, using fallback", extra={"reason": reason, "failures": self.failures})
+            # Counted in ``failures``/``fallbacks`` and the run record; one line per event at INFO keeps a run's
+            # terminal output readable.
+            logger.info("MPC failure (%s), using fallback", reason, extra={"reason": reason, "failures": self.failures})
             return self._fallback(state, u_prev, reason, t_start, solve_ms, status)
         if status_val == osqp.SolverStatus.OSQP_SOLVED_INACCURATE:
             self.inaccurate += 1
@@ -675,7 +677,7 @@ class LTVMPC:
         finite = np.flatnonzero(np.all(np.isfinite(arr), axis=1))
         if finite.size > self._m:
             if not self._warned_obstacles:
-                logger.warning("more obstacles than MPC slots; keeping the nearest",
+                logger.info("more obstacles than MPC slots; keeping the nearest",
                                extra={"obstacles": finite.size, "slots": self._m})
                 self._warned_obstacles = True
             gap = np.hypot(arr[finite, 0] - state.x, arr[finite, 1] - state.y) - arr[finite, 2]

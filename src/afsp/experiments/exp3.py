@@ -161,6 +161,8 @@ def run_exp3(
 def _run_specs(specs: Sequence[RunSpec], workers: int | None,
                progress: Callable[[int, int], None] | None) -> list[dict]:
     workers = workers or os.cpu_count() or 1
+    if any(spec.config.simulator == "carla" for spec in specs):
+        workers = 1  # every worker would drive the same synchronous CARLA world
     records: list[dict] = []
     if workers == 1:
         for spec in specs:

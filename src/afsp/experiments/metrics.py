@@ -87,6 +87,7 @@ def run_record(trace: RunTrace) -> dict:
         "reference_age_max_s": float(used.max()) if len(used) else None,
         "reference_age_mean_s": float(used.mean()) if len(used) else None,
         "local_fallbacks": int(trace.local_fallbacks),
+        **trace.detector,
         "decider": decision.source if decision is not None else None,
         "directives": [d.value for d in decision.directives] if decision is not None else None,
         "theta": theta,

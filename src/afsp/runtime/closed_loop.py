@@ -17,7 +17,6 @@ seeded noise), whatever map the planner believed.
 
 from __future__ import annotations
 
-import inspect
 import logging
 import math
 import tempfile
@@ -101,7 +100,7 @@ class RunConfig:
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     """Clock, latency model, faults, triggers, switching and refinement of the fast-slow runtime."""
     road_edges: bool = True
-    """Give the MPC the road edges (when its ``solve`` takes ``road``)."""
+    """Give the MPC the road edges."""
 
 
 @dataclass
@@ -133,6 +132,8 @@ class RunTrace:
     slow: SlowReport | None = None
     """What the slow layer did (None for the MPC stack, which has none)."""
     local_fallbacks: int = 0
+    detector: dict = field(default_factory=dict)
+    """The topology detector used by the decisions: its spec, frames read and parse errors (VLM)."""
     """How often z fell back to 0 after following a cloud reference."""
 
 
@@ -145,22 +146,31 @@ def jittered(scenario: Scenario, rng: np.random.Generator, noise: NoiseModel) ->
         "heading": ego.heading + rng.normal(0.0, noise.initial_heading)}))
 
 
+MPC_PROP_MARGIN = 0.1
+"""Radius added to small props in the MPC's view [m] (the paper's small enlargement)."""
+
+
 def perceived_obstacles(objects: Sequence[ObjectState], scenario: Scenario, bias: np.ndarray, jitter: float,
                         rng: np.random.Generator) -> list[ObstacleCircle]:
-    """The MPC's obstacle discs: true objects plus noise, inflated as the planner does (vehicles ×1.1 and the
-    scenario's radius scale; props get their enlarged radius), so every stack uses the same safety margins."""
-    perturbation = scenario.perturbation
+    """The MPC's obstacle discs: the true objects plus seeded noise, vehicles ×1.1 and props enlarged by
+    ``MPC_PROP_MARGIN``.
+
+    The scenario's ``perturbation`` is what the *planner* believes (DESIGN §8), so it is not applied here: every
+    stack's MPC sees the same obstacles in every scenario, and its safety distance adds the rest of the margin.
+    (Scaling the MPC's discs by paper-s2's ``radius_scale`` of 1.3 would need 3.3 m from a car's axis to pass
+    it, which no 3 m lane offers.)
+    """
     circles: list[ObstacleCircle] = []
     for index, obj in enumerate(objects):
         dx, dy = bias[index % len(bias)] + rng.normal(0.0, jitter, size=2) if jitter > 0 else bias[index % len(bias)]
         x, y = obj.x + dx, obj.y + dy
         if obj.radius is None:
-            scale = (VEHICLE_INFLATION if obj.kind is ObjectKind.VEHICLE else 1.0) * perturbation.radius_scale
-            circles.extend(circles_for_box(x, y, obj.heading, obj.length, obj.width, inflate=scale, speed=obj.speed))
+            scale = VEHICLE_INFLATION if obj.kind is ObjectKind.VEHICLE else 1.0
+            circles.extend(circles_for_box(x, y, obj.heading, obj.length, obj.width, inflate=scale, speed=obj.speed,
+                                           obstacle_id=obj.object_id))
         else:
-            radius = obj.radius * perturbation.radius_scale + perturbation.static_inflation
-            circles.append(ObstacleCircle(x, y, radius, obj.speed * math.cos(obj.heading),
-                                          obj.speed * math.sin(obj.heading)))
+            circles.append(ObstacleCircle(x, y, obj.radius + MPC_PROP_MARGIN, obj.speed * math.cos(obj.heading),
+                                          obj.speed * math.sin(obj.heading), obstacle_id=obj.object_id))
     return circles
 
 
@@ -176,21 +186,15 @@ def body_clearance(state: VehicleState, footprints, params: VehicleParams) -> fl
     return max(best, 0.0) if best != math.inf else math.inf
 
 
-def _cloud_stack_context(world: Scenario, config: RunConfig, memory_path: Path | None) -> PipelineContext:
+def _cloud_stack_context(world: Scenario, config: RunConfig, memory_path: Path | None,
+                         cloud: object | None = None) -> PipelineContext:
     runtime = config.runtime
     return PipelineContext(
         world=world, method=config.method, seed=config.seed, theta=config.theta, guide=config.guide,
         decider=config.decider, decider_options=dict(config.decider_options), latency=runtime.latency,
         refine=runtime.refine, memory_path=memory_path, move_threshold_m=runtime.triggers.move_threshold_m,
         job_timeout_s=runtime.triggers.job_timeout_s, jpeg_compare=runtime.jpeg_compare,
-        jpeg_quality=runtime.jpeg_quality)
-
-
-def _solve_kwargs(world: Scenario) -> dict:
-    """Road edges for MPCs that take them (``LTVMPC.solve(..., road=(y_min, y_max))``)."""
-    if "road" in inspect.signature(LTVMPC.solve).parameters:
-        return {"road": (world.road.y_min, world.road.y_max)}
-    return {}
+        jpeg_quality=runtime.jpeg_quality, cloud=cloud, detector_spec=runtime.detector)
 
 
 class _Period:
@@ -233,13 +237,23 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
             if config.method == "afsp" and runtime.refine.enabled and runtime.refine.memory is None
             and config.theta is None else None)
     slow: SlowLayer | None = None
+    context: PipelineContext | None = None
+    cloud_client = None
+    if config.method != "mpc" and runtime.cloud_url:
+        import os
+
+        from afsp.runtime.cloud import CloudClient
+
+        cloud_client = CloudClient(runtime.cloud_url, os.environ.get("AFSP_SERVICE_TOKEN") or None,
+                            timeout_s=runtime.triggers.job_timeout_s)
     if config.method != "mpc":
-        context = _cloud_stack_context(world, config, Path(temp.name) / "memory.sqlite" if temp else None)
+        context = _cloud_stack_context(world, config, Path(temp.name) / "memory.sqlite" if temp else None,
+                                       cloud_client)
         slow = SlowLayer(runtime, make_scheduler(runtime.clock, context, runtime.triggers.job_timeout_s),
                          config.seed, world.road.lane_width, 0.5 * world.ego.width, world.goal.x)
     switch = ZSwitch(runtime.switching, CONTROL_PERIOD)
     mpc = LTVMPC(params, config.mpc)
-    solve_kwargs = _solve_kwargs(world) if config.road_edges else {}
+    solve_kwargs = {"road": (world.road.y_min, world.road.y_max)} if config.road_edges else {}
     footprints = build_grid(world).obstacles
     goal_x = world.goal.x
     rows_t, rows_state, rows_control, rows_mpc, rows_step, rows_clear, rows_z, rows_age = [], [], [], [], [], [], [], []
@@ -301,6 +315,10 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
     finally:
         if slow is not None:
             slow.close()
+        if cloud_client is not None:
+            cloud_client.close()
+        if context is not None:
+            context.close()
         if temp is not None:
             temp.cleanup()
     if config.record_frames:
@@ -325,7 +343,7 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
         reached_goal=goal_time is not None and not collided, goal_time=goal_time,
         plan=first.plan if first is not None else None, decision=decision,
         frames=frames, wall_s=time.perf_counter() - started, ref_age=np.array(rows_age), slow=report,
-        local_fallbacks=local_fallbacks)
+        local_fallbacks=local_fallbacks, detector=context.detector_stats() if context is not None else {})
 
 
 def _blend(local: np.ndarray, cloud: np.ndarray, z: float) -> np.ndarray:

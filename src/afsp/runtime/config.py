@@ -114,6 +114,11 @@ class RuntimeConfig:
     """Render the front camera frame of each decision's observation and record its JPEG size next to the
     topology text's bytes (the bandwidth comparison)."""
     jpeg_quality: int = 90
+    cloud_url: str | None = None
+    """Run the slow layer on an ``afsp serve`` service at this URL instead of in-process; the service's token,
+    when it has one, comes from ``$AFSP_SERVICE_TOKEN``."""
+    detector: str = "oracle"
+    """The topology detector of the decision: ``oracle`` or ``vlm:PATH`` (see ``afsp.perception.vlm``)."""
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:

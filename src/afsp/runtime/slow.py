@@ -91,6 +91,8 @@ class SlowOutcome:
     """The job never answers (an injected timeout)."""
     dropped: bool = False
     """The answer was computed but never delivered (an injected drop)."""
+    observed_fault: FaultKind | None = None
+    """A real fault of the job (a failed cloud call), counted like an injected one."""
 
     @property
     def latency_s(self) -> float:
@@ -99,7 +101,7 @@ class SlowOutcome:
 
     @property
     def fault(self) -> FaultKind | None:
-        return self.job.fault
+        return self.observed_fault or self.job.fault
 
     @property
     def reference(self) -> np.ndarray | None:
@@ -136,7 +138,11 @@ class PipelineContext:
     job_timeout_s: float
     jpeg_compare: bool = True
     jpeg_quality: int = 90
+    cloud: object | None = None
+    """A :class:`~afsp.runtime.cloud.CloudClient`: the slow job then runs on the service."""
+    detector_spec: str = "oracle"
     _maker: object | None = None
+    _detector: object | None = None
 
     def maker(self):
         """The decision maker, built once per run (a replay cassette is read once)."""
@@ -145,6 +151,32 @@ class PipelineContext:
 
             self._maker = make_decision_maker(self.decider, **self.decider_options)
         return self._maker
+
+    def detector(self, job: int):
+        """The topology detector for a job. The oracle's noise is reseeded per job (job 0 uses the run's seed, so
+        a run planned only at the start sees what the one-shot layer saw); a VLM detector is built once."""
+        from afsp.perception import OracleDetector
+
+        if self.detector_spec == "oracle":
+            return OracleDetector(seed=self.seed if job == 0 else self.seed + 7919 * job)
+        if self._detector is None:
+            from afsp.perception.vlm import make_detector
+
+            self._detector = make_detector(self.detector_spec, road=self.world.road, seed=self.seed)
+        return self._detector
+
+    def detector_stats(self) -> dict:
+        """For the run record: which detector, and for a VLM how many frames it read and failed to parse."""
+        stats: dict = {"detector": self.detector_spec}
+        if self._detector is not None:
+            stats.update({"detector_frames": int(getattr(self._detector, "frames", 0)),
+                          "detector_parse_errors": int(getattr(self._detector, "parse_errors", 0))})
+        return stats
+
+    def close(self) -> None:
+        close = getattr(self._detector, "close", None)
+        if close is not None:
+            close()
 
 
 Wait = Callable[[float], object]
@@ -177,12 +209,9 @@ def _decide(ctx: PipelineContext, job: SlowJob, outcome: SlowOutcome, stages: _S
     if ctx.decider == "scenario":
         return DecisionOutcome(world.guide or (), "scenario")
     from afsp.decision import DecisionRequest, PlanParseError, parse_answer
-    from afsp.perception import OracleDetector
 
     started = time.perf_counter()
-    # Job 0 uses the run's seed so that a run planned only at the start sees what the one-shot layer saw.
-    detector = OracleDetector(seed=ctx.seed if job.job == 0 else ctx.seed + 7919 * job.job)
-    request = DecisionRequest.from_state(world, list(obs.objects), obs.ego, detector)
+    request = DecisionRequest.from_state(world, list(obs.objects), obs.ego, ctx.detector(job.job))
     stages.charge("topology", time.perf_counter() - started, ctx.latency.topology)
     outcome.uplink_bytes = request.topology.text_bytes
     if ctx.jpeg_compare:
@@ -265,8 +294,54 @@ def run_slow_job(job: SlowJob, ctx: PipelineContext, wait: Wait | None = None) -
     return outcome
 
 
+def _run_in_cloud(job: SlowJob, ctx: PipelineContext, outcome: SlowOutcome, stages: _Stages) -> None:
+    """The whole slow job as one round trip to the service (decision, refinement and planning run there)."""
+    from afsp.runtime.cloud import CloudError
+
+    world, obs = ctx.world, job.observation
+    scene = planner_view(world, obs, ctx.move_threshold_m)
+    guide = ctx.guide if ctx.guide is not None else (tuple(world.guide or ()) if ctx.decider == "scenario" else None)
+    request = None
+    if ctx.method == "afsp" and guide is None:
+        from afsp.decision import DecisionRequest
+
+        request = DecisionRequest.from_state(world, list(obs.objects), obs.ego, ctx.detector(job.job))
+    started = time.perf_counter()
+    try:
+        reply = ctx.cloud.slow(request=request, scenario=scene, guide=guide, theta=ctx.theta,  # type: ignore[attr-defined]
+                               refine=ctx.refine.enabled and ctx.theta is None, max_retries=ctx.refine.max_retries,
+                               vanilla=ctx.method == "astar")
+    except CloudError as exc:
+        stages.charge("cloud", time.perf_counter() - started)
+        outcome.observed_fault = exc.fault
+        outcome.error = f"{exc.fault.value}: {exc}"
+        return
+    # The latency model decides when the answer is usable: zero (the paper's setting) at once, measured after the
+    # real round trip, paper after its modelled LLM latency; the measured round trip is kept as the compute time.
+    stages.charge("cloud", reply.stats.rtt_s, ctx.latency.decision if ctx.method == "afsp" else ctx.latency.planning)
+    if ctx.latency.fixed_s > 0:
+        stages.charge("delay", 0.0, latency_s=ctx.latency.fixed_s)
+    value = reply.value
+    outcome.uplink_bytes, outcome.downlink_bytes = reply.stats.uplink_bytes, reply.stats.downlink_bytes
+    if ctx.method == "afsp":
+        decided = value.decision
+        outcome.decision = DecisionOutcome(
+            tuple(value.directives), f"cloud:{decided.source}" if decided else "cloud:guide",
+            speed=decided.plan.reference_speed if decided else None,
+            latency_s=decided.latency_s if decided else 0.0, uplink_bytes=outcome.uplink_bytes,
+            invalid_answers=decided.invalid_answers if decided else 0,
+            fallbacks=int(decided.fallback_used) if decided else 0)
+    outcome.theta = SemanticCosts(*value.theta) if value.theta is not None else None
+    outcome.plan = value.plan.to_scenario_plan(scene)
+    if outcome.plan.reference is None:
+        outcome.error = f"no path: {outcome.plan.result.reason}"
+
+
 def _run(job: SlowJob, ctx: PipelineContext, outcome: SlowOutcome, stages: _Stages) -> None:
     world, obs = ctx.world, job.observation
+    if ctx.cloud is not None:
+        _run_in_cloud(job, ctx, outcome, stages)
+        return
     decision: DecisionOutcome | None = None
     if ctx.method == "afsp":
         decision = _decide(ctx, job, outcome, stages)
