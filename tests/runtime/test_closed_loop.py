@@ -87,3 +87,11 @@ def test_the_afsp_stack_asks_the_rules_decision_maker_by_default():
     scenario_guide = run_record(run_closed_loop(load_scenario("exp2"), RunConfig(
         method="afsp", seed=0, simulator="kinematic", decider="scenario", max_time=2.0)))
     assert scenario_guide["decider"] == "scenario" and scenario_guide["directives"] == ["right", "keep", "left"]
+
+
+def test_a_reference_the_ego_stalls_on_is_dropped_and_the_run_still_reaches_the_goal():
+    # paper-s2's 2 m map shift puts the planner's upper lane beyond the road edge; with this seed the MPC stands
+    # still between that reference and the first stopped car until the stall rule hands over to τ_local.
+    record = run_record(run_closed_loop(load_scenario("paper-s2"), RunConfig(method="astar", seed=4)))
+    assert record["stalls"] >= 1
+    assert record["success"] and record["collisions"] == 0

@@ -69,9 +69,14 @@ class SwitchingConfig:
     margin [m]."""
     lookahead_m: float = 30.0
     """How far ahead of the ego [m] a reference is checked for blocking objects."""
+    stall_s: float = 3.0
+    """A followed reference on which the ego has stood still this long [s] is stalled (dropped)."""
+    stall_speed: float = 0.3
+    """Speed [m/s] below which the ego counts as standing still."""
 
     def __post_init__(self) -> None:
-        for name in ("blend_in_s", "blend_out_s", "max_age_s", "max_offset_lanes", "lookahead_m"):
+        for name in ("blend_in_s", "blend_out_s", "max_age_s", "max_offset_lanes", "lookahead_m", "stall_s",
+                     "stall_speed"):
             value = getattr(self, name)
             if not (value > 0 and not math.isnan(value)):
                 raise ValueError(f"SwitchingConfig.{name}: expected a value > 0, got {value!r}")

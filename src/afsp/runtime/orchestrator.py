@@ -73,6 +73,8 @@ class SlowLayer:
         self._next_job = 0
         self._invalidated: int | None = None
         self._followed: int | None = None
+        self._still_since: float | None = None
+        self._stalled: set[int] = set()
 
     def step(self, obs: Observation) -> None:
         """Deliver what resolved by ``obs.time``, then request a new reference if a trigger fires."""
@@ -94,6 +96,27 @@ class SlowLayer:
                                        self.triggers.move_threshold_m, followed)
         if self.status is Status.VALID:
             self._followed = self.current.job
+        self._check_stall(obs, followed)
+
+    def _check_stall(self, obs: Observation, followed: bool) -> None:
+        """A reference the ego stands still on for ``stall_s`` is dropped for good (module docstring)."""
+        job = self.current.job  # type: ignore[union-attr]
+        if job in self._stalled:
+            self.status = Status.STALLED
+            return
+        if not followed or self.status not in (Status.VALID, Status.STALE):
+            self._still_since = None
+            return
+        if obs.ego.v >= self.switching.stall_speed:
+            self._still_since = None
+            return
+        if self._still_since is None:
+            self._still_since = obs.time
+        if obs.time - self._still_since >= self.switching.stall_s - TIME_EPS:
+            self._stalled.add(job)
+            self._still_since = None
+            self.status = Status.STALLED
+            self.events.append({"t": obs.time, "event": "stalled", "job": job})
 
     def _trigger(self, obs: Observation) -> str | None:
         if self._last_request is None:

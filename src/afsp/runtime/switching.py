@@ -10,10 +10,12 @@ evaluated every control step (Δt = 0.1 s) with the defaults of :class:`~afsp.ru
    deviations, e.g. around an obstacle, do not invalidate it), ``blocked`` (an object that is new, or moved by
    more than 1 m, since the reference's observation lies within its size + the ego half-width + 0.3 m of the
    reference in the 30 m ahead),
-   ``stale`` (its observation is older than 30 s), else ``valid``.
+   ``stale`` (its observation is older than 30 s), ``stalled`` (the ego has stood still, below 0.3 m/s, for 3 s
+   while following it: the MPC is caught between the reference and an obstacle, e.g. a reference that a
+   misaligned map put beyond the road edge; tracked by the slow layer), else ``valid``.
 3. z_t: at the first step, z_0 = 1 if the reference is valid then (the paper's setting: ready at the start)
    else 0. Afterwards, while valid z rises by Δt / 1.0 s per step (a 1 s linear blend from τ_local); when stale
-   it falls by Δt / 1.0 s per step; when ended, lost or blocked, or without a cloud reference, z = 0 at once
+   it falls by Δt / 1.0 s per step; when ended, lost, blocked or stalled, or without a cloud reference, z = 0 at once
    (fall back to τ_local). A newer valid reference replaces the one in use without changing z.
 """
 
@@ -37,6 +39,7 @@ class Status(StrEnum):
     BLOCKED = "blocked"
     LOST = "lost"
     ENDED = "ended"
+    STALLED = "stalled"
 
 
 @dataclass(frozen=True, eq=False)
