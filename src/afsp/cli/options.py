@@ -79,8 +79,15 @@ def decision_source(guide: str | None, decider: str, base_url: str | None = None
     """RunConfig fields for where the AFSP stack's directives come from."""
     if guide:
         return {"guide": parse_guide(guide)}
-    if decider not in DECIDER_CHOICES:
-        raise ValueError(f"--decider: expected one of {', '.join(DECIDER_CHOICES)}, got {decider!r}")
+    options = decider_options(decider, base_url, model, cassette)
+    return {"decider": decider, "decider_options": tuple(sorted(options.items()))}
+
+
+def decider_options(decider: str, base_url: str | None, model: str | None, cassette: str | None,
+                    choices: tuple[str, ...] = DECIDER_CHOICES) -> dict[str, object]:
+    """The ``make_decision_maker`` options of the --decider/--base-url/--model/--cassette options."""
+    if decider not in choices:
+        raise ValueError(f"--decider: expected one of {', '.join(choices)}, got {decider!r}")
     options: dict[str, object] = {}
     if decider in ("openai", "replay"):
         options.update({k: v for k, v in (("base_url", base_url), ("model", model)) if v})
@@ -88,4 +95,4 @@ def decision_source(guide: str | None, decider: str, base_url: str | None = None
         if not cassette:
             raise ValueError("--cassette: the replay decider needs a cassette file (JSON lines)")
         options["cassette"] = cassette
-    return {"decider": decider, "decider_options": tuple(sorted(options.items()))}
+    return options

@@ -9,6 +9,7 @@ import typer
 
 from afsp.cli.app import app, configure_logging, print_json, user_errors
 from afsp.cli.bench import bench_app
+from afsp.cli.options import decider_options
 
 
 @app.command()
@@ -43,15 +44,7 @@ def serve(
         print_json(openapi_schema())
         return
     configure_logging(verbose)
-    if decider not in ("rules", "openai", "replay"):
-        raise ValueError(f"--decider: expected rules, openai or replay, got {decider!r}")
-    options: dict[str, object] = {}
-    if decider in ("openai", "replay"):
-        options.update({k: v for k, v in (("base_url", base_url), ("model", model)) if v})
-    if decider == "replay":
-        if not cassette:
-            raise ValueError("--cassette: the replay decider needs a cassette file (JSON lines)")
-        options["cassette"] = cassette
+    options = decider_options(decider, base_url, model, cassette, choices=("rules", "openai", "replay"))
     store = None
     if not no_memory:
         from afsp.planning.refinement import Memory, default_memory_path

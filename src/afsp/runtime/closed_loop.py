@@ -22,7 +22,7 @@ import math
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -252,7 +252,7 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
         slow = SlowLayer(runtime, make_scheduler(runtime.clock, context, runtime.triggers.job_timeout_s),
                          config.seed, world.road.lane_width, 0.5 * world.ego.width, world.goal.x)
     switch = ZSwitch(runtime.switching, CONTROL_PERIOD)
-    mpc = LTVMPC(params, config.mpc)
+    mpc = LTVMPC(params, _mpc_config(config))
     solve_kwargs = {"road": (world.road.y_min, world.road.y_max)} if config.road_edges else {}
     footprints = build_grid(world).obstacles
     goal_x = world.goal.x
@@ -344,6 +344,19 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
         plan=first.plan if first is not None else None, decision=decision,
         frames=frames, wall_s=time.perf_counter() - started, ref_age=np.array(rows_age), slow=report,
         local_fallbacks=local_fallbacks, detector=context.detector_stats() if context is not None else {})
+
+
+SIM_CLOCK_SOLVE_LIMIT_S = 5.0
+"""OSQP wall-time limit on the simulated clock [s]: only a hung solver is cut off there."""
+
+
+def _mpc_config(config: RunConfig) -> MPCConfig:
+    """The MPC's settings for this run. On the simulated clock a solve's wall time must not change what the
+    controller does (a run is a function of its seed, however loaded the machine), so the tight real-time
+    limit applies on the wall clock only; every step's compute is still counted against the 100 ms budget."""
+    if config.runtime.clock == "sim" and config.mpc.time_limit < SIM_CLOCK_SOLVE_LIMIT_S:
+        return replace(config.mpc, time_limit=SIM_CLOCK_SOLVE_LIMIT_S)
+    return config.mpc
 
 
 def _blend(local: np.ndarray, cloud: np.ndarray, z: float) -> np.ndarray:
