@@ -95,3 +95,12 @@ def test_a_reference_the_ego_stalls_on_is_dropped_and_the_run_still_reaches_the_
     record = run_record(run_closed_loop(load_scenario("paper-s2"), RunConfig(method="astar", seed=4)))
     assert record["stalls"] >= 1
     assert record["success"] and record["collisions"] == 0
+
+
+def test_the_plan_verification_outcome_of_each_decision_is_counted():
+    record = run_record(run_closed_loop(load_scenario("paper-s1"), RunConfig(method="afsp", seed=0,
+                                                                             simulator="kinematic", max_time=2.0)))
+    assert record["plan_verification"] == {"verified": 1}
+    fixed = run_record(run_closed_loop(load_scenario("paper-s1"), RunConfig(
+        method="afsp", seed=0, simulator="kinematic", max_time=2.0, guide=(Directive.RIGHT,))))
+    assert fixed["plan_verification"] == {}

@@ -95,6 +95,7 @@ def run_record(trace: RunTrace) -> dict:
         else None,
         "refine_accepted": (first.refine or {}).get("accepted") if first is not None else None,
         "decision_latency_s": decision.latency_s if decision is not None else None,
+        "plan_verification": dict(sorted(slow.verification.items())) if slow is not None else {},
         "uplink_bytes": slow.uplink_bytes if slow is not None else 0,
         "uplink_bytes_per_decision": per_decision,
         "jpeg_bytes_per_decision": float(np.mean(jpeg)) if jpeg else None,

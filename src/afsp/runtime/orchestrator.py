@@ -48,6 +48,8 @@ class SlowReport:
     uplink_bytes: int = 0
     downlink_bytes: int = 0
     decisions: int = 0
+    verification: dict[str, int] = field(default_factory=dict)
+    """How many decisions the plan verification verified, repaired, rejected or skipped."""
     jpeg_bytes: list[int] = field(default_factory=list)
     first: SlowOutcome | None = None
     """The first job that produced a usable reference."""
@@ -186,6 +188,9 @@ class SlowLayer:
             report.downlink_bytes += outcome.downlink_bytes
             if outcome.decision is not None:
                 report.fallbacks += outcome.decision.fallbacks
+                if outcome.decision.verification is not None:
+                    status = outcome.decision.verification
+                    report.verification[status] = report.verification.get(status, 0) + 1
                 if outcome.uplink_bytes:
                     report.decisions += 1
             if outcome.jpeg_bytes is not None:

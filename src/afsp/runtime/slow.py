@@ -47,6 +47,8 @@ class DecisionOutcome:
     """Bytes of the topology text sent up for this decision."""
     invalid_answers: int = 0
     fallbacks: int = 0
+    verification: str | None = None
+    """Outcome of the decision layer's plan verification: verified, repaired, rejected or skipped."""
 
 
 @dataclass(frozen=True)
@@ -227,7 +229,7 @@ def _decide(ctx: PipelineContext, job: SlowJob, outcome: SlowOutcome, stages: _S
     decision = DecisionOutcome(tuple(result.plan.directives), f"{ctx.decider}:{result.source}",
                                speed=result.plan.reference_speed, latency_s=result.latency_s,
                                uplink_bytes=outcome.uplink_bytes, invalid_answers=result.invalid_answers,
-                               fallbacks=int(result.fallback_used))
+                               fallbacks=int(result.fallback_used), verification=result.verification.status.value)
     outcome.invalid_answers = result.invalid_answers
     if job.fault is FaultKind.GARBAGE:
         answer = GARBAGE_ANSWERS[int(stages.rng.integers(len(GARBAGE_ANSWERS)))]
@@ -330,7 +332,8 @@ def _run_in_cloud(job: SlowJob, ctx: PipelineContext, outcome: SlowOutcome, stag
             speed=decided.plan.reference_speed if decided else None,
             latency_s=decided.latency_s if decided else 0.0, uplink_bytes=outcome.uplink_bytes,
             invalid_answers=decided.invalid_answers if decided else 0,
-            fallbacks=int(decided.fallback_used) if decided else 0)
+            fallbacks=int(decided.fallback_used) if decided else 0,
+            verification=decided.verification.status.value if decided else None)
     outcome.theta = SemanticCosts(*value.theta) if value.theta is not None else None
     outcome.plan = value.plan.to_scenario_plan(scene)
     if outcome.plan.reference is None:
