@@ -138,6 +138,7 @@ def vlm_tiny(
     out: Path = typer.Option(..., "--out", "-o", help="Directory to write the checkpoint to."),
     family: str = typer.Option("qwen2_vl", "--family", help="qwen2_vl or qwen2_5_vl."),
     seed: int = typer.Option(0, "--seed", help="Seed of the random weights."),
+    json_out: bool = typer.Option(False, "--json", help="Print where the checkpoint went as JSON."),
 ) -> None:
     """Write a tiny random checkpoint (a few hundred thousand parameters) for smoke tests of the pipeline."""
     _quiet_transformers()
@@ -147,6 +148,9 @@ def vlm_tiny(
         path = build_tiny_checkpoint(out, family=family, seed=seed)
     except _library_errors() as exc:
         _one_line(exc)
+    if json_out:
+        print_json({"checkpoint": str(path), "family": family, "seed": seed, "weights": "random"})
+        return
     typer.echo(f"wrote {path} ({family}, random weights)")
 
 
