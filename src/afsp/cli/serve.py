@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from afsp.cli.app import app, configure_logging, print_json, user_errors
+from afsp.cli.app import UsageError, app, configure_logging, print_json, user_errors
 from afsp.cli.bench import bench_app
 from afsp.cli.options import decider_options
 
@@ -37,6 +37,7 @@ def serve(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log at INFO level."),
 ) -> None:
     """Serve decision, planning, refinement and the shared memory over HTTP (versioned endpoints under /v1)."""
+    _require_serve_extra()
     from afsp.service import ServiceConfig, openapi_schema, read_token
     from afsp.service import serve as run_service
 
@@ -72,6 +73,7 @@ def bench_serve_command(
     """Load test: N vehicles ask /v1/decide (offline decider) M times each; p50/p99, throughput, lost, errors."""
     import tempfile
 
+    _require_serve_extra()
     from afsp.service import ServiceProcess, read_token
     from afsp.service.loadtest import run_load
 
@@ -88,3 +90,12 @@ def bench_serve_command(
         print_json(result)
         return
     typer.echo(json.dumps(result, indent=2))
+
+
+def _require_serve_extra() -> None:
+    """A one-line answer instead of an ImportError when the service's packages are missing."""
+    import importlib.util
+
+    missing = [name for name in ("fastapi", "uvicorn") if importlib.util.find_spec(name) is None]
+    if missing:
+        raise UsageError(f"the service needs {' and '.join(missing)}: pip install 'afsp[serve]'")
