@@ -126,3 +126,9 @@ def test_random_scenarios_are_reproducible_and_valid():
     assert len(a.obstacles) == 12
     with pytest.raises(ValueError, match="lanes"):
         random_scenario(0, lanes=1)
+
+
+def test_a_directory_named_like_a_builtin_does_not_shadow_it(tmp_path, monkeypatch):
+    (tmp_path / "exp2").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert load_scenario("exp2").name == "exp2"

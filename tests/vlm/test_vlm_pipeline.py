@@ -162,3 +162,18 @@ def test_cli_train_and_eval_print_json_and_user_errors_are_one_line(stage1, data
     assert result.stderr.strip().count("\n") == 0 and "--allow-download" in result.stderr
     result = runner.invoke(app, ["vlm", "train", "--model", stage1.best, "--data", str(data), "--stage", "3"])
     assert result.exit_code == 2 and "--stage" in result.stderr
+
+
+def test_cli_compare_runs_the_three_strategies_and_the_oracle_row(tiny, data, tmp_path):
+    import json
+
+    result = CliRunner().invoke(app, ["vlm", "compare", "--model", str(tiny), "--data", str(data), "--out",
+                                      str(tmp_path / "cmp"), "--epochs", "1", "--max-steps", "1", "--batch-size", "2",
+                                      "--max-new-tokens", "4", "--json"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert "oracle" in report and report["oracle"]["metrics"]["bbox_iou"] > 0.9
+    strategies = {name for name in report if name != "oracle"}
+    assert len(strategies) == 3
+    for name in strategies:
+        assert report[name]["metrics"]["frames"] >= 1

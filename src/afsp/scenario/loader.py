@@ -68,7 +68,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load a built-in scenario by name or a YAML file by path."""
     text_name = str(name_or_path)
     path = Path(text_name)
-    if path.suffix in {".yaml", ".yml"} or path.exists():
+    # A directory that happens to share a built-in's name (say ./exp2 holding its outputs) is not a scenario.
+    if path.suffix in {".yaml", ".yml"} or path.is_file():
         if not path.is_file():
             raise ScenarioError(f"{text_name}: no such scenario file")
         text, source = path.read_text(encoding="utf-8"), text_name
