@@ -136,7 +136,7 @@ def dataset_build(
 @user_errors
 def vlm_tiny(
     out: Path = typer.Option(..., "--out", "-o", help="Directory to write the checkpoint to."),
-    family: str = typer.Option("qwen2_vl", "--family", help="qwen2_vl or qwen2_5_vl."),
+    family: str = typer.Option("qwen2_vl", "--family", help="qwen2_vl, qwen2_5_vl or internvl."),
     seed: int = typer.Option(0, "--seed", help="Seed of the random weights."),
     json_out: bool = typer.Option(False, "--json", help="Print where the checkpoint went as JSON."),
 ) -> None:

@@ -85,6 +85,7 @@ def _image_only_class(base: type) -> type:
 
     return type(f"ImageOnly{base.__name__}", (base,), {
         "check_argument_for_proper_class": check_argument_for_proper_class,
+        "_stock_class": base,
         "__doc__": f"{base.__name__} without a video processor (image-only, no torchvision).",
     })
 
@@ -178,4 +179,21 @@ def save_checkpoint(model: Any, processor: Any, out: str | Path) -> Path:
         return out
     processor.tokenizer.save_pretrained(out)
     processor.image_processor.save_pretrained(out)
+    settings = _processor_settings(processor)
+    if settings:
+        # The stock processor_config.json layout, read back by load_processor (and by AutoProcessor).
+        (out / "processor_config.json").write_text(json.dumps(settings, indent=2) + "\n", encoding="utf-8")
     return out
+
+
+_COMPONENT_ARGUMENTS = {"self", "image_processor", "tokenizer", "video_processor", "chat_template", "kwargs"}
+
+
+def _processor_settings(processor: Any) -> dict[str, Any]:
+    """The processor's own ``__init__`` settings (e.g. InternVL's ``image_seq_length``) with its stock class
+    name; empty when it has none (Qwen2-VL), as the tokenizer and image processor files carry the rest."""
+    base = getattr(type(processor), "_stock_class", type(processor))
+    names = set(inspect.signature(base.__init__).parameters) - _COMPONENT_ARGUMENTS
+    settings = {n: getattr(processor, n) for n in sorted(names)
+                if isinstance(getattr(processor, n, None), (bool, int, float, str))}
+    return {"processor_class": base.__name__, **settings} if settings else {}

@@ -155,8 +155,9 @@ def encode_batch(processor: Any, records: Sequence[FrameRecord], root: Path) -> 
         if not full[-1].startswith(prompts[-1]):
             raise ValueError(f"chat template: the prompt of frame {record.id} is not a prefix of its "
                              "conversation; the prompt mask needs a template where it is")
+    # Explicit per call: a processor's own default (InternVL's is "left") overrides the tokenizer's attribute.
     processor.tokenizer.padding_side = "right"
-    batch = processor(text=full, images=images, return_tensors="pt", padding=True)
+    batch = processor(text=full, images=images, return_tensors="pt", padding=True, padding_side="right")
     prompt_lengths = processor(text=prompts, images=images, return_tensors="pt",
                                padding=True)["attention_mask"].sum(dim=1)
     labels = batch["input_ids"].clone()
