@@ -110,8 +110,3 @@ def run_record(trace: RunTrace) -> dict:
             "moves": [m.name for m in plan.result.moves], "realized": [r.to_json() for r in plan.result.realized]},
     }
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in record.items()}
-
-
-def trajectory(trace: RunTrace) -> np.ndarray:
-    """(N, 2) driven positions."""
-    return trace.states[:, :2]

@@ -37,7 +37,7 @@ from afsp.control import (
     circles_for_box,
     lane_keeping_reference,
 )
-from afsp.planning import PlanResult, ScenarioPlan, SemanticCosts, build_grid
+from afsp.planning import ScenarioPlan, SemanticCosts, build_grid
 from afsp.planning.grid import VEHICLE_INFLATION
 from afsp.runtime.config import RuntimeConfig
 from afsp.runtime.observation import Observation, current_lane
@@ -364,10 +364,3 @@ def _blend(local: np.ndarray, cloud: np.ndarray, z: float) -> np.ndarray:
         return blend_references(local, cloud, z)
     except ValueError:  # no overlap in x (the cloud path ends behind the local one): stay local
         return local
-
-
-def plan_summary(result: PlanResult | None) -> dict:
-    if result is None:
-        return {}
-    return {"found": result.found, "complete": result.complete, "reason": result.reason,
-            "moves": [m.name for m in result.moves], "cost": None if math.isinf(result.cost) else result.cost}
