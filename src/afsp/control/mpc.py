@@ -78,8 +78,11 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from afsp.control.passing import FOLLOW, PassingSides
 from afsp.control.vehicle import VehicleParams, bicycle_step, steer_for_curvature
 from afsp.scenario.state import Control, VehicleState
+
+__all__ = ["FOLLOW", "LTVMPC", "MPCConfig", "MPCSolution", "ObstacleCircle", "circles_for_box", "horizon_reference"]
 
 logger = logging.getLogger(__name__)
 
@@ -88,8 +91,7 @@ _NX = 4
 _NU = 2
 _CORNERS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
 """Body corners as (front +1 / rear -1, left +1 / right -1), in the order of the road-edge row groups."""
-FOLLOW = 2
-"""Value in ``LTVMPC.last_sides`` of an obstacle the ego stays behind (longitudinal normal)."""
+
 _ACCEPTED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
@@ -281,19 +283,6 @@ class MPCSolution:
         return Control(accel=self.accel, steer=self.steer)
 
 
-@dataclass(slots=True)
-class _SideMemory:
-    """A committed passing side (+1 left, -1 right) and where its obstacle was at solve ``seen``."""
-
-    obstacle_id: int | None
-    x: float
-    y: float
-    vx: float
-    vy: float
-    side: int
-    seen: int
-
-
 # ----------------------------------------------------------------------------------------------- reference
 
 
@@ -449,7 +438,7 @@ class LTVMPC:
         self.inaccurate = 0
         self.fallbacks = 0
         self._warned_obstacles = False
-        self._side_memory: list[_SideMemory] = []
+        self._sides = PassingSides(cfg, self.params, self._disc_radius, self._h)
         self.last_sides: np.ndarray = np.zeros(0, dtype=int)
         """Passing side per obstacle kept by the last solve (+1 left, -1 right, 0 ordinary normal), in the
         order of ``last_obstacles``."""
@@ -577,7 +566,7 @@ class LTVMPC:
         self._plan_inputs = None
         self._plan_age = 0
         self._last_command = None
-        self._side_memory = []
+        self._sides.reset()
 
     def solve(
         self,
@@ -615,7 +604,8 @@ class LTVMPC:
         try:
             href = horizon_reference(state, ref, self._h, self.config.dt)
             obs, ids = self._select_obstacles(state, obstacles)
-            sides = self._passing_sides(state, obs, ids, href, road_now)
+            sides = self._sides.choose(state, obs, ids, href, road_now, self.solves)
+            self.last_sides, self.last_obstacles = sides, obs
             passes = 1 if self._plan_inputs is not None else self.config.cold_start_iterations
             t_qp = time.perf_counter()
             ubar = self._nominal_inputs(href)
@@ -683,117 +673,6 @@ class LTVMPC:
             gap = np.hypot(arr[finite, 0] - state.x, arr[finite, 1] - state.y) - arr[finite, 2]
             finite = finite[np.argsort(gap, kind="stable")[: self._m]]
         return arr[finite], [ids[i] for i in finite]
-
-    def _recall_side(self, x: float, y: float, obstacle_id: int | None) -> _SideMemory | None:
-        """The memory entry of this obstacle: same id, or (without id) the nearest predicted position."""
-        best, best_d = None, self.config.side_match_distance
-        for entry in self._side_memory:
-            if obstacle_id is not None or entry.obstacle_id is not None:
-                if entry.obstacle_id == obstacle_id:
-                    return entry
-                continue
-            elapsed = (self.solves - entry.seen) * self.config.control_period
-            d = math.hypot(entry.x + entry.vx * elapsed - x, entry.y + entry.vy * elapsed - y)
-            if d <= best_d:
-                best, best_d = entry, d
-        return best
-
-    def _passing_sides(self, state: VehicleState, obs: np.ndarray, ids: list[int | None],
-                       href: np.ndarray, road: tuple[float, float] | None) -> np.ndarray:
-        """Committed passing side per obstacle: +1 left, -1 right, 0 ordinary normal (module docstring)."""
-        cfg, prm = self.config, self.params
-        n = obs.shape[0]
-        sides = np.zeros(n, dtype=int)
-        now = self.solves
-        half_len = 0.5 * prm.length
-        # forget sides of obstacles not seen for a while or left behind
-        self._side_memory = [
-            e for e in self._side_memory
-            if now - e.seen <= cfg.side_memory_solves
-            and e.x + e.vx * (now - e.seen) * cfg.control_period > state.x - half_len - 10.0
-        ]
-        if n == 0:
-            self.last_sides, self.last_obstacles = sides, obs
-            return sides
-        ox, oy, rad = obs[:, 0], obs[:, 1], obs[:, 2]
-        clear_e = self._disc_radius + cfg.safety_distance
-        reach = max(state.v, float(href[:, 4].max())) * self._h * cfg.dt + 2.0 * prm.length
-        ahead = (ox + rad > state.x - half_len) & (ox - rad - state.x < reach)
-        slow = np.hypot(obs[:, 3], obs[:, 4]) <= cfg.pass_speed_max
-        if not np.any(ahead):
-            self.last_sides, self.last_obstacles = sides, obs
-            return sides
-        # the ego's lateral corridor at each obstacle: from where it is to where the reference is there
-        ref_y = np.interp(ox, href[:, 0], href[:, 1]) if np.all(np.diff(href[:, 0]) > 0) else \
-            np.full(n, href[-1, 1])
-        cor_lo, cor_hi = np.minimum(state.y, ref_y), np.maximum(state.y, ref_y)
-        in_corridor = ahead & (oy + rad + clear_e > cor_lo) & (oy - rad - clear_e < cor_hi)
-        blocking = in_corridor & slow
-        sides[in_corridor & ~slow] = FOLLOW  # moving traffic in the way is followed, not swerved around
-        # obstacles at a similar x that the ego cannot pass between form one cluster
-        near_x = np.abs(ox[:, None] - ox[None, :]) < rad[:, None] + rad[None, :] + prm.length
-        near_x &= ahead[:, None] & ahead[None, :]
-        gap_y = np.abs(oy[:, None] - oy[None, :]) - rad[:, None] - rad[None, :]
-        linked = near_x & (gap_y < 2.0 * clear_e)
-        label = np.full(n, -1)
-        y_min, y_max = road if road is not None else (-_INF, _INF)
-        side_lo = y_min + 0.5 * prm.width + cfg.road_margin  # lowest / highest centre the road allows
-        side_hi = y_max - 0.5 * prm.width - cfg.road_margin
-        for seed in np.flatnonzero(blocking):
-            if label[seed] >= 0:
-                continue
-            members = [int(seed)]
-            label[seed] = seed
-            for i in members:
-                for j in np.flatnonzero(linked[i] & (label < 0)):
-                    label[j] = seed
-                    members.append(int(j))
-            mem = np.array(members)
-            lo_c, hi_c = float(np.min(oy[mem] - rad[mem])), float(np.max(oy[mem] + rad[mem]))
-            centre = 0.5 * (lo_c + hi_c)
-            others = np.any(near_x[mem], axis=0)
-            others[mem] = False
-            above, below = others & (oy > centre), others & (oy <= centre)
-            left_top = min(side_hi, float(np.min(oy[above] - rad[above], initial=_INF)) - clear_e)
-            right_bottom = max(side_lo, float(np.max(oy[below] + rad[below], initial=-_INF)) + clear_e)
-            room = {1: left_top - (hi_c + clear_e), -1: (lo_c - clear_e) - right_bottom}
-            feasible = [sd for sd in (1, -1) if room[sd] >= 0.0]
-            entries = [self._recall_side(float(ox[i]), float(oy[i]), ids[i]) for i in members]
-            remembered = [e.side for e in entries if e is not None]
-            ref_here = float(np.mean(ref_y[mem]))
-            side = 0
-            if remembered and int(np.sign(sum(remembered))) in feasible:
-                side = int(np.sign(sum(remembered)))  # hysteresis: keep the side while it stays passable
-            elif ref_here >= hi_c and 1 in feasible:
-                side = 1  # the reference itself passes on that side
-            elif ref_here <= lo_c and -1 in feasible:
-                side = -1
-            elif len(feasible) == 1:
-                side = feasible[0]
-            elif feasible:
-                if abs(room[1] - room[-1]) > cfg.side_room_tie:
-                    side = 1 if room[1] > room[-1] else -1
-                elif abs(state.y - centre) > 0.05:
-                    side = 1 if state.y > centre else -1
-                else:
-                    side = 1
-            if remembered and side != int(np.sign(sum(remembered))):
-                logger.info("MPC passing side changed", extra={"side": side, "room": room})
-            for i, entry in zip(members, entries, strict=True):
-                if not slow[i]:
-                    continue
-                sides[i] = side if side != 0 else (FOLLOW if in_corridor[i] else 0)
-                if side == 0:
-                    if entry is not None and entry in self._side_memory:
-                        self._side_memory.remove(entry)
-                    continue
-                if entry is None:
-                    entry = _SideMemory(ids[i], 0.0, 0.0, 0.0, 0.0, side, now)
-                    self._side_memory.append(entry)
-                entry.x, entry.y, entry.vx, entry.vy = (float(v) for v in obs[i, [0, 1, 3, 4]])
-                entry.side, entry.seen = side, now
-        self.last_sides, self.last_obstacles = sides, obs
-        return sides
 
     def _nominal_inputs(self, href: np.ndarray) -> np.ndarray:
         h, dt = self._h, self.config.dt

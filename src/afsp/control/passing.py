@@ -1,0 +1,158 @@
+"""Which side the MPC commits to passing an obstacle on, and the memory that keeps that choice steady.
+
+The rule is described with the obstacle constraints in :mod:`afsp.control.mpc` ("committed side" and
+"follow"); this module holds it so the QP code does not have to.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from afsp.control.vehicle import VehicleParams
+from afsp.scenario.state import VehicleState
+
+if TYPE_CHECKING:
+    from afsp.control.mpc import MPCConfig
+
+logger = logging.getLogger("afsp.control.mpc")
+
+FOLLOW = 2
+"""Side value of an obstacle the ego stays behind (longitudinal normal)."""
+
+
+@dataclass(slots=True)
+class SideMemory:
+    """A committed passing side (+1 left, -1 right) and where its obstacle was at solve ``seen``."""
+
+    obstacle_id: int | None
+    x: float
+    y: float
+    vx: float
+    vy: float
+    side: int
+    seen: int
+
+
+class PassingSides:
+    """Passing sides per obstacle cluster, with hysteresis across solves (one instance per controller)."""
+
+    def __init__(self, config: MPCConfig, params: VehicleParams, disc_radius: float, horizon: int) -> None:
+        self.config, self.params, self.disc_radius, self.horizon = config, params, disc_radius, horizon
+        self.memory: list[SideMemory] = []
+
+    def reset(self) -> None:
+        self.memory = []
+
+    def _recall(self, x: float, y: float, obstacle_id: int | None, now: int) -> SideMemory | None:
+        """The memory entry of this obstacle: same id, or (without id) the nearest predicted position."""
+        best, best_d = None, self.config.side_match_distance
+        for entry in self.memory:
+            if obstacle_id is not None or entry.obstacle_id is not None:
+                if entry.obstacle_id == obstacle_id:
+                    return entry
+                continue
+            elapsed = (now - entry.seen) * self.config.control_period
+            d = math.hypot(entry.x + entry.vx * elapsed - x, entry.y + entry.vy * elapsed - y)
+            if d <= best_d:
+                best, best_d = entry, d
+        return best
+
+    def choose(self, state: VehicleState, obs: np.ndarray, ids: list[int | None], href: np.ndarray,
+               road: tuple[float, float] | None, now: int) -> np.ndarray:
+        """Committed passing side per obstacle: +1 left, -1 right, 0 ordinary normal, or :data:`FOLLOW`.
+
+        ``obs`` is (n, 5) [x, y, radius, vx, vy], ``href`` the horizon reference, ``now`` the solve count."""
+        cfg, prm = self.config, self.params
+        n = obs.shape[0]
+        sides = np.zeros(n, dtype=int)
+        half_len = 0.5 * prm.length
+        # forget sides of obstacles not seen for a while or left behind
+        self.memory = [
+            e for e in self.memory
+            if now - e.seen <= cfg.side_memory_solves
+            and e.x + e.vx * (now - e.seen) * cfg.control_period > state.x - half_len - 10.0
+        ]
+        if n == 0:
+            return sides
+        ox, oy, rad = obs[:, 0], obs[:, 1], obs[:, 2]
+        clear_e = self.disc_radius + cfg.safety_distance
+        reach = max(state.v, float(href[:, 4].max())) * self.horizon * cfg.dt + 2.0 * prm.length
+        ahead = (ox + rad > state.x - half_len) & (ox - rad - state.x < reach)
+        slow = np.hypot(obs[:, 3], obs[:, 4]) <= cfg.pass_speed_max
+        if not np.any(ahead):
+            return sides
+        # the ego's lateral corridor at each obstacle: from where it is to where the reference is there
+        ref_y = np.interp(ox, href[:, 0], href[:, 1]) if np.all(np.diff(href[:, 0]) > 0) else \
+            np.full(n, href[-1, 1])
+        cor_lo, cor_hi = np.minimum(state.y, ref_y), np.maximum(state.y, ref_y)
+        in_corridor = ahead & (oy + rad + clear_e > cor_lo) & (oy - rad - clear_e < cor_hi)
+        blocking = in_corridor & slow
+        sides[in_corridor & ~slow] = FOLLOW  # moving traffic in the way is followed, not swerved around
+        # obstacles at a similar x that the ego cannot pass between form one cluster
+        near_x = np.abs(ox[:, None] - ox[None, :]) < rad[:, None] + rad[None, :] + prm.length
+        near_x &= ahead[:, None] & ahead[None, :]
+        gap_y = np.abs(oy[:, None] - oy[None, :]) - rad[:, None] - rad[None, :]
+        linked = near_x & (gap_y < 2.0 * clear_e)
+        label = np.full(n, -1)
+        y_min, y_max = road if road is not None else (-np.inf, np.inf)
+        side_lo = y_min + 0.5 * prm.width + cfg.road_margin  # lowest / highest centre the road allows
+        side_hi = y_max - 0.5 * prm.width - cfg.road_margin
+        for seed in np.flatnonzero(blocking):
+            if label[seed] >= 0:
+                continue
+            members = [int(seed)]
+            label[seed] = seed
+            for i in members:
+                for j in np.flatnonzero(linked[i] & (label < 0)):
+                    label[j] = seed
+                    members.append(int(j))
+            mem = np.array(members)
+            lo_c, hi_c = float(np.min(oy[mem] - rad[mem])), float(np.max(oy[mem] + rad[mem]))
+            centre = 0.5 * (lo_c + hi_c)
+            others = np.any(near_x[mem], axis=0)
+            others[mem] = False
+            above, below = others & (oy > centre), others & (oy <= centre)
+            left_top = min(side_hi, float(np.min(oy[above] - rad[above], initial=np.inf)) - clear_e)
+            right_bottom = max(side_lo, float(np.max(oy[below] + rad[below], initial=-np.inf)) + clear_e)
+            room = {1: left_top - (hi_c + clear_e), -1: (lo_c - clear_e) - right_bottom}
+            feasible = [sd for sd in (1, -1) if room[sd] >= 0.0]
+            entries = [self._recall(float(ox[i]), float(oy[i]), ids[i], now) for i in members]
+            remembered = [e.side for e in entries if e is not None]
+            ref_here = float(np.mean(ref_y[mem]))
+            side = 0
+            if remembered and int(np.sign(sum(remembered))) in feasible:
+                side = int(np.sign(sum(remembered)))  # hysteresis: keep the side while it stays passable
+            elif ref_here >= hi_c and 1 in feasible:
+                side = 1  # the reference itself passes on that side
+            elif ref_here <= lo_c and -1 in feasible:
+                side = -1
+            elif len(feasible) == 1:
+                side = feasible[0]
+            elif feasible:
+                if abs(room[1] - room[-1]) > cfg.side_room_tie:
+                    side = 1 if room[1] > room[-1] else -1
+                elif abs(state.y - centre) > 0.05:
+                    side = 1 if state.y > centre else -1
+                else:
+                    side = 1
+            if remembered and side != int(np.sign(sum(remembered))):
+                logger.info("MPC passing side changed", extra={"side": side, "room": room})
+            for i, entry in zip(members, entries, strict=True):
+                if not slow[i]:
+                    continue
+                sides[i] = side if side != 0 else (FOLLOW if in_corridor[i] else 0)
+                if side == 0:
+                    if entry is not None and entry in self.memory:
+                        self.memory.remove(entry)
+                    continue
+                if entry is None:
+                    entry = SideMemory(ids[i], 0.0, 0.0, 0.0, 0.0, side, now)
+                    self.memory.append(entry)
+                entry.x, entry.y, entry.vx, entry.vy = (float(v) for v in obs[i, [0, 1, 3, 4]])
+                entry.side, entry.seen = side, now
+        return sides
