@@ -3,6 +3,8 @@
 import math
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from afsp.planning import build_grid
 from afsp.planning.grid import Footprint
@@ -72,3 +74,34 @@ def test_footprint_distance_and_segment_overlap():
     circle = Footprint(1, "traffic_cone", 0.0, 0.0, radius=0.5)
     assert circle.distance(3.0, 4.0) == pytest.approx(4.5)
     assert circle.overlaps_segment(0.0, 1.0, 1.2, margin=1.0) and not circle.overlaps_segment(2.0, 3.0, 1.2, 1.0)
+
+
+@st.composite
+def obstacle_sets(draw):
+    obstacles = []
+    for _ in range(draw(st.integers(0, 6))):
+        x = draw(st.floats(2.0, 58.0))
+        y = draw(st.floats(-1.5, 7.5))
+        if draw(st.booleans()):
+            obstacles.append({"category": "vehicle", "x": x, "y": y, "length": draw(st.floats(1.0, 8.0)),
+                              "width": draw(st.floats(0.5, 3.0)), "heading": draw(st.floats(-3.2, 3.2))})
+        else:
+            obstacles.append({"category": "traffic_cone", "x": x, "y": y, "radius": draw(st.floats(0.1, 2.0))})
+    shift = (draw(st.floats(-2.0, 2.0)), draw(st.floats(-2.0, 2.0)))
+    return obstacles, shift
+
+
+@given(obstacle_sets())
+def test_the_grid_matches_a_cell_by_cell_check_of_every_obstacle(case):
+    obstacles, shift = case
+    grid = build_grid(scenario(*obstacles, map_shift=shift, radius_scale=1.2, static_inflation=0.1))
+    half = 0.5 * grid.cell_length
+    for i in range(grid.rows):
+        for j in range(grid.lanes):
+            cx, cy = grid.cell_center(i, j)
+            hits = tuple(f.index for f in grid.inflated
+                         if f.overlaps_segment(cx - half, cx + half, cy, grid.ego_half_width))
+            assert bool(grid.blocked[i, j]) == bool(hits)
+            assert grid.blocked_by.get((i, j), ()) == hits
+            expected = min((f.distance(cx, cy) for f in grid.obstacles), default=math.inf)
+            assert grid.cell_clearance[i, j] == pytest.approx(expected, abs=1e-9)

@@ -51,6 +51,25 @@ class Footprint:
         ex, ey = max(abs(lx) - self.half_length, 0.0), max(abs(ly) - self.half_width, 0.0)
         return math.hypot(ex, ey)
 
+    def distance_field(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """:meth:`distance` for arrays of points (same shapes in, same shape out)."""
+        if self.radius is not None:
+            return np.maximum(np.hypot(px - self.x, py - self.y) - self.radius, 0.0)
+        c, s = math.cos(self.heading), math.sin(self.heading)
+        dx, dy = px - self.x, py - self.y
+        ex = np.maximum(np.abs(c * dx + s * dy) - self.half_length, 0.0)
+        ey = np.maximum(np.abs(-s * dx + c * dy) - self.half_width, 0.0)
+        return np.hypot(ex, ey)
+
+    def x_extent(self, margin: float = 0.0) -> tuple[float, float]:
+        """Smallest and largest x [m] of the shape grown by ``margin``."""
+        if self.radius is not None:
+            reach = self.radius + margin
+        else:
+            c, s = abs(math.cos(self.heading)), abs(math.sin(self.heading))
+            reach = c * (self.half_length + margin) + s * (self.half_width + margin)
+        return self.x - reach, self.x + reach
+
     def overlaps_segment(self, x0: float, x1: float, y: float, margin: float) -> bool:
         """Whether the shape grown by ``margin`` overlaps the horizontal segment [x0, x1] × {y} (touching is not).
 
@@ -162,21 +181,25 @@ def build_grid(scenario: Scenario) -> LaneGrid:
     true_shapes = tuple(true_footprint(k, o, lane_width) for k, o in enumerate(scenario.obstacles))
     inflated = tuple(planner_footprint(k, o, scenario) for k, o in enumerate(scenario.obstacles))
     blocked = np.zeros((rows, lanes), dtype=bool)
-    blocked_by: dict[tuple[int, int], tuple[int, ...]] = {}
-    for i in range(rows):
-        cx = origin_x + i * cell_length
-        x0, x1 = cx - 0.5 * cell_length, cx + 0.5 * cell_length
-        for j in range(lanes):
-            y = dy + j * lane_width
-            hits = tuple(f.index for f in inflated if f.overlaps_segment(x0, x1, y, margin))
-            if hits:
-                blocked[i, j] = True
-                blocked_by[(i, j)] = hits
+    hits: dict[tuple[int, int], list[int]] = {}
+    for f in inflated:
+        # Only the rows whose cells reach the obstacle's x-extent can overlap it.
+        lo, hi = f.x_extent(margin)
+        first = max(0, math.ceil((lo - origin_x) / cell_length - 0.5))
+        last = min(rows - 1, math.floor((hi - origin_x) / cell_length + 0.5))
+        for i in range(first, last + 1):
+            cx = origin_x + i * cell_length
+            for j in range(lanes):
+                if f.overlaps_segment(cx - 0.5 * cell_length, cx + 0.5 * cell_length, dy + j * lane_width, margin):
+                    blocked[i, j] = True
+                    hits.setdefault((i, j), []).append(f.index)
+    blocked_by = {cell: tuple(indices) for cell, indices in sorted(hits.items())}
+    xs = origin_x + np.arange(rows)[:, None] * cell_length
+    ys = dy + np.arange(lanes)[None, :] * lane_width
+    xs, ys = np.broadcast_arrays(xs, ys)
     clearance = np.full((rows, lanes), np.inf)
-    for i in range(rows):
-        for j in range(lanes):
-            clearance[i, j] = min((f.distance(origin_x + i * cell_length, dy + j * lane_width)
-                                   for f in true_shapes), default=np.inf)
+    for f in true_shapes:
+        clearance = np.minimum(clearance, f.distance_field(xs, ys))
     return LaneGrid(rows=rows, lanes=lanes, cell_length=cell_length, lane_width=lane_width, origin_x=origin_x,
                     lateral_offset=dy, start=(0, scenario.ego.lane), goal=(goal_row, scenario.goal.lane),
                     blocked=blocked, obstacles=true_shapes, inflated=inflated, ego_half_width=margin,
