@@ -64,6 +64,32 @@ class ChatBackend(Protocol):
     def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0) -> ChatReply: ...
 
 
+def resolve_base_url(base_url: str | None) -> str | None:
+    """The server to talk to: the given URL, else ``$OPENAI_BASE_URL`` (as the SDK reads it), else the SDK's."""
+    return base_url or os.environ.get("OPENAI_BASE_URL") or None
+
+
+def openai_client(base_url: str | None, api_key_env: str, timeout_s: float, max_retries: int,
+                  *, key_required_for_default_server: bool = False) -> tuple[Any, str]:
+    """An OpenAI SDK client for any compatible server, and the key it uses (for scrubbing it from errors).
+
+    The key comes from the environment variable ``api_key_env`` only. Local servers (vLLM, llama.cpp, Ollama)
+    accept any key but the SDK insists on one, so a placeholder is sent when the variable is unset; with
+    ``key_required_for_default_server`` that is refused when no base URL points at such a server.
+    """
+    import openai
+
+    url = resolve_base_url(base_url)
+    key = os.environ.get(api_key_env)
+    if not key:
+        if key_required_for_default_server and url is None:
+            raise ValueError(f"{api_key_env}: not set; set it or pass --base-url for a local OpenAI-compatible "
+                             "server")
+        log.warning("no API key in $%s; sending a placeholder", api_key_env)
+        key = "not-set"
+    return openai.OpenAI(base_url=url, api_key=key, timeout=timeout_s, max_retries=max_retries), key
+
+
 @dataclass(frozen=True)
 class OpenAIConfig:
     """How to reach an OpenAI-compatible chat-completions server."""
@@ -110,20 +136,12 @@ class OpenAIChat:
 
     @property
     def base_url(self) -> str | None:
-        return self.config.base_url or os.environ.get("OPENAI_BASE_URL") or None
+        return resolve_base_url(self.config.base_url)
 
     def _get_client(self) -> Any:
         if self._client is None:
-            import openai
-
-            key = os.environ.get(self.config.api_key_env)
-            if not key:
-                # Local servers (vLLM, Ollama) accept any key; the SDK insists on one.
-                log.warning("no API key in $%s; sending a placeholder", self.config.api_key_env)
-                key = "not-set"
-            self._key = key
-            self._client = openai.OpenAI(base_url=self.base_url, api_key=key, timeout=self.config.timeout_s,
-                                         max_retries=self.config.max_retries)
+            self._client, self._key = openai_client(self.config.base_url, self.config.api_key_env,
+                                                    self.config.timeout_s, self.config.max_retries)
         return self._client
 
     def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0) -> ChatReply:

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import time
 from dataclasses import dataclass
 from typing import Any
 
+from afsp.decision.backends import DEFAULT_MODEL  # one default model for every LLM user
 from afsp.planning.refinement.acceptance import AcceptanceRule
 from afsp.planning.refinement.refiners import (
     DEFAULT_MAX_RETRIES,
@@ -28,9 +28,6 @@ from afsp.planning.refinement.tools import TOOL_SCHEMAS, ToolBox
 from afsp.planning.semantic_astar import DEFAULT_COSTS, SemanticCosts
 
 log = logging.getLogger(__name__)
-
-DEFAULT_MODEL = "deepseek-chat"
-"""Model asked when none is configured (the paper's DeepSeek-V3; set the base URL to its API)."""
 
 SYSTEM_PROMPT = """\
 You tune the semantic cost weights theta = [C_CORR, C_DELAY, C_WRONG, C_OVER] of a Semantic-Guided A* planner \
@@ -64,7 +61,9 @@ class LLMConfig:
     """Cap on model requests; 0: 2 · (max_retries + 1) + 4."""
 
     def resolved_base_url(self) -> str | None:
-        return self.base_url or os.environ.get("OPENAI_BASE_URL") or None
+        from afsp.decision.backends import resolve_base_url
+
+        return resolve_base_url(self.base_url)
 
 
 def scene_brief(toolbox: ToolBox, rule: AcceptanceRule, trials: int) -> str:
@@ -98,17 +97,11 @@ class LLMRefiner:
 
     def client(self) -> Any:
         if self._client is None:
-            import openai
+            from afsp.decision.backends import openai_client
 
-            base_url = self.config.resolved_base_url()
-            key = os.environ.get(self.config.api_key_env)
-            if not key:
-                if base_url is None:
-                    raise ValueError(f"{self.config.api_key_env}: not set; set it or pass --base-url for a local "
-                                     "OpenAI-compatible server")
-                key = "not-needed"  # local servers (vLLM, llama.cpp, Ollama) ignore it, the SDK insists on one
-            self._client = openai.OpenAI(base_url=base_url, api_key=key, timeout=self.config.request_timeout_s,
-                                         max_retries=0)
+            # Retries are the agent loop's own (request_retries), so the SDK makes none.
+            self._client, _ = openai_client(self.config.base_url, self.config.api_key_env,
+                                            self.config.request_timeout_s, 0, key_required_for_default_server=True)
         return self._client
 
     def refine(self, toolbox: ToolBox, max_retries: int = DEFAULT_MAX_RETRIES) -> RefinementOutcome:
