@@ -154,6 +154,10 @@ def vlm_tiny(
     typer.echo(f"wrote {path} ({family}, random weights)")
 
 
+PRECISION_OPTION = typer.Option("auto", "--precision", help="auto (bf16-mixed on a GPU with bf16, fp32 on the "
+                                "CPU), bf16-mixed (fp32 weights, bf16 autocast), bf16 (bf16 weights) or fp32.")
+
+
 @vlm_app.command("train")
 @user_errors
 def vlm_train(
@@ -169,6 +173,9 @@ def vlm_train(
     select: str = typer.Option("loss", "--select", help="Best checkpoint by validation loss or iou."),
     lora: bool = typer.Option(False, "--lora", help="Stage 2 with LoRA adapters on the language model (peft)."),
     seed: int = typer.Option(0, "--seed", help="Seed of shuffling and the validation split."),
+    precision: str = PRECISION_OPTION,
+    device: str | None = typer.Option(None, "--device", help="cpu, cuda or cuda:N (default: this rank's GPU if "
+                                      "there is one, else the CPU)."),
     trust_remote_code: bool = typer.Option(False, "--trust-remote-code", help="Allow a checkpoint's own code."),
     allow_download: bool = typer.Option(False, "--allow-download", help="Allow fetching --model from a hub."),
     json_out: bool = typer.Option(False, "--json", help="Print the training summary as JSON."),
@@ -180,7 +187,8 @@ def vlm_train(
     from afsp.perception.vlm.train import TrainConfig, train
 
     config = TrainConfig(stage=stage, epochs=epochs, learning_rate=lr, batch_size=batch_size,
-                         grad_accum=grad_accum, max_steps=max_steps, select=select, lora=lora, seed=seed)
+                         grad_accum=grad_accum, max_steps=max_steps, select=select, lora=lora, seed=seed,
+                         precision=precision, device=device)
     try:
         result = train(model, data, out, config, trust_remote_code=trust_remote_code,
                        allow_download=allow_download,
@@ -189,10 +197,13 @@ def vlm_train(
                            f"val loss {row['val_loss']:.4f}", err=True))
     except _library_errors() as exc:
         _one_line(exc)
+    if result.rank != 0:
+        return
     if json_out:
         print_json(result.to_dict())
         return
-    typer.echo(f"best checkpoint: {result.best}")
+    typer.echo(f"best checkpoint: {result.best} ({result.precision}, {result.world_size} process"
+               f"{'es' if result.world_size > 1 else ''})")
 
 
 @vlm_app.command("eval")
@@ -298,13 +309,15 @@ def vlm_compare(
     batch_size: int = typer.Option(4, "--batch-size", min=1, help="Frames per device per step."),
     max_steps: int | None = typer.Option(None, "--max-steps", help="Optimizer steps per stage at most."),
     max_new_tokens: int = typer.Option(512, "--max-new-tokens", min=1, help="Generation budget in evaluation."),
+    precision: str = PRECISION_OPTION,
     json_out: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
 ) -> None:
     """The paper's strategy comparison: vision-only, full-parameter and two-stage fine-tuning, then eval."""
     _quiet_transformers()
     from afsp.perception.vlm.train import TrainConfig, compare_strategies
 
-    config = TrainConfig(epochs=epochs, learning_rate=lr, batch_size=batch_size, max_steps=max_steps)
+    config = TrainConfig(epochs=epochs, learning_rate=lr, batch_size=batch_size, max_steps=max_steps,
+                         precision=precision)
     try:
         rows = compare_strategies(model, data, out, config, max_new_tokens=max_new_tokens)
     except _library_errors() as exc:

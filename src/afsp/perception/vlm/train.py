@@ -13,9 +13,13 @@ linear warm-up then linear decay). After every epoch: validation loss on a held-
 a checkpoint, and the best one by the validation metric (``loss``, or ``iou`` = Σ IoU / true objects from
 generation) kept as ``stage{N}/best``; the final best is ``best``.
 
-Devices and scale. bf16 weights on a GPU, float32 on the CPU. Under ``torchrun`` or ``accelerate launch``
-(``WORLD_SIZE`` > 1) it initialises ``torch.distributed`` itself, wraps the model in DDP, shards every epoch
-by rank and saves on rank 0 only — the same command line on one GPU or several (the paper used 4 × A100).
+Devices and scale. ``precision``: ``bf16-mixed`` keeps float32 master weights and optimizer state and runs
+forward and backward under bf16 autocast (the default on a GPU with bf16); ``bf16`` holds the weights
+themselves in bf16 (half the memory, but an AdamW step smaller than 2⁻⁸ of a weight is rounded away);
+``fp32`` (the default on the CPU). Under ``torchrun`` or ``accelerate launch`` (``WORLD_SIZE`` > 1) it
+initialises ``torch.distributed`` itself (NCCL on GPUs, gloo on the CPU), wraps the model in DDP, gives every
+rank an equal share of each epoch and saves on rank 0 only — the same command line on one GPU or several (the
+paper used 4 × A100).
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ EPOCHS = 12
 LEARNING_RATE = 8e-5
 """Peak learning rate (the paper's setting)."""
 STAGES = ("1", "2", "both")
+PRECISIONS = ("auto", "bf16-mixed", "bf16", "fp32")
 STRATEGIES = {"vision-only": "1", "full-parameter": "2", "two-stage": "both"}
 """The paper's strategy comparison: name → stage option."""
 LORA_TARGETS = r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)"
@@ -78,10 +83,18 @@ class TrainConfig:
     seed: int = 0
     keep_last: int = 1
     """Epoch checkpoints kept per stage besides ``best`` (0 keeps only best)."""
+    precision: str = "auto"
+    """``auto`` (bf16-mixed on a GPU with bf16, else fp32), ``bf16-mixed``, ``bf16`` or ``fp32``."""
+    device: str | None = None
+    """``cpu``, ``cuda`` or ``cuda:N``; None: this rank's GPU (``cuda:LOCAL_RANK``) when there is one."""
 
     def __post_init__(self) -> None:
         if self.stage not in STAGES:
             raise ValueError(f"--stage: expected one of {', '.join(STAGES)}, got {self.stage!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"--precision: expected one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        if self.device is not None and self.device != "cpu" and not self.device.startswith("cuda"):
+            raise ValueError(f"--device: expected cpu, cuda or cuda:N, got {self.device!r}")
         if self.select not in ("loss", "iou"):
             raise ValueError(f"--select: expected loss or iou, got {self.select!r}")
         if self.epochs < 1 or self.batch_size < 1 or self.grad_accum < 1:
@@ -109,9 +122,14 @@ class StageResult:
 class TrainResult:
     best: str
     stages: list[StageResult]
+    precision: str = "fp32"
+    world_size: int = 1
+    rank: int = 0
+    """This process's rank: under torchrun every rank returns a result, and only rank 0's is reported."""
 
     def to_dict(self) -> dict[str, Any]:
-        return {"best": self.best, "stages": [asdict(s) for s in self.stages]}
+        return {"best": self.best, "precision": self.precision, "world_size": self.world_size,
+                "stages": [asdict(s) for s in self.stages]}
 
 
 def parameter_group(name: str) -> str:
@@ -168,18 +186,44 @@ def encode_batch(processor: Any, records: Sequence[FrameRecord], root: Path) -> 
     return dict(batch)
 
 
-def _distributed() -> tuple[int, int, int]:
-    """(world size, rank, local rank), initialising torch.distributed under torchrun / accelerate launch."""
+def _distributed(device: str) -> tuple[int, int, bool]:
+    """(world size, rank, whether this call initialised torch.distributed) under torchrun / accelerate
+    launch; (1, 0, False) in a plain process."""
     import torch
     import torch.distributed as dist
 
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank, local = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
+    world, rank = int(os.environ.get("WORLD_SIZE", "1")), int(os.environ.get("RANK", "0"))
     if world > 1 and not dist.is_initialized():
-        if torch.cuda.is_available():
-            torch.cuda.set_device(local)
-        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
-    return world, rank, local
+        cuda = device.startswith("cuda")
+        if cuda:
+            torch.cuda.set_device(torch.device(device))
+        dist.init_process_group("nccl" if cuda else "gloo")
+        return world, rank, True
+    return world, rank, False
+
+
+def training_device(requested: str | None) -> str:
+    """The device this rank trains on: ``requested``, or its own GPU under a launcher, or the CPU."""
+    import torch
+
+    local = int(os.environ.get("LOCAL_RANK", "0"))
+    if requested is None:
+        return f"cuda:{local}" if torch.cuda.is_available() else "cpu"
+    if requested.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {requested}: no CUDA device is visible")
+    return f"cuda:{local}" if requested == "cuda" else requested
+
+
+def rank_shard(order: Sequence[int], world: int, rank: int) -> list[int]:
+    """This rank's share of an epoch's order, every rank the same length (the order wraps around to pad, as
+    torch's DistributedSampler does): DDP's gradient all-reduce is a collective, so a rank with one batch more
+    than the others would wait for a partner that never comes."""
+    order = list(order)
+    if world == 1 or not order:
+        return order
+    per_rank = math.ceil(len(order) / world)
+    padded = (order * math.ceil(per_rank * world / len(order)))[:per_rank * world]
+    return padded[rank::world]
 
 
 def _barrier(world: int) -> None:
@@ -199,6 +243,29 @@ def split_validation(records: list[FrameRecord], fraction: float, seed: int) -> 
     return [records[i] for i in order[n_val:]], val
 
 
+def resolve_precision(precision: str, device: str) -> str:
+    """The concrete precision for ``device``; an explicit bf16 request on a device without bf16 is an error."""
+    import torch
+
+    cuda = device.startswith("cuda")
+    bf16_ok = not cuda or torch.cuda.is_bf16_supported()
+    if precision == "auto":
+        return "bf16-mixed" if cuda and bf16_ok else "fp32"
+    if precision != "fp32" and not bf16_ok:
+        raise ValueError(f"--precision {precision}: this GPU has no bf16 support; use fp32")
+    return precision
+
+
+def _autocast(device: Any, precision: str) -> Any:
+    import contextlib
+
+    import torch
+
+    if precision != "bf16-mixed":
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
+
+
 def _to_device(batch: dict[str, Any], device: Any, dtype: Any) -> dict[str, Any]:
     out = {}
     for key, value in batch.items():
@@ -210,7 +277,8 @@ def _to_device(batch: dict[str, Any], device: Any, dtype: Any) -> dict[str, Any]
     return out
 
 
-def validation_loss(model: Any, processor: Any, records: list[FrameRecord], root: Path, batch_size: int) -> float:
+def validation_loss(model: Any, processor: Any, records: list[FrameRecord], root: Path, batch_size: int,
+                    precision: str = "fp32") -> float:
     """Mean next-token loss over the answer tokens of ``records``."""
     import torch
 
@@ -222,7 +290,9 @@ def validation_loss(model: Any, processor: Any, records: list[FrameRecord], root
         for start in range(0, len(records), batch_size):
             batch = _to_device(encode_batch(processor, records[start:start + batch_size], root), device, dtype)
             n = int((batch["labels"][:, 1:] != IGNORE_INDEX).sum())
-            total += float(model(**batch).loss) * n
+            with _autocast(device, precision):
+                loss = model(**batch).loss
+            total += float(loss) * n
             tokens += n
     model.train()
     return total / max(1, tokens)
@@ -245,7 +315,7 @@ def _save(model: Any, processor: Any, out: Path) -> None:
 
 
 def _train_stage(loaded: LoadedModel, stage: int, train_records: list[FrameRecord], val_records: list[FrameRecord],
-                 root: Path, out: Path, config: TrainConfig, world: int, rank: int,
+                 root: Path, out: Path, config: TrainConfig, precision: str, world: int, rank: int,
                  progress: Callable[[dict[str, Any]], None] | None) -> StageResult:
     import torch
 
@@ -283,13 +353,14 @@ def _train_stage(loaded: LoadedModel, stage: int, train_records: list[FrameRecor
     for epoch in range(1, config.epochs + 1):
         started = time.perf_counter()
         order = np.random.default_rng([config.seed, stage, epoch]).permutation(len(train_records))
-        mine = [train_records[i] for i in order[rank::world]]
+        mine = [train_records[i] for i in rank_shard(order, world, rank)]
         losses: list[float] = []
         micro = 0
         for start in range(0, len(mine), config.batch_size):
             batch = _to_device(encode_batch(loaded.processor, mine[start:start + config.batch_size], root),
                                device, dtype)
-            loss = net(**batch).loss
+            with _autocast(device, precision):
+                loss = net(**batch).loss
             (loss / config.grad_accum).backward()
             losses.append(float(loss.detach()))
             micro += 1
@@ -308,7 +379,7 @@ def _train_stage(loaded: LoadedModel, stage: int, train_records: list[FrameRecor
         row: dict[str, Any] = {"stage": stage, "epoch": epoch, "steps": step,
                                "train_loss": float(np.mean(losses)) if losses else None,
                                "lr": scheduler.get_last_lr()[0]}
-        row["val_loss"] = validation_loss(model, loaded.processor, val_records, root, config.batch_size)
+        row["val_loss"] = validation_loss(model, loaded.processor, val_records, root, config.batch_size, precision)
         metric = row["val_loss"]
         if config.select == "iou":
             row["val_iou_score"] = _iou_score(model, loaded, val_records[:config.eval_frames], root, config)
@@ -328,7 +399,7 @@ def _train_stage(loaded: LoadedModel, stage: int, train_records: list[FrameRecor
             with (out / "train_log.jsonl").open("a", encoding="utf-8") as handle:
                 handle.write(json.dumps(row) + "\n")
             log.info("stage %d epoch %d: %s", stage, epoch, row)
-        if progress:
+        if progress and rank == 0:
             progress(row)
         _barrier(world)
         if step >= total_steps:
@@ -356,7 +427,8 @@ def train(model: str | Path, data_dir: str | Path, out: str | Path, config: Trai
     """Fine-tune ``model`` on the train split of ``data_dir``; checkpoints under ``out`` (module docstring)."""
     import torch
 
-    world, rank, local = _distributed()
+    device = training_device(config.device)
+    world, rank, owns_group = _distributed(device)
     torch.manual_seed(config.seed)
     root, out = Path(data_dir), Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -364,17 +436,19 @@ def train(model: str | Path, data_dir: str | Path, out: str | Path, config: Trai
     if not records:
         raise ValueError(f"--data {root}: the train split is empty")
     train_records, val_records = split_validation(records, config.val_fraction, config.seed)
-    device = f"cuda:{local}" if torch.cuda.is_available() else "cpu"
+    precision = resolve_precision(config.precision, device)
+    log.info("device %s, precision %s, world size %d", device, precision, world)
     stages = [1, 2] if config.stage == "both" else [int(config.stage)]
     source: str | Path = model
     results = []
     for stage in stages:
         loaded = load_checkpoint(source, trust_remote_code=trust_remote_code, allow_download=allow_download,
-                                 device=device)
+                                 device=device, dtype="bfloat16" if precision == "bf16" else "float32")
         if loaded.remote_code:
             raise CheckpointError(f"--model {model}: training needs a native checkpoint (Qwen2-VL, Qwen2.5-VL or "
                                   "InternVL -hf); remote-code checkpoints are inference-only here")
-        result = _train_stage(loaded, stage, train_records, val_records, root, out, config, world, rank, progress)
+        result = _train_stage(loaded, stage, train_records, val_records, root, out, config, precision, world, rank,
+                              progress)
         results.append(result)
         source = result.best
         del loaded
@@ -382,10 +456,14 @@ def train(model: str | Path, data_dir: str | Path, out: str | Path, config: Trai
     if rank == 0:
         shutil.rmtree(final, ignore_errors=True)
         shutil.copytree(results[-1].best, final)
-        summary = TrainResult(str(final), results)
+        summary = TrainResult(str(final), results, precision=precision, world_size=world)
         (out / "summary.json").write_text(json.dumps(summary.to_dict(), indent=2) + "\n", encoding="utf-8")
     _barrier(world)
-    return TrainResult(str(final), results)
+    if owns_group:
+        import torch.distributed as dist
+
+        dist.destroy_process_group()
+    return TrainResult(str(final), results, precision=precision, world_size=world, rank=rank)
 
 
 def compare_strategies(model: str | Path, data_dir: str | Path, out: str | Path, config: TrainConfig,
