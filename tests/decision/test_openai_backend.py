@@ -139,3 +139,45 @@ def test_base_url_comes_from_the_environment(fake_server, request_s1, monkeypatc
     result = make_decision_maker("openai", model="test-model", api_key_env="AFSP_TEST_KEY",
                                  max_retries=0).decide(request_s1)
     assert result.source == "llm" and len(fake_server.requests) == 1
+
+
+def test_threads_asking_at_once_share_one_client(monkeypatch):
+    import threading
+    import time
+
+    from afsp.decision import backends
+
+    made = []
+
+    def slow_factory(*args, **kwargs):
+        time.sleep(0.05)  # wide enough a window for racing first calls
+        made.append(object())
+        return made[-1], SECRET
+
+    monkeypatch.setattr(backends, "openai_client", slow_factory)
+    lazy = backends.LazyOpenAIClient(None, "AFSP_TEST_KEY", 1.0, 0)
+    start = threading.Barrier(8)
+    seen = []
+
+    def ask():
+        start.wait()
+        seen.append(lazy.get())
+
+    threads = [threading.Thread(target=ask) for _ in range(8)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert len(made) == 1 and len(seen) == 8 and all(client is made[0] for client in seen)
+    assert lazy.key == SECRET
+
+
+def test_decisions_from_many_threads_all_reach_the_server(fake_server, request_s1):
+    from concurrent.futures import ThreadPoolExecutor
+
+    fake_server.answer(*[JSON_ANSWER] * 12)
+    shared = maker(fake_server, answer_format="json")
+    with ThreadPoolExecutor(max_workers=6) as pool:
+        results = list(pool.map(lambda _: shared.decide(request_s1), range(12)))
+    assert all(r.source == "llm" and r.plan.directives == (R, K, L) for r in results)
+    assert len(fake_server.requests) == 12

@@ -118,3 +118,16 @@ def test_a_broken_cassette_line_names_the_line(tmp_path):
         ReplayChat(path)
     with pytest.raises(FileNotFoundError, match="no such file"):
         ReplayChat(tmp_path / "missing.jsonl")
+
+
+def test_recording_from_many_threads_keeps_every_answer_on_its_own_line(tmp_path, request_s1):
+    """The service calls one decider from several worker threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    path = tmp_path / "threads.jsonl"
+    recorder = LLMDecisionMaker(ReplayChat(path, mode="record", inner=ScriptedChat(ANSWERS)), name="replay")
+    with ThreadPoolExecutor(max_workers=8) as pool:
+        list(pool.map(lambda k: recorder.decide(request_s1.model_copy(update={"sample": k})), range(32)))
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    assert sorted(line["sample"] for line in lines) == list(range(32))
+    assert len(ReplayChat(path).entries) == 32

@@ -22,6 +22,7 @@ import hashlib
 import json
 import logging
 import os
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -90,6 +91,27 @@ def openai_client(base_url: str | None, api_key_env: str, timeout_s: float, max_
     return openai.OpenAI(base_url=url, api_key=key, timeout=timeout_s, max_retries=max_retries), key
 
 
+class LazyOpenAIClient:
+    """An :func:`openai_client` made on first use, once: the service calls one decider from several worker
+    threads, and racing first calls would otherwise each build a client. The SDK client itself is safe to
+    share between threads."""
+
+    def __init__(self, base_url: str | None, api_key_env: str, timeout_s: float, max_retries: int,
+                 *, key_required_for_default_server: bool = False) -> None:
+        self._make = lambda: openai_client(base_url, api_key_env, timeout_s, max_retries,
+                                           key_required_for_default_server=key_required_for_default_server)
+        self._lock = threading.Lock()
+        self._client: Any = None
+        self.key: str | None = None
+        """The key in use once the client exists (for scrubbing it from error messages)."""
+
+    def get(self) -> Any:
+        with self._lock:
+            if self._client is None:
+                self._client, self.key = self._make()
+            return self._client
+
+
 @dataclass(frozen=True)
 class OpenAIConfig:
     """How to reach an OpenAI-compatible chat-completions server."""
@@ -131,23 +153,21 @@ class OpenAIChat:
         self.config = config or OpenAIConfig()
         self.model = self.config.model
         self._json_supported = True
-        self._client: Any = None
-        self._key: str | None = None
+        self._client = LazyOpenAIClient(self.config.base_url, self.config.api_key_env, self.config.timeout_s,
+                                        self.config.max_retries)
 
     @property
     def base_url(self) -> str | None:
         return resolve_base_url(self.config.base_url)
 
-    def _get_client(self) -> Any:
-        if self._client is None:
-            self._client, self._key = openai_client(self.config.base_url, self.config.api_key_env,
-                                                    self.config.timeout_s, self.config.max_retries)
-        return self._client
+    @property
+    def _key(self) -> str | None:
+        return self._client.key
 
     def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0) -> ChatReply:
         import openai
 
-        client = self._get_client()
+        client = self._client.get()
         use_json = (json_mode or self.config.json_mode) and self._json_supported
         kwargs: dict[str, Any] = {"model": self.model, "messages": messages,
                                   "temperature": self.config.temperature,
@@ -216,6 +236,8 @@ class ReplayChat:
         self.model = model or (inner.model if inner is not None else DEFAULT_MODEL)
         self.on_miss = on_miss
         self.entries: dict[str, dict] = {}
+        # Recording appends from the service's worker threads; a line must never interleave with another.
+        self._record_lock = threading.Lock()
         if self.path.exists():
             self._load()
         elif mode == "replay":
@@ -250,8 +272,10 @@ class ReplayChat:
         entry = {"version": CASSETTE_VERSION, "key": key, "model": self.model, "sample": sample,
                  "json_mode": bool(json_mode), "answer": reply.text, "usage": reply.usage.model_dump(),
                  "latency_s": round(reply.latency_s, 6)}
-        self.entries[key] = entry
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        with self.path.open("a", encoding="utf-8") as handle:
-            handle.write(json.dumps(entry, ensure_ascii=False) + "\n")
+        line = json.dumps(entry, ensure_ascii=False) + "\n"
+        with self._record_lock:
+            self.entries[key] = entry
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with self.path.open("a", encoding="utf-8") as handle:
+                handle.write(line)
         return reply

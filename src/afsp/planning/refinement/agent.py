@@ -92,17 +92,16 @@ class LLMRefiner:
     name = "llm"
 
     def __init__(self, config: LLMConfig | None = None, client: Any | None = None) -> None:
+        from afsp.decision.backends import LazyOpenAIClient
+
         self.config = config or LLMConfig()
-        self._client = client
+        self._given_client = client
+        # Retries are the agent loop's own (request_retries), so the SDK makes none.
+        self._lazy_client = LazyOpenAIClient(self.config.base_url, self.config.api_key_env,
+                                             self.config.request_timeout_s, 0, key_required_for_default_server=True)
 
     def client(self) -> Any:
-        if self._client is None:
-            from afsp.decision.backends import openai_client
-
-            # Retries are the agent loop's own (request_retries), so the SDK makes none.
-            self._client, _ = openai_client(self.config.base_url, self.config.api_key_env,
-                                            self.config.request_timeout_s, 0, key_required_for_default_server=True)
-        return self._client
+        return self._given_client if self._given_client is not None else self._lazy_client.get()
 
     def refine(self, toolbox: ToolBox, max_retries: int = DEFAULT_MAX_RETRIES) -> RefinementOutcome:
         import openai
