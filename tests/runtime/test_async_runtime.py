@@ -63,6 +63,16 @@ def test_a_result_with_latency_L_is_used_exactly_from_request_time_plus_L(latenc
     assert record["slow_jobs"][0]["resolved_at"] == pytest.approx(latency)
 
 
+def test_a_job_still_in_flight_when_the_run_ends_is_listed_as_unresolved():
+    record = run_record(run_closed_loop(load_scenario("paper-s1"),
+                                        _config(latency=LatencyModel.fixed(5.0), max_time=3.0)))
+    assert record["slow_jobs"] == []
+    assert record["slow_jobs_unresolved"] == [{"job": 0, "trigger": "start", "requested_at": 0.0}]
+    answered = run_record(run_closed_loop(load_scenario("paper-s1"),
+                                          _config(latency=LatencyModel.fixed(1.0), max_time=3.0)))
+    assert answered["slow_jobs_unresolved"] == [] and len(answered["slow_jobs"]) == 1
+
+
 def test_zero_latency_reproduces_the_papers_setting_reference_from_t0():
     trace = run_closed_loop(load_scenario("paper-s1"), _config(method="astar"))
     assert trace.z[0] == 1.0 and np.all(trace.z == 1.0)

@@ -104,6 +104,7 @@ def run_record(trace: RunTrace) -> dict:
         "fallbacks": slow.fallbacks if slow is not None else 0,
         "faults": faults,
         "slow_jobs": slow.jobs if slow is not None else [],
+        "slow_jobs_unresolved": slow.unresolved if slow is not None else [],
         "stalls": sum(e["event"] == "stalled" for e in slow.events) if slow is not None else 0,
         "plan": None if plan is None else {
             "found": plan.result.found, "complete": plan.result.complete, "reason": plan.result.reason,

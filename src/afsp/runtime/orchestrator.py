@@ -51,6 +51,8 @@ class SlowReport:
     verification: dict[str, int] = field(default_factory=dict)
     """How many decisions the plan verification verified, repaired, rejected or skipped."""
     jpeg_bytes: list[int] = field(default_factory=list)
+    unresolved: list[dict] = field(default_factory=list)
+    """Jobs requested but neither answered nor given up on when the run ended: {job, trigger, requested_at}."""
     first: SlowOutcome | None = None
     """The first job that produced a usable reference."""
 
@@ -197,4 +199,7 @@ class SlowLayer:
                 report.jpeg_bytes.append(outcome.jpeg_bytes)
             if item.ok and report.first is None:
                 report.first = outcome
+        resolved = {item.outcome.job.job for item in self.resolved}
+        report.unresolved = [{"job": e["job"], "trigger": e["trigger"], "requested_at": round(e["t"], 6)}
+                             for e in self.events if e["event"] == "request" and e["job"] not in resolved]
         return report
