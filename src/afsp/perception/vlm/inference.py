@@ -109,12 +109,14 @@ class VlmDetector:
         return processor.tokenizer.batch_decode(new_tokens, skip_special_tokens=True)
 
     def _generate_remote(self, image: Image.Image) -> str:
-        """The original InternVL2 ``chat`` API, one 448 × 448 tile (untested here: needs its remote code)."""
+        """The original InternVL2 ``chat`` API, one 448 × 448 tile, bicubic and ImageNet-normalised as its own
+        preprocessing does (tested against a stand-in with that API; the real remote code is not run here)."""
         import numpy as np
         import torch
 
         model = self.loaded.model
-        pixels = np.asarray(image.convert("RGB").resize((REMOTE_IMAGE_SIZE, REMOTE_IMAGE_SIZE)), dtype=np.float32)
+        tile = image.convert("RGB").resize((REMOTE_IMAGE_SIZE, REMOTE_IMAGE_SIZE), Image.Resampling.BICUBIC)
+        pixels = np.asarray(tile, dtype=np.float32)
         pixels = (pixels / 255.0 - np.array(_IMAGENET_MEAN)) / np.array(_IMAGENET_STD)
         tensor = torch.from_numpy(pixels.transpose(2, 0, 1)).unsqueeze(0).to(self.device, model.dtype)
         config = {"max_new_tokens": self.max_new_tokens, "do_sample": False}
