@@ -104,6 +104,11 @@ def true_footprint(index: int, obstacle: Obstacle, lane_width: float) -> Footpri
                      half_length, half_width, obstacle.radius)
 
 
+def true_footprints(scenario: Scenario) -> tuple[Footprint, ...]:
+    """Every obstacle of a scenario where it is in the world (for clearances and collision checks)."""
+    return tuple(true_footprint(k, o, scenario.road.lane_width) for k, o in enumerate(scenario.obstacles))
+
+
 def planner_footprint(index: int, obstacle: Obstacle, scenario: Scenario) -> Footprint:
     """The obstacle as the planner inflates it (before the ego half-width margin)."""
     perturbation = scenario.perturbation
@@ -178,7 +183,7 @@ def build_grid(scenario: Scenario) -> LaneGrid:
     rows, lanes = goal_row + 1, scenario.road.lanes
     origin_x = scenario.ego.x + dx
     margin = 0.5 * scenario.ego.width
-    true_shapes = tuple(true_footprint(k, o, lane_width) for k, o in enumerate(scenario.obstacles))
+    true_shapes = true_footprints(scenario)
     inflated = tuple(planner_footprint(k, o, scenario) for k, o in enumerate(scenario.obstacles))
     blocked = np.zeros((rows, lanes), dtype=bool)
     hits: dict[tuple[int, int], list[int]] = {}

@@ -37,8 +37,8 @@ from afsp.control import (
     circles_for_box,
     lane_keeping_reference,
 )
-from afsp.planning import ScenarioPlan, SemanticCosts, build_grid
-from afsp.planning.grid import VEHICLE_INFLATION
+from afsp.planning import ScenarioPlan, SemanticCosts
+from afsp.planning.grid import VEHICLE_INFLATION, true_footprints
 from afsp.runtime.config import RuntimeConfig
 from afsp.runtime.observation import Observation, current_lane
 from afsp.runtime.orchestrator import SlowLayer, SlowReport
@@ -254,7 +254,7 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
     switch = ZSwitch(runtime.switching, CONTROL_PERIOD)
     mpc = LTVMPC(params, _mpc_config(config))
     solve_kwargs = {"road": (world.road.y_min, world.road.y_max)} if config.road_edges else {}
-    footprints = build_grid(world).obstacles
+    footprints = true_footprints(world)
     goal_x = world.goal.x
     rows_t, rows_state, rows_control, rows_mpc, rows_step, rows_clear, rows_z, rows_age = [], [], [], [], [], [], [], []
     frames: list[np.ndarray] = []
