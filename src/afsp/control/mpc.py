@@ -137,10 +137,12 @@ class MPCConfig:
     ego_circles: int = 5
     """Number of discs covering the ego's footprint in the clearance constraints (5 on a 5 x 2 m car: radius
     1.12 m, 0.18 m tighter than 3 discs, which matters when squeezing past a car in a 3 m lane)."""
-    eps_abs: float = 1e-4
-    """OSQP absolute tolerance."""
-    eps_rel: float = 1e-4
-    """OSQP relative tolerance."""
+    eps_abs: float = 1e-3
+    """OSQP absolute tolerance (OSQP's default). The QP is posed in deviations from the nominal, so 1e-3 is a
+    millimetre or a milliradian; 1e-4 changed no clearance in ``afsp bench mpc`` but tripled the stopped-car
+    sequence's p99 (≈ 10 → 10–28 ms over five seeds) and sent two solves past the time limit."""
+    eps_rel: float = 1e-3
+    """OSQP relative tolerance (OSQP's default)."""
     max_iter: int = 4000
     """OSQP iteration limit."""
     check_termination: int = 10
