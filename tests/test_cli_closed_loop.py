@@ -64,6 +64,33 @@ def test_exp3_with_one_repeat_writes_records_csv_table_and_figures(tmp_path):
         assert (tmp_path / name).stat().st_size > 10_000
 
 
+def _scenario_file(path, name, speed):
+    text = afsp("scenarios", "show", "paper-s1").stdout
+    text = text.replace("name: paper-s1", f"name: {name}").replace("speed: 4.2", f"speed: {speed}")
+    path.write_text(text)
+    return path
+
+
+def test_exp3_on_a_scenario_file_keys_records_and_figures_by_its_name(tmp_path):
+    own = _scenario_file(tmp_path / "fast.yaml", "fast-s1", 5.7)
+    result = afsp("exp3", "--repeats", "1", "--scenarios", str(own), "--methods", "mpc,afsp", "--workers", "1",
+                  "--out", str(tmp_path / "out"), "--json")
+    assert result.returncode == 0, result.stderr
+    records = [json.loads(line) for line in (tmp_path / "out" / "runs.jsonl").read_text().splitlines()]
+    assert {r["scenario"] for r in records} == {"fast-s1"} and len(records) == 2
+    assert (tmp_path / "out" / "trajectories-fast-s1.png").stat().st_size > 10_000
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert all(row["paper"] is None for row in summary["summary"])  # the paper has no numbers for it
+
+
+def test_exp3_refuses_two_scenarios_with_one_name(tmp_path):
+    one = _scenario_file(tmp_path / "a.yaml", "same", 4.2)
+    two = _scenario_file(tmp_path / "b.yaml", "same", 5.0)
+    result = afsp("exp3", "--repeats", "1", "--scenarios", f"{one},{two}", "--out", str(tmp_path / "out"))
+    assert result.returncode == 2
+    assert "both named 'same'" in result.stderr and "Traceback" not in result.stderr
+
+
 def test_demo_writes_the_figure_and_the_afsp_gif(tmp_path):
     result = afsp("demo", "--out", str(tmp_path), "--json")
     assert result.returncode == 0, result.stderr

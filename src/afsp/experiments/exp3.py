@@ -26,7 +26,7 @@ import numpy as np
 
 from afsp.experiments.metrics import METRIC_KEYS, run_record
 from afsp.runtime import LatencyModel, RunConfig, run_closed_loop
-from afsp.scenario import load_scenario
+from afsp.scenario import Scenario, load_scenario
 
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3")
 METHOD_ORDER = ("mpc", "astar", "afsp")
@@ -78,6 +78,8 @@ class Exp3Result:
     wall_s: float
     sim_s: float
     files: dict[str, str] = field(default_factory=dict)
+    scenarios: dict[str, Scenario] = field(default_factory=dict)
+    """The scenarios run, by the name their records carry (a file's ``name``, not its path)."""
 
     @property
     def real_time_factor(self) -> float:
@@ -149,13 +151,27 @@ def run_exp3(
     """Run the sweep. ``workers`` defaults to the CPU count; 1 runs in this process."""
     specs = [RunSpec(s, m, seed, config, keep_trajectory=seed == 0)
              for s in scenarios for m in methods for seed in range(repeats)]
-    for name in dict.fromkeys(scenarios):
-        load_scenario(name)  # fail fast on a bad name, before starting workers
+    loaded = load_distinct(scenarios)  # fails fast, before starting workers
     started = time.perf_counter()
     records = _run_specs(specs, workers, progress)
     wall = time.perf_counter() - started
     summary = summarize(records)
-    return Exp3Result(records, summary, relative_changes(summary), wall, sum(r["sim_time"] for r in records))
+    return Exp3Result(records, summary, relative_changes(summary), wall, sum(r["sim_time"] for r in records),
+                      scenarios=loaded)
+
+
+def load_distinct(sources: Sequence[str]) -> dict[str, Scenario]:
+    """Built-in names or YAML paths → {scenario name: scenario}; two sources with one name are refused, since
+    records, tables and figures are keyed by the name."""
+    loaded: dict[str, Scenario] = {}
+    origin: dict[str, str] = {}
+    for source in dict.fromkeys(sources):
+        scenario = load_scenario(source)
+        if scenario.name in loaded:
+            raise ValueError(f"--scenarios: {origin[scenario.name]} and {source} are both named "
+                             f"{scenario.name!r}; give each scenario its own name")
+        loaded[scenario.name], origin[scenario.name] = scenario, source
+    return loaded
 
 
 def _run_specs(specs: Sequence[RunSpec], workers: int | None,
@@ -230,8 +246,7 @@ def run_latency_sweep(
 ) -> SweepResult:
     """Experiment 3 at each fixed slow-layer latency L [s] (module docstring). The sweep's L replaces the
     config's latency model; its faults and other runtime options stay."""
-    for name in dict.fromkeys(scenarios):
-        load_scenario(name)
+    load_distinct(scenarios)
     specs: list[RunSpec] = []
     for latency in latencies:
         runtime = replace(config.runtime, latency=LatencyModel.fixed(latency))
@@ -299,7 +314,8 @@ def write_outputs(result: Exp3Result, out: Path) -> dict[str, str]:
     for scenario in dict.fromkeys(r["scenario"] for r in result.records):
         runs = [r for r in result.records if r["scenario"] == scenario and "trajectory" in r]
         if runs:
-            path = save_trajectory_figure(out / f"trajectories-{scenario}.png", load_scenario(scenario), runs)
+            world = result.scenarios.get(scenario) or load_scenario(scenario)
+            path = save_trajectory_figure(out / f"trajectories-{scenario}.png", world, runs)
             files[f"trajectories_{scenario}"] = str(path)
     files.update(save_bar_plots(out, result.summary))
     result.files = files
