@@ -101,7 +101,7 @@ def _in_process(world, method):
 
     ctx = PipelineContext(world=world, method=method, seed=0, theta=None, guide=None, decider="rules",
                           decider_options={}, latency=LatencyModel.zero(), refine=RefineConfig(), memory_path=None,
-                          move_threshold_m=1.0, job_timeout_s=12.0, jpeg_compare=False)
+                          move_threshold_m=1.0, job_timeout_s=12.0)
     obs = Observation(0.0, 0, ego_from_scenario(world), tuple(objects_from_scenario(world)))
     return obs, run_slow_job(SlowJob(0, "start", obs, None, 0), ctx)
 

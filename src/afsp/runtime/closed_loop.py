@@ -43,7 +43,7 @@ from afsp.runtime.config import RuntimeConfig
 from afsp.runtime.observation import Observation, current_lane
 from afsp.runtime.orchestrator import SlowLayer, SlowReport
 from afsp.runtime.scheduler import make_scheduler
-from afsp.runtime.slow import DecisionOutcome, PipelineContext
+from afsp.runtime.slow import DecisionOutcome, PipelineContext, jpeg_size
 from afsp.runtime.switching import ZSwitch
 from afsp.scenario import Control, Directive, ObjectKind, ObjectState, Scenario, VehicleState
 from afsp.sim import CONTROL_PERIOD, Overlay, Simulator, make_simulator
@@ -193,8 +193,7 @@ def _cloud_stack_context(world: Scenario, config: RunConfig, memory_path: Path |
         world=world, method=config.method, seed=config.seed, theta=config.theta, guide=config.guide,
         decider=config.decider, decider_options=dict(config.decider_options), latency=runtime.latency,
         refine=runtime.refine, memory_path=memory_path, move_threshold_m=runtime.triggers.move_threshold_m,
-        job_timeout_s=runtime.triggers.job_timeout_s, jpeg_compare=runtime.jpeg_compare,
-        jpeg_quality=runtime.jpeg_quality, cloud=cloud, detector_spec=runtime.detector)
+        job_timeout_s=runtime.triggers.job_timeout_s, cloud=cloud, detector_spec=runtime.detector)
 
 
 class _Period:
@@ -328,7 +327,10 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
         sim.close()
     n = len(rows_t)
     controls = np.array(rows_control + [rows_control[-1] if rows_control else (0.0, 0.0)] * (n - len(rows_control)))
-    report = slow.report() if slow is not None else None
+    report = None
+    if slow is not None:
+        quality = runtime.jpeg_quality
+        report = slow.report((lambda obs: jpeg_size(world, obs, quality)) if runtime.jpeg_compare else None)
     first = report.first if report is not None else None
     decision = first.decision if first is not None else None
     if report is not None and decision is None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -178,10 +179,14 @@ class SlowLayer:
     def close(self) -> None:
         self.scheduler.close()
 
-    def report(self) -> SlowReport:
+    def report(self, jpeg_size: Callable[[Observation], int | None] | None = None) -> SlowReport:
+        """The run's slow-layer summary; ``jpeg_size`` (the observation's frame as a JPEG, in bytes) fills in
+        the bandwidth comparison for every job that uplinked a topology."""
         report = SlowReport(faults=dict(sorted(self.faults.items())), events=list(self.events))
         for item in self.resolved:
             outcome = item.outcome
+            if jpeg_size is not None and outcome.uplink_bytes and outcome.jpeg_bytes is None:
+                outcome.jpeg_bytes = jpeg_size(outcome.job.observation)
             line = outcome.summary()
             line.update({"resolved_at": round(item.at, 6), "ok": item.ok, "counted_fault": item.fault})
             report.jobs.append(line)

@@ -138,8 +138,6 @@ class PipelineContext:
     memory_path: Path | None
     move_threshold_m: float
     job_timeout_s: float
-    jpeg_compare: bool = True
-    jpeg_quality: int = 90
     cloud: object | None = None
     """A :class:`~afsp.runtime.cloud.CloudClient`: the slow job then runs on the service."""
     detector_spec: str = "oracle"
@@ -216,8 +214,6 @@ def _decide(ctx: PipelineContext, job: SlowJob, outcome: SlowOutcome, stages: _S
     request = DecisionRequest.from_state(world, list(obs.objects), obs.ego, ctx.detector(job.job))
     stages.charge("topology", time.perf_counter() - started, ctx.latency.topology)
     outcome.uplink_bytes = request.topology.text_bytes
-    if ctx.jpeg_compare:
-        outcome.jpeg_bytes = _jpeg_size(world, obs, ctx.jpeg_quality)
     stages.charge("uplink", 0.0, latency_s=ctx.latency.network.uplink_s(outcome.uplink_bytes))
     if job.fault is FaultKind.TIMEOUT:
         return None
@@ -243,7 +239,10 @@ def _decide(ctx: PipelineContext, job: SlowJob, outcome: SlowOutcome, stages: _S
     return decision
 
 
-def _jpeg_size(world: Scenario, obs: Observation, quality: int) -> int | None:
+def jpeg_size(world: Scenario, obs: Observation, quality: int) -> int | None:
+    """Bytes of a JPEG of the front-camera frame of ``obs``, for the bandwidth comparison. Computed after the
+    run, not in the slow job: matplotlib renders in C holding the GIL, and on the wall clock that stalled the
+    fast loop's thread for up to ≈ 40 ms a frame (a measurement must not load what it measures)."""
     try:
         from afsp.perception.render import jpeg_bytes, render_frame
 
