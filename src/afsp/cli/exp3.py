@@ -71,8 +71,8 @@ def exp3(
     scenarios: str = typer.Option(",".join(SCENARIOS), "--scenarios", help="Comma-separated scenarios."),
     methods: str = typer.Option("mpc,astar,afsp", "--methods", help="Comma-separated stacks."),
     workers: int = typer.Option(0, "--workers", min=0, help="Worker processes (0: one per CPU)."),
-    sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default), kinematic or carla "
-                              "(one worker)."),
+    sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default), kinematic, carla "
+                              "(one worker) or module:ClassName (your own)."),
     guide: str | None = typer.Option(None, "--guide", help="Fixed directives for afsp (default: the scenario's)."),
     decider: str = typer.Option("rules", "--decider", help="Where afsp's directives come from: rules (default), "
                                 "scenario (the file's guide), openai, replay."),

@@ -20,8 +20,8 @@ def run(
     method: str = typer.Option("afsp", "--method", "-m", help="mpc (lane keeping), astar (vanilla A* reference) or "
                                "afsp (Semantic-Guided A* with directives)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the perception noise and the initial-state jitter."),
-    sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default), kinematic or carla "
-                              "(CARLA_HOST/CARLA_PORT, needs the [carla] extra)."),
+    sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default), kinematic, carla "
+                              "(CARLA_HOST/CARLA_PORT, needs the [carla] extra) or module:ClassName (your own)."),
     guide: str | None = typer.Option(None, "--guide", help="Fixed directives for afsp, e.g. right,keep,left."),
     decider: str = typer.Option("rules", "--decider", help="Where afsp's directives come from: rules (offline "
                                 "decision maker, default), scenario (the file's guide), openai, replay."),

@@ -7,14 +7,14 @@ highway-env pulls in gymnasium and pygame, which every ``afsp`` command would ot
 from typing import Any
 
 from afsp.sim.bicycle import ACCEL_LIMIT, STEER_LIMIT
-from afsp.sim.factory import SIMULATORS, make_simulator
+from afsp.sim.factory import SIMULATORS, check_simulator, make_simulator
 from afsp.sim.kinematic import KinematicSimulator
 from afsp.sim.protocol import CONTROL_PERIOD, Overlay, SimState, Simulator
 from afsp.sim.view import ViewConfig
 
 __all__ = [
     "ACCEL_LIMIT", "CONTROL_PERIOD", "HighwayConfig", "HighwaySimulator", "KinematicSimulator", "Overlay",
-    "SIMULATORS", "STEER_LIMIT", "SimState", "Simulator", "ViewConfig", "make_simulator",
+    "SIMULATORS", "STEER_LIMIT", "SimState", "Simulator", "ViewConfig", "check_simulator", "make_simulator",
 ]
 
 

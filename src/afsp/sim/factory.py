@@ -1,7 +1,8 @@
-"""Choosing a simulator backend by name (the CLI's ``--sim`` values)."""
+"""Choosing a simulator backend by name (the CLI's ``--sim`` values), including one of the user's own."""
 
 from __future__ import annotations
 
+import importlib
 from typing import Any
 
 from afsp.sim.protocol import Simulator
@@ -11,12 +12,18 @@ SIMULATORS: tuple[str, ...] = ("highway", "kinematic", "carla")
 
 
 def make_simulator(name: str, **options: Any) -> Simulator:
-    """A fresh simulator of the named backend: ``highway``, ``kinematic`` or ``carla``.
+    """A fresh simulator of the named backend: ``highway``, ``kinematic``, ``carla``, or ``module:Name`` — a
+    class (or zero-argument factory) of the user's that implements :class:`~afsp.sim.protocol.Simulator`,
+    imported from ``module`` (which must be importable, e.g. on ``PYTHONPATH``).
 
     ``options`` go to the CARLA backend only (``afsp.sim.carla.CarlaConfig`` fields such as ``host``, ``port``,
     ``town``; ``CARLA_HOST``/``CARLA_PORT`` fill what is not given). ``carla`` needs the extra
     ``pip install 'afsp[carla]'`` and is imported only when asked for.
     """
+    if ":" in name:
+        if options:
+            raise ValueError(f"simulator {name}: takes no options, got {', '.join(sorted(options))}")
+        return _user_simulator(name.strip())
     key = name.strip().lower()
     if options and key != "carla":
         raise ValueError(f"simulator {key}: takes no options, got {', '.join(sorted(options))}")
@@ -32,4 +39,34 @@ def make_simulator(name: str, **options: Any) -> Simulator:
         from afsp.sim.carla import make_carla_simulator
 
         return make_carla_simulator(**options)
-    raise ValueError(f"simulator: expected one of {', '.join(SIMULATORS)}, got {name!r}")
+    raise ValueError(f"simulator: expected one of {', '.join(SIMULATORS)} or module:ClassName, got {name!r}")
+
+
+def check_simulator(name: str) -> None:
+    """Fail fast on a ``--sim`` value before worker processes start: built-in names are checked by name (their
+    heavy imports stay in the workers); a user's ``module:Name`` is built once and closed."""
+    if ":" in name:
+        make_simulator(name).close()
+    elif name.strip().lower() not in SIMULATORS:
+        raise ValueError(f"simulator: expected one of {', '.join(SIMULATORS)} or module:ClassName, got {name!r}")
+
+
+def _user_simulator(spec: str) -> Simulator:
+    module_name, _, attribute = spec.partition(":")
+    if not module_name or not attribute:
+        raise ValueError(f"simulator {spec!r}: expected module:ClassName, e.g. mysim:MySimulator")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"simulator {spec}: cannot import {module_name} ({exc}); is it on PYTHONPATH?") from None
+    factory = getattr(module, attribute, None)
+    if not callable(factory):
+        raise ValueError(f"simulator {spec}: {module_name} has no class or factory named {attribute}")
+    try:
+        simulator = factory()
+    except Exception as exc:  # noqa: BLE001 - the user's constructor; its failure becomes one line
+        raise ValueError(f"simulator {spec}: {attribute}() failed: {type(exc).__name__}: {exc}") from None
+    if not isinstance(simulator, Simulator):
+        raise ValueError(f"simulator {spec}: {attribute}() is not a Simulator; it needs reset, step, objects, "
+                         "collided, render and close (afsp.sim.Simulator)")
+    return simulator
