@@ -9,7 +9,7 @@ import typer
 from afsp.cli.app import app, print_json, user_errors
 from afsp.cli.options import decision_source, parse_method, parse_theta, runtime_config
 from afsp.experiments.metrics import run_record
-from afsp.runtime import RunConfig, run_closed_loop
+from afsp.runtime import RunConfig, check_components, run_closed_loop
 from afsp.scenario import load_scenario
 
 
@@ -52,8 +52,9 @@ def run(
     cloud: str | None = typer.Option(None, "--cloud", help="Run the slow layer on an `afsp serve` service at this "
                                      "URL (token from $AFSP_SERVICE_TOKEN); the vehicle keeps its local reference "
                                      "when the service fails."),
-    detector: str = typer.Option("oracle", "--detector", help="Topology detector: oracle (ground truth + noise) or "
-                                 "vlm:PATH (a local VLM checkpoint, needs the [vlm] extra)."),
+    detector: str = typer.Option("oracle", "--detector", help="Topology detector: oracle (ground truth + noise), "
+                                 "vlm:PATH (a local VLM checkpoint, needs the [vlm] extra) or module:ClassName "
+                                 "(your own, with detect(objects, ego))."),
     timeline: Path | None = typer.Option(None, "--timeline", help="Write a PNG of z_t and the reference age."),
     gif: Path | None = typer.Option(None, "--gif", help="Write an animated GIF of the top-down view."),
     out: Path | None = typer.Option(None, "--out", help="Directory to write the run record (run.json) into."),
@@ -67,6 +68,7 @@ def run(
                        runtime=runtime_config(clock, latency, slow_delay, fault, uplink_kbps, rtt_ms, replan_period,
                                               refine and theta is None, job_timeout, cloud=cloud,
                                               detector=detector))
+    check_components(config)  # a bad --sim or --detector is one line now, not a fault in every slow job
     trace = run_closed_loop(loaded, config)
     record = run_record(trace)
     if gif is not None:

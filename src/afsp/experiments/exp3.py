@@ -25,9 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from afsp.experiments.metrics import METRIC_KEYS, run_record
-from afsp.runtime import LatencyModel, RunConfig, run_closed_loop
+from afsp.runtime import LatencyModel, RunConfig, check_components, run_closed_loop
 from afsp.scenario import Scenario, load_scenario
-from afsp.sim import check_simulator
 
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3")
 METHOD_ORDER = ("mpc", "astar", "afsp")
@@ -153,7 +152,7 @@ def run_exp3(
     specs = [RunSpec(s, m, seed, config, keep_trajectory=seed == 0)
              for s in scenarios for m in methods for seed in range(repeats)]
     loaded = load_distinct(scenarios)  # fails fast, before starting workers
-    check_simulator(config.simulator)
+    check_components(config)
     started = time.perf_counter()
     records = _run_specs(specs, workers, progress)
     wall = time.perf_counter() - started
@@ -249,7 +248,7 @@ def run_latency_sweep(
     """Experiment 3 at each fixed slow-layer latency L [s] (module docstring). The sweep's L replaces the
     config's latency model; its faults and other runtime options stay."""
     load_distinct(scenarios)
-    check_simulator(config.simulator)
+    check_components(config)
     specs: list[RunSpec] = []
     for latency in latencies:
         runtime = replace(config.runtime, latency=LatencyModel.fixed(latency))

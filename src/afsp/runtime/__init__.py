@@ -7,6 +7,7 @@ from afsp.runtime.closed_loop import (
     NoiseModel,
     RunConfig,
     RunTrace,
+    check_components,
     run_closed_loop,
 )
 from afsp.runtime.config import CLOCKS, RefineConfig, RuntimeConfig, SwitchingConfig, TriggerConfig
@@ -22,5 +23,5 @@ __all__ = [
     "CloudReference", "DecisionOutcome", "FaultKind", "FaultPlan", "LatencyModel", "NetworkModel", "NoiseModel",
     "Observation", "RefineConfig", "RunConfig", "RunTrace", "RuntimeConfig", "SlowJob", "SlowLayer", "SlowOutcome",
     "SlowReport", "StageLatency", "StageTiming", "Status", "SwitchingConfig", "TriggerConfig", "ZSwitch",
-    "run_closed_loop",
+    "check_components", "run_closed_loop",
 ]

@@ -214,6 +214,16 @@ class _Period:
                 time.sleep(delay)
 
 
+def check_components(config: RunConfig) -> None:
+    """The simulator and detector specs of a run, checked up front (a user's ``module:Name`` is built once):
+    a bad one is one error before any run starts, not a failure in every run or a fault in every slow job."""
+    from afsp.perception.vlm.inference import check_detector
+    from afsp.sim import check_simulator
+
+    check_simulator(config.simulator)
+    check_detector(config.runtime.detector)
+
+
 def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
                     simulator: Simulator | None = None) -> RunTrace:
     """Drive one scenario with one stack until the ego reaches the goal x, collides, or time runs out.

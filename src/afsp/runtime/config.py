@@ -123,7 +123,8 @@ class RuntimeConfig:
     """Run the slow layer on an ``afsp serve`` service at this URL instead of in-process; the service's token,
     when it has one, comes from ``$AFSP_SERVICE_TOKEN``."""
     detector: str = "oracle"
-    """The topology detector of the decision: ``oracle`` or ``vlm:PATH`` (see ``afsp.perception.vlm``)."""
+    """The topology detector of the decision: ``oracle``, ``vlm:PATH`` (see ``afsp.perception.vlm``) or a
+    user's ``module:ClassName`` (see ``afsp.plugins``)."""
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:

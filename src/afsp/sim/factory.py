@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 from afsp.sim.protocol import Simulator
@@ -52,21 +51,7 @@ def check_simulator(name: str) -> None:
 
 
 def _user_simulator(spec: str) -> Simulator:
-    module_name, _, attribute = spec.partition(":")
-    if not module_name or not attribute:
-        raise ValueError(f"simulator {spec!r}: expected module:ClassName, e.g. mysim:MySimulator")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise ValueError(f"simulator {spec}: cannot import {module_name} ({exc}); is it on PYTHONPATH?") from None
-    factory = getattr(module, attribute, None)
-    if not callable(factory):
-        raise ValueError(f"simulator {spec}: {module_name} has no class or factory named {attribute}")
-    try:
-        simulator = factory()
-    except Exception as exc:  # noqa: BLE001 - the user's constructor; its failure becomes one line
-        raise ValueError(f"simulator {spec}: {attribute}() failed: {type(exc).__name__}: {exc}") from None
-    if not isinstance(simulator, Simulator):
-        raise ValueError(f"simulator {spec}: {attribute}() is not a Simulator; it needs reset, step, objects, "
-                         "collided, render and close (afsp.sim.Simulator)")
-    return simulator
+    from afsp.plugins import load_plugin
+
+    return load_plugin(spec, "simulator", "a Simulator", lambda made: isinstance(made, Simulator),
+                       "reset, step, objects, collided, render and close (afsp.sim.Simulator)")

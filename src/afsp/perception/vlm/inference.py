@@ -161,7 +161,10 @@ class VlmDetector:
 
 def make_detector(spec: str, *, camera: Camera | None = None, road: Road | None = None, seed: int = 0,
                   noise: NoiseModel | None = None, **vlm_options: Any) -> OracleDetector | VlmDetector:
-    """A detector from its spec: ``oracle`` (ground truth + noise model) or ``vlm:PATH`` (a checkpoint).
+    """A detector from its spec: ``oracle`` (ground truth + noise model), ``vlm:PATH`` (a checkpoint), or
+    ``module:Name`` — the user's own class or zero-argument factory whose object has
+    ``detect(objects, ego) -> TopologyGraph`` (see :mod:`afsp.plugins`; a module named ``vlm`` is not
+    possible, as ``vlm:`` is taken).
 
     ``vlm_options`` go to :class:`VlmDetector` (``renderer``, ``max_new_tokens``, ``trust_remote_code``,
     ``allow_download``, ``device``).
@@ -170,4 +173,22 @@ def make_detector(spec: str, *, camera: Camera | None = None, road: Road | None 
         return OracleDetector(camera, noise, seed)
     if spec.startswith("vlm:") and len(spec) > 4:
         return VlmDetector(spec[4:], camera=camera, road=road, **vlm_options)
-    raise ValueError(f"--detector: expected 'oracle' or 'vlm:PATH' (a local checkpoint directory), got {spec!r}")
+    if ":" in spec:
+        from afsp.plugins import load_plugin
+
+        return load_plugin(spec, "--detector", "a Detector", lambda made: callable(getattr(made, "detect", None)),
+                           "a detect(objects, ego) method that returns a TopologyGraph")
+    raise ValueError(f"--detector: expected oracle, vlm:PATH (a local checkpoint directory) or module:ClassName, "
+                     f"got {spec!r}")
+
+
+def check_detector(spec: str) -> None:
+    """Fail fast on a ``--detector`` value before worker processes start: a user's ``module:Name`` is built
+    once; a ``vlm:PATH`` must name an existing directory (the model itself loads in the workers)."""
+    if spec == "oracle":
+        return
+    if spec.startswith("vlm:") and len(spec) > 4:
+        if not Path(spec[4:]).is_dir():
+            raise ValueError(f"--detector {spec}: no checkpoint directory {spec[4:]}")
+        return
+    make_detector(spec)
