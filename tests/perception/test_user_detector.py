@@ -2,7 +2,6 @@
 oracle and the VLM, read by the AFSP stack's slow layer, with one-line errors for bad specs."""
 
 import json
-import os
 import subprocess
 import sys
 
@@ -37,14 +36,11 @@ class NoDetect:
 
 
 @pytest.fixture
-def user_module(tmp_path, monkeypatch):
-    (tmp_path / "my_detectors.py").write_text(USER_MODULE)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    yield tmp_path
-    sys.modules.pop("my_detectors", None)
+def module(user_module):
+    return user_module("my_detectors", USER_MODULE)
 
 
-def test_a_users_detector_feeds_the_decision(user_module):
+def test_a_users_detector_feeds_the_decision(module):
     scenario = load_scenario("paper-s1")
     detector = make_detector("my_detectors:ConeBlindDetector")
     from afsp.perception import ego_from_scenario, objects_from_scenario
@@ -68,14 +64,14 @@ def test_a_users_detector_feeds_the_decision(user_module):
     ("missing_detector_module:X", "cannot import missing_detector_module"),
     ("vlm:/no/such/checkpoint", "no checkpoint directory"),
 ])
-def test_bad_detector_specs_are_one_clear_error(user_module, spec, message):
+def test_bad_detector_specs_are_one_clear_error(module, spec, message):
     with pytest.raises(ValueError, match="--detector") as caught:
         check_detector(spec)
     assert message in str(caught.value)
 
 
-def test_afsp_run_takes_a_users_detector(user_module):
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(user_module), os.environ.get("PYTHONPATH", "")])}
+def test_afsp_run_takes_a_users_detector(module):
+    env = module.env
     command = [sys.executable, "-m", "afsp.cli.main", "run", "--sim", "kinematic", "--max-time", "3", "--json"]
     done = subprocess.run([*command, "--detector", "my_detectors:ConeBlindDetector"], capture_output=True,
                           text=True, timeout=300, env=env)

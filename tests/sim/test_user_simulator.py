@@ -2,7 +2,6 @@
 driven by the closed loop and by ``afsp run`` / ``afsp exp3``, with one-line errors for bad specs."""
 
 import json
-import os
 import subprocess
 import sys
 
@@ -36,14 +35,11 @@ def broken():
 
 
 @pytest.fixture
-def user_module(tmp_path, monkeypatch):
-    (tmp_path / "my_sims.py").write_text(USER_MODULE)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    yield tmp_path
-    sys.modules.pop("my_sims", None)
+def module(user_module):
+    return user_module("my_sims", USER_MODULE)
 
 
-def test_a_users_class_is_built_and_drives_the_closed_loop_like_the_backend_it_wraps(user_module):
+def test_a_users_class_is_built_and_drives_the_closed_loop_like_the_backend_it_wraps(module):
     sim = make_simulator("my_sims:CountingSimulator")
     assert isinstance(sim, KinematicSimulator) and type(sim).__name__ == "CountingSimulator"
     scenario = load_scenario("paper-s1")
@@ -61,7 +57,7 @@ def test_a_users_class_is_built_and_drives_the_closed_loop_like_the_backend_it_w
     ("my_sims:broken", "broken() failed: RuntimeError: no licence server"),
     ("my_sims:", "expected module:ClassName"),
 ])
-def test_bad_user_simulators_are_one_clear_error(user_module, spec, message):
+def test_bad_user_simulators_are_one_clear_error(module, spec, message):
     with pytest.raises(ValueError, match="simulator") as caught:
         check_simulator(spec)
     assert message in str(caught.value) and "\n" not in str(caught.value)
@@ -73,8 +69,8 @@ def test_check_simulator_knows_the_builtins_without_building_them():
         check_simulator("gazebo")
 
 
-def test_afsp_run_and_exp3_take_a_users_simulator(user_module, tmp_path):
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(user_module), os.environ.get("PYTHONPATH", "")])}
+def test_afsp_run_and_exp3_take_a_users_simulator(module, tmp_path):
+    env = module.env
 
     def afsp(*args):
         return subprocess.run([sys.executable, "-m", "afsp.cli.main", *args], capture_output=True, text=True,
