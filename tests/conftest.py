@@ -1,20 +1,17 @@
-"""Shared test configuration: headless rendering and a quiet hypothesis profile for CI."""
+"""Shared test configuration: headless rendering, a quiet hypothesis profile for CI, and user modules."""
 
 import os
+import sys
+from dataclasses import dataclass
 
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+import pytest  # noqa: E402
 from hypothesis import settings  # noqa: E402
 
 settings.register_profile("ci", deadline=None, max_examples=150, derandomize=True)
 settings.load_profile("ci")
-
-
-import sys  # noqa: E402
-from dataclasses import dataclass  # noqa: E402
-
-import pytest  # noqa: E402
 
 
 @dataclass(frozen=True)
