@@ -9,7 +9,7 @@ import pytest
 
 from afsp.experiments.metrics import run_record
 from afsp.perception import OracleDetector
-from afsp.perception.vlm.inference import check_detector, make_detector
+from afsp.perception.detector import check_detector, make_detector
 from afsp.runtime import RunConfig, RuntimeConfig, run_closed_loop
 from afsp.scenario import load_scenario
 

@@ -13,11 +13,16 @@ pytest.importorskip("transformers")
 from typer.testing import CliRunner  # noqa: E402
 
 from afsp.cli.main import app  # noqa: E402
-from afsp.perception.detector import OracleDetector, ego_from_scenario, objects_from_scenario  # noqa: E402
+from afsp.perception.detector import (  # noqa: E402
+    OracleDetector,
+    ego_from_scenario,
+    make_detector,  # noqa: E402
+    objects_from_scenario,
+)
 from afsp.perception.topology import TopologyGraph  # noqa: E402
 from afsp.perception.vlm.dataset import DatasetOptions, build_dataset, load_records  # noqa: E402
 from afsp.perception.vlm.evaluate import evaluate_dataset  # noqa: E402
-from afsp.perception.vlm.inference import VlmDetector, make_detector  # noqa: E402
+from afsp.perception.vlm.inference import VlmDetector  # noqa: E402
 from afsp.perception.vlm.model_io import CheckpointError, load_checkpoint  # noqa: E402
 from afsp.perception.vlm.tiny import build_tiny_checkpoint  # noqa: E402
 from afsp.perception.vlm.train import (  # noqa: E402

@@ -64,9 +64,6 @@ def runtime_config(clock: str = "sim", latency: str = "zero", slow_delay: float 
                              **({"job_timeout_s": job_timeout} if job_timeout is not None else {}))
     if cloud is not None and not cloud.startswith(("http://", "https://")):
         raise ValueError(f"--cloud: expected the service's URL, e.g. http://127.0.0.1:8765, got {cloud!r}")
-    if detector != "oracle" and not (detector.startswith("vlm:") and len(detector) > 4) and ":" not in detector:
-        raise ValueError(f"--detector: expected oracle, vlm:PATH (a local checkpoint directory) or "
-                         f"module:ClassName, got {detector!r}")
     return RuntimeConfig(clock=clock, latency=model, faults=FaultPlan.parse(fault), triggers=triggers,
                          refine=RefineConfig(enabled=refine), jpeg_compare=jpeg_compare, cloud_url=cloud,
                          detector=detector)

@@ -18,14 +18,15 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 
 from afsp.perception.camera import Camera
 from afsp.perception.topology import TopologyGraph, TopologyNode, ego_polar
 from afsp.scenario.categories import DYNAMIC_CATEGORIES, STATIC_CATEGORIES, VEHICLE_CATEGORIES, ObjectKind
-from afsp.scenario.model import Scenario
+from afsp.scenario.model import Road, Scenario
 from afsp.scenario.state import ObjectState, VehicleState
 
 log = logging.getLogger(__name__)
@@ -128,3 +129,40 @@ def ego_from_scenario(scenario: Scenario, x: float | None = None, lane: int | No
         return VehicleState(scenario.ego.x, scenario.ego_y, scenario.ego.heading, scenario.ego.speed)
     y = scenario.road.lane_center(lane if lane is not None else scenario.ego.lane)
     return VehicleState(scenario.ego.x if x is None else x, y, 0.0, scenario.ego.speed)
+
+
+def make_detector(spec: str, *, camera: Camera | None = None, road: Road | None = None, seed: int = 0,
+                  noise: NoiseModel | None = None, **vlm_options: Any) -> Detector:
+    """A detector from its spec: ``oracle`` (ground truth + noise model), ``vlm:PATH`` (a checkpoint), or
+    ``module:Name`` — the user's own class or zero-argument factory whose object has
+    ``detect(objects, ego) -> TopologyGraph`` (see :mod:`afsp.plugins`; a module named ``vlm`` is not
+    possible, as ``vlm:`` is taken).
+
+    ``vlm_options`` go to :class:`~afsp.perception.vlm.inference.VlmDetector` (``renderer``,
+    ``max_new_tokens``, ``trust_remote_code``, ``allow_download``, ``device``).
+    """
+    if spec == "oracle":
+        return OracleDetector(camera, noise, seed)
+    if spec.startswith("vlm:") and len(spec) > 4:
+        from afsp.perception.vlm.inference import VlmDetector  # torch and transformers only when asked for
+
+        return VlmDetector(spec[4:], camera=camera, road=road, **vlm_options)
+    if ":" in spec:
+        from afsp.plugins import load_plugin
+
+        return load_plugin(spec, "--detector", "a Detector", lambda made: callable(getattr(made, "detect", None)),
+                           "a detect(objects, ego) method that returns a TopologyGraph")
+    raise ValueError(f"--detector: expected oracle, vlm:PATH (a local checkpoint directory) or module:ClassName, "
+                     f"got {spec!r}")
+
+
+def check_detector(spec: str) -> None:
+    """Fail fast on a ``--detector`` value before worker processes start: a user's ``module:Name`` is built
+    once; a ``vlm:PATH`` must name an existing directory (the model itself loads in the workers)."""
+    if spec == "oracle":
+        return
+    if spec.startswith("vlm:") and len(spec) > 4:
+        if not Path(spec[4:]).is_dir():
+            raise ValueError(f"--detector {spec}: no checkpoint directory {spec[4:]}")
+        return
+    make_detector(spec)

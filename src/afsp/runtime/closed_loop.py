@@ -217,7 +217,7 @@ class _Period:
 def check_components(config: RunConfig) -> None:
     """The simulator and detector specs of a run, checked up front (a user's ``module:Name`` is built once):
     a bad one is one error before any run starts, not a failure in every run or a fault in every slow job."""
-    from afsp.perception.vlm.inference import check_detector
+    from afsp.perception.detector import check_detector
     from afsp.sim import check_simulator
 
     check_simulator(config.simulator)

@@ -160,7 +160,7 @@ class PipelineContext:
         if self.detector_spec == "oracle":
             return OracleDetector(seed=self.seed if job == 0 else self.seed + 7919 * job)
         if self._detector is None:
-            from afsp.perception.vlm import make_detector
+            from afsp.perception.detector import make_detector
 
             self._detector = make_detector(self.detector_spec, road=self.world.road, seed=self.seed)
         return self._detector

@@ -38,7 +38,11 @@ def make_simulator(name: str, **options: Any) -> Simulator:
         from afsp.sim.carla import make_carla_simulator
 
         return make_carla_simulator(**options)
-    raise ValueError(f"simulator: expected one of {', '.join(SIMULATORS)} or module:ClassName, got {name!r}")
+    raise _unknown(name)
+
+
+def _unknown(name: str) -> ValueError:
+    return ValueError(f"simulator: expected one of {', '.join(SIMULATORS)} or module:ClassName, got {name!r}")
 
 
 def check_simulator(name: str) -> None:
@@ -47,7 +51,7 @@ def check_simulator(name: str) -> None:
     if ":" in name:
         make_simulator(name).close()
     elif name.strip().lower() not in SIMULATORS:
-        raise ValueError(f"simulator: expected one of {', '.join(SIMULATORS)} or module:ClassName, got {name!r}")
+        raise _unknown(name)
 
 
 def _user_simulator(spec: str) -> Simulator:

@@ -6,6 +6,7 @@ Importing this package needs neither extra; the modules that do import torch, tr
 lazily and fail with a one-line message naming the extra.
 """
 
+from afsp.perception.detector import make_detector
 from afsp.perception.vlm.metrics import (
     DISTANCE_THRESHOLD,
     DetectorMetrics,
@@ -23,9 +24,4 @@ __all__ = [
 ]
 
 
-def make_detector(spec: str, **options):  # noqa: ANN003, ANN201 - see inference.make_detector
-    """``oracle`` or ``vlm:PATH`` → a detector with ``detect(objects, ego)``; see
-    :func:`afsp.perception.vlm.inference.make_detector`."""
-    from afsp.perception.vlm.inference import make_detector as _make
 
-    return _make(spec, **options)

@@ -3,9 +3,9 @@
 Malformed output never raises: every line that :func:`~afsp.perception.topology.parse_line` rejects is
 dropped (the object it meant is missed) and counted as a parse error; the well-formed lines are kept.
 
-:func:`make_detector` is the one place a detector is chosen from a spec string (``oracle`` or ``vlm:PATH``),
-for ``afsp run --detector``. Both kinds answer ``detect(objects, ego) -> TopologyGraph``; the VLM one renders
-the ego's camera frame from the scene first (the simulator's ground truth is used only to draw the frame).
+:func:`afsp.perception.detector.make_detector` chooses a detector from a spec string (``vlm:PATH`` builds a
+:class:`VlmDetector`). All kinds answer ``detect(objects, ego) -> TopologyGraph``; the VLM one renders the
+ego's camera frame from the scene first (the simulator's ground truth is used only to draw the frame).
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from typing import Any
 from PIL import Image
 
 from afsp.perception.camera import Camera
-from afsp.perception.detector import NoiseModel, OracleDetector
 from afsp.perception.topology import TopologyGraph, TopologyParseError, parse_line
 from afsp.perception.vlm.model_io import LoadedModel, load_checkpoint
 from afsp.perception.vlm.prompts import QUESTION, user_message
@@ -157,38 +156,3 @@ class VlmDetector:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-
-def make_detector(spec: str, *, camera: Camera | None = None, road: Road | None = None, seed: int = 0,
-                  noise: NoiseModel | None = None, **vlm_options: Any) -> OracleDetector | VlmDetector:
-    """A detector from its spec: ``oracle`` (ground truth + noise model), ``vlm:PATH`` (a checkpoint), or
-    ``module:Name`` — the user's own class or zero-argument factory whose object has
-    ``detect(objects, ego) -> TopologyGraph`` (see :mod:`afsp.plugins`; a module named ``vlm`` is not
-    possible, as ``vlm:`` is taken).
-
-    ``vlm_options`` go to :class:`VlmDetector` (``renderer``, ``max_new_tokens``, ``trust_remote_code``,
-    ``allow_download``, ``device``).
-    """
-    if spec == "oracle":
-        return OracleDetector(camera, noise, seed)
-    if spec.startswith("vlm:") and len(spec) > 4:
-        return VlmDetector(spec[4:], camera=camera, road=road, **vlm_options)
-    if ":" in spec:
-        from afsp.plugins import load_plugin
-
-        return load_plugin(spec, "--detector", "a Detector", lambda made: callable(getattr(made, "detect", None)),
-                           "a detect(objects, ego) method that returns a TopologyGraph")
-    raise ValueError(f"--detector: expected oracle, vlm:PATH (a local checkpoint directory) or module:ClassName, "
-                     f"got {spec!r}")
-
-
-def check_detector(spec: str) -> None:
-    """Fail fast on a ``--detector`` value before worker processes start: a user's ``module:Name`` is built
-    once; a ``vlm:PATH`` must name an existing directory (the model itself loads in the workers)."""
-    if spec == "oracle":
-        return
-    if spec.startswith("vlm:") and len(spec) > 4:
-        if not Path(spec[4:]).is_dir():
-            raise ValueError(f"--detector {spec}: no checkpoint directory {spec[4:]}")
-        return
-    make_detector(spec)
