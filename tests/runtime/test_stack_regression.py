@@ -1,0 +1,63 @@
+"""Behaviour of the three built-in stacks, frozen before the stacks refactor (issue 13).
+
+``tests/fixtures/stack_regression.json`` holds the run records of paper-s1/s2/s3 × mpc/astar/afsp × seeds 0
+and 1 on the kinematic and highway simulators, recorded by ``scripts/record_stack_regression.py`` on the commit
+named in the file, before the refactor. It is never regenerated from the code under test: a difference here is
+a change of behaviour, to be explained, not re-recorded.
+"""
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from afsp.experiments.metrics import run_record
+from afsp.runtime import RunConfig, run_closed_loop
+from afsp.scenario import load_scenario
+
+FIXTURE = json.loads((Path(__file__).parent.parent / "fixtures" / "stack_regression.json").read_text())
+RELATIVE = 1e-9
+"""Floats may differ in their last bits only (an operation reordered), not in any digit a metric shows."""
+
+
+def differences(expected, actual, path="") -> list[str]:
+    """Every field where ``actual`` differs from ``expected``, as ``path: expected != actual``."""
+    if isinstance(expected, dict) and isinstance(actual, dict):
+        out = [f"{path}.{k}: missing" for k in expected if k not in actual]
+        out += [f"{path}.{k}: unexpected" for k in actual if k not in expected]
+        for key in expected.keys() & actual.keys():
+            out += differences(expected[key], actual[key], f"{path}.{key}")
+        return out
+    if isinstance(expected, list) and isinstance(actual, list):
+        if len(expected) != len(actual):
+            return [f"{path}: {len(expected)} items != {len(actual)}"]
+        return [d for n, (e, a) in enumerate(zip(expected, actual, strict=True)) for d in differences(e, a, f"{path}[{n}]")]
+    if isinstance(expected, float) and isinstance(actual, (int, float)) and not isinstance(actual, bool):
+        if math.isclose(expected, actual, rel_tol=RELATIVE, abs_tol=RELATIVE):
+            return []
+    elif expected == actual and type(expected) is type(actual):
+        return []
+    return [f"{path}: {expected!r} != {actual!r}"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("expected", FIXTURE["runs"],
+                         ids=lambda r: f"{r['simulator']}-{r['scenario']}-{r['method']}-{r['seed']}")
+def test_run_record_matches_the_pre_refactor_fixture(expected):
+    config = RunConfig(method=expected["method"], seed=expected["seed"], simulator=expected["simulator"])
+    record = run_record(run_closed_loop(load_scenario(expected["scenario"]), config))
+    for key in FIXTURE["wall_clock_fields"]:
+        record.pop(key, None)
+    found = differences(expected, record)
+    assert not found, f"{len(found)} field(s) differ from commit {FIXTURE['commit'][:7]}:\n" + "\n".join(found[:20])
+
+
+def test_the_comparison_sees_a_changed_field():
+    # The comparer must be able to fail: a metric moved in its 6th digit, a list shortened, a key renamed.
+    base = {"ftime": 20.3, "jobs": [{"stages": {"planning": 0.0}}], "moves": ["F", "FR"]}
+    assert differences(base, base) == []
+    assert differences(base, {**base, "ftime": 20.300001})
+    assert differences(base, {**base, "moves": ["F"]})
+    assert differences(base, {**base, "jobs": [{"stages": {"plan": 0.0}}]})
+    assert differences({"n": 1}, {"n": 1.0})
