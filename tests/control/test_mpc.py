@@ -22,6 +22,7 @@ from afsp.control import (
     lane_change_reference,
     lane_keeping_reference,
 )
+from afsp.scenario import Reference
 from afsp.scenario.state import Control, VehicleState
 
 SPEED = 4.2
@@ -76,9 +77,12 @@ def test_horizon_reference_heading_is_unwrapped_towards_the_ego():
 
 
 def test_reference_of_wrong_shape_is_rejected_with_the_field_name():
-    mpc = LTVMPC()
     with pytest.raises(ValueError, match="reference"):
-        mpc.solve(VehicleState(0, 0, 0, 4), np.zeros((10, 4)), [])
+        Reference(np.zeros((10, 4)))
+    with pytest.raises(ValueError, match="finite"):
+        Reference(np.full((10, 5), np.nan))
+    with pytest.raises(TypeError, match="Reference"):
+        LTVMPC().solve(VehicleState(0, 0, 0, 4), np.zeros((10, 5)), [])
 
 
 # ------------------------------------------------------------------------------------------ tracking
@@ -106,7 +110,7 @@ def test_tracks_a_three_metre_lane_change():
     ref = lane_change_reference(0.0, 3.0, 15.0, 25.0, SPEED)
     log, sols, mpc = closed_loop(ref, VehicleState(0.0, 0.0, 0.0, SPEED), steps=250)
     x, y = log[:, 0], log[:, 1]
-    err = np.abs(y - np.interp(x, ref[:, 0], ref[:, 1]))
+    err = np.abs(y - np.interp(x, ref.x, ref.y))
     assert err.max() < 0.15
     in_new_lane = np.abs(y - 3.0) < 0.1
     assert in_new_lane.any() and x[np.argmax(in_new_lane)] < 45.0

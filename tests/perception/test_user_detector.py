@@ -10,8 +10,9 @@ import pytest
 from afsp.experiments.metrics import run_record
 from afsp.perception import OracleDetector
 from afsp.perception.detector import check_detector, make_detector
-from afsp.runtime import RunConfig, RuntimeConfig, run_closed_loop
+from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import load_scenario
+from afsp.stacks import StackConfig
 
 USER_MODULE = '''
 from afsp.perception import OracleDetector
@@ -50,8 +51,8 @@ def test_a_users_detector_feeds_the_decision(module):
     assert "traffic_cone" in {n.category for n in oracle.nodes}
     assert "traffic_cone" not in {n.category for n in graph.nodes} and graph.nodes
 
-    config = RunConfig(method="afsp", simulator="kinematic", max_time=3.0,
-                       runtime=RuntimeConfig(detector="my_detectors:ConeBlindDetector"))
+    config = RunConfig(stack=StackConfig("afsp", detector="my_detectors:ConeBlindDetector"), simulator="kinematic",
+                       max_time=3.0)
     before = type(detector).calls
     record = run_record(run_closed_loop(scenario, config))
     assert type(detector).calls > before

@@ -23,7 +23,8 @@ def numeric_curvature(samples: np.ndarray) -> np.ndarray:
 
 def test_a_straight_path_is_the_lane_centre_at_the_target_speed():
     ref = lane_sequence_reference(grid(offset=0.5), [1] * 30, speed=4.2)
-    assert np.allclose(ref.y, 3.5) and np.allclose(ref.samples[:, 2:4], 0.0) and np.allclose(ref.samples[:, 4], 4.2)
+    assert np.allclose(ref.y, 3.5) and np.allclose(ref.heading, 0.0) and np.allclose(ref.curvature, 0.0)
+    assert np.allclose(ref.speed, 4.2)
     assert ref.x[0] == pytest.approx(-5.0) and ref.x[-1] == pytest.approx(87.0 + 30.0)
 
 
@@ -32,9 +33,9 @@ def test_a_lane_change_reaches_the_new_lane_within_the_curvature_bound():
     ref = lane_sequence_reference(grid(), lanes, speed=4.2)
     bound = min(2.0 / 4.2**2, 0.2)
     assert ref.max_curvature == pytest.approx(bound)
-    assert np.max(np.abs(ref.samples[:, 3])) <= bound * (1 + 1e-6)
+    assert np.max(np.abs(ref.curvature)) <= bound * (1 + 1e-6)
     interior = slice(2, -2)
-    assert np.max(np.abs(numeric_curvature(ref.samples)[interior])) <= bound * 1.05
+    assert np.max(np.abs(numeric_curvature(ref.as_array())[interior])) <= bound * 1.05
     # The change is centred on the grid move between x = 27 and x = 30.
     centre = 28.5
     assert ref.y[ref.x < centre - ref.transition_length / 2].max() == pytest.approx(3.0)
@@ -46,7 +47,7 @@ def test_a_short_visit_to_a_lane_still_reaches_its_centre():
     lanes = [1] * 8 + [2] * 2 + [1] * 20
     ref = lane_sequence_reference(grid(), lanes, speed=4.2)
     assert ref.y.max() == pytest.approx(6.0, abs=1e-3)
-    assert np.max(np.abs(ref.samples[:, 3])) <= ref.max_curvature * (1 + 1e-6)
+    assert np.max(np.abs(ref.curvature)) <= ref.max_curvature * (1 + 1e-6)
 
 
 @given(st.lists(st.sampled_from([-1, 0, 0, 0, 1]), min_size=5, max_size=40), st.floats(2.0, 12.0))
@@ -59,9 +60,9 @@ def test_any_lane_sequence_gives_a_bounded_smooth_densely_sampled_path(steps, sp
     spacing = np.hypot(np.diff(ref.x), np.diff(ref.y))
     assert spacing.max() <= params.spacing + 1e-9
     assert np.all(np.diff(ref.x) > 0)
-    assert np.max(np.abs(ref.samples[:, 3])) <= ref.max_curvature * (1 + 1e-6)
-    assert np.all(np.abs(np.diff(ref.samples[:, 2])) < 0.1)
-    assert np.all(ref.samples[:, 4] <= speed + 1e-9)
+    assert np.max(np.abs(ref.curvature)) <= ref.max_curvature * (1 + 1e-6)
+    assert np.all(np.abs(np.diff(ref.heading)) < 0.1)
+    assert np.all(ref.speed <= speed + 1e-9)
     assert ref.y[0] == pytest.approx(3.0) and ref.y[-1] == pytest.approx(3.0 * lanes[-1])
 
 

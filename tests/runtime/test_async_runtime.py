@@ -8,7 +8,6 @@ import pytest
 from afsp.experiments.metrics import run_record
 from afsp.planning import SemanticCosts
 from afsp.runtime import (
-    FAULT_KINDS,
     FaultPlan,
     LatencyModel,
     RunConfig,
@@ -18,6 +17,7 @@ from afsp.runtime import (
 )
 from afsp.scenario import ObjectState, load_scenario
 from afsp.sim import make_simulator
+from afsp.stacks import FAULT_KINDS, StackConfig
 
 TIMING_KEYS = {"wall_s", "mpc_ms_median", "mpc_ms_p99", "step_ms_median", "step_ms_max", "missed_deadlines",
                "decision_latency_s"}
@@ -25,7 +25,7 @@ GUIDE = ("right", "keep", "left")
 
 
 def _config(method="afsp", seed=0, max_time=45.0, **runtime) -> RunConfig:
-    return RunConfig(method=method, seed=seed, simulator="kinematic", max_time=max_time,
+    return RunConfig(stack=StackConfig(method), seed=seed, simulator="kinematic", max_time=max_time,
                      runtime=RuntimeConfig(**runtime))
 
 
@@ -156,10 +156,11 @@ class PopUp:
 def test_a_newly_seen_obstacle_blocks_the_reference_and_triggers_a_replan_around_it():
     scenario = load_scenario("paper-s1")
     blocker = ObjectState(99, "vehicle", 36.0, 0.0, 0.0, 0.0, 4.5, 1.8)
-    config = replace(_config(latency=LatencyModel.fixed(1.0)), guide=tuple(scenario.guide))
+    base = _config(latency=LatencyModel.fixed(1.0))
+    config = replace(base, stack=replace(base.stack, guide=tuple(scenario.guide)))
     plain = run_closed_loop(scenario, config)
-    assert np.min(np.abs(np.interp(36.0, plain.plan.reference.samples[:, 0],
-                                   plain.plan.reference.samples[:, 1]))) < 0.5  # the path uses lane 0 there
+    assert np.min(np.abs(np.interp(36.0, plain.plan.reference.x,
+                                   plain.plan.reference.y))) < 0.5  # the path uses lane 0 there
     trace = run_closed_loop(scenario, config, simulator=PopUp(blocker, at=3.0))
     record = run_record(trace)
     assert [(j["trigger"], j["observed_at"]) for j in record["slow_jobs"]][:2] == [("start", 0.0), ("topology", 3.0)]
@@ -176,8 +177,9 @@ def test_refinement_is_part_of_the_afsp_slow_layer_and_recorded():
     assert record["refine_trials"] >= 2 and record["refine_accepted"] is True
     assert record["theta"][1] < 1.0  # C_DELAY lowered from θ0, as in the paper's case study
     assert record["slow_jobs"][0]["theta"] == record["theta"]
+    base = _config(max_time=3.0)
     fixed = run_record(run_closed_loop(load_scenario("paper-s1"), replace(
-        _config(max_time=3.0), theta=SemanticCosts(-5.0, 1.0, 5.0, 0.8))))
+        base, stack=replace(base.stack, theta=SemanticCosts(-5.0, 1.0, 5.0, 0.8)))))
     assert fixed["theta"] == [-5.0, 1.0, 5.0, 0.8] and fixed["refine_trials"] == 0
 
 

@@ -9,13 +9,14 @@ from afsp.experiments.metrics import run_record
 from afsp.planning import SemanticCosts
 from afsp.runtime import NoiseModel, RunConfig, RunTrace, run_closed_loop
 from afsp.scenario import Directive, load_scenario
+from afsp.stacks import StackConfig
 
 TIMING_KEYS = {"wall_s", "mpc_ms_median", "mpc_ms_p99", "step_ms_median", "step_ms_max", "missed_deadlines"}
 
 
 @pytest.mark.parametrize("method", ["mpc", "astar", "afsp"])
 def test_each_stack_drives_paper_s1_to_the_goal_without_collision(method):
-    trace = run_closed_loop(load_scenario("paper-s1"), RunConfig(method=method, seed=1))
+    trace = run_closed_loop(load_scenario("paper-s1"), RunConfig(stack=StackConfig(method), seed=1))
     record = run_record(trace)
     assert record["success"] and record["collisions"] == 0
     assert 15.0 < record["ftime"] < 45.0
@@ -26,9 +27,9 @@ def test_each_stack_drives_paper_s1_to_the_goal_without_collision(method):
 
 def test_the_same_seed_reproduces_a_run_and_another_seed_differs():
     scenario = load_scenario("paper-s1")
-    first = run_record(run_closed_loop(scenario, RunConfig(method="astar", seed=3, simulator="kinematic")))
-    again = run_record(run_closed_loop(scenario, RunConfig(method="astar", seed=3, simulator="kinematic")))
-    other = run_record(run_closed_loop(scenario, RunConfig(method="astar", seed=4, simulator="kinematic")))
+    first = run_record(run_closed_loop(scenario, RunConfig(stack=StackConfig("astar"), seed=3, simulator="kinematic")))
+    again = run_record(run_closed_loop(scenario, RunConfig(stack=StackConfig("astar"), seed=3, simulator="kinematic")))
+    other = run_record(run_closed_loop(scenario, RunConfig(stack=StackConfig("astar"), seed=4, simulator="kinematic")))
     strip = lambda r: {k: v for k, v in r.items() if k not in TIMING_KEYS | {"seed"}}  # noqa: E731
     assert strip(first) == strip(again)
     assert strip(first) != strip(other)
@@ -36,8 +37,9 @@ def test_the_same_seed_reproduces_a_run_and_another_seed_differs():
 
 def test_the_afsp_stack_uses_the_given_directives_and_theta():
     trace = run_closed_loop(load_scenario("paper-s1"),
-                            RunConfig(method="afsp", seed=0, simulator="kinematic", guide=(Directive.RIGHT,
-                                      Directive.KEEP, Directive.LEFT), theta=SemanticCosts(-5.0, 0.3, 5.0, 0.8)))
+                            RunConfig(stack=StackConfig("afsp", guide=(Directive.RIGHT, Directive.KEEP, Directive.LEFT),
+                                                        theta=SemanticCosts(-5.0, 0.3, 5.0, 0.8)),
+                                      seed=0, simulator="kinematic"))
     record = run_record(trace)
     assert record["directives"] == ["right", "keep", "left"] and record["decider"] == "guide"
     assert record["theta"] == [-5.0, 0.3, 5.0, 0.8]
@@ -48,7 +50,7 @@ def _straight_trace(offset: float, speed: float, steps: int = 50) -> RunTrace:
     scenario = load_scenario("paper-s1")
     t = np.arange(steps) * 0.1
     states = np.column_stack([speed * t, np.full(steps, 3.0 + offset), np.zeros(steps), np.full(steps, speed)])
-    return RunTrace(scenario=scenario, config=RunConfig(method="mpc"), t=t, states=states,
+    return RunTrace(scenario=scenario, config=RunConfig(stack=StackConfig("mpc")), t=t, states=states,
                     controls=np.zeros((steps, 2)), mpc_ms=np.full(steps - 1, 1.0), step_ms=np.full(steps - 1, 2.0),
                     fallbacks=0, clearance=np.full(steps, 4.0), z=np.zeros(steps - 1), collided=False,
                     reached_goal=True, goal_time=float(t[-1]), plan=None, decision=None)
@@ -71,36 +73,36 @@ def test_a_slow_step_counts_as_a_missed_deadline():
 
 def test_noise_free_runs_start_exactly_at_the_scenario_start():
     trace = run_closed_loop(load_scenario("paper-s1"),
-                            RunConfig(method="mpc", seed=5, simulator="kinematic", noise=NoiseModel.none(),
+                            RunConfig(stack=StackConfig("mpc"), seed=5, simulator="kinematic", noise=NoiseModel.none(),
                                       max_time=1.0))
     assert tuple(trace.states[0]) == (0.0, 3.0, 0.0, 4.2)
     assert not math.isnan(run_record(trace)["avg_ld"])
 
 
 def test_the_afsp_stack_asks_the_rules_decision_maker_by_default():
-    trace = run_closed_loop(load_scenario("paper-s1"), RunConfig(method="afsp", seed=0, simulator="kinematic",
-                                                                 max_time=2.0))
+    trace = run_closed_loop(load_scenario("paper-s1"), RunConfig(stack=StackConfig("afsp"), seed=0,
+                                                                 simulator="kinematic", max_time=2.0))
     record = run_record(trace)
     assert record["decider"].startswith("rules")
     assert record["directives"] == ["right", "keep", "left"]
     assert record["uplink_bytes"] > 100
     scenario_guide = run_record(run_closed_loop(load_scenario("exp2"), RunConfig(
-        method="afsp", seed=0, simulator="kinematic", decider="scenario", max_time=2.0)))
+        stack=StackConfig("afsp", decider="scenario"), seed=0, simulator="kinematic", max_time=2.0)))
     assert scenario_guide["decider"] == "scenario" and scenario_guide["directives"] == ["right", "keep", "left"]
 
 
 def test_a_reference_the_ego_stalls_on_is_dropped_and_the_run_still_reaches_the_goal():
     # paper-s2's 2 m map shift puts the planner's upper lane beyond the road edge; with this seed the MPC stands
     # still between that reference and the first stopped car until the stall rule hands over to τ_local.
-    record = run_record(run_closed_loop(load_scenario("paper-s2"), RunConfig(method="astar", seed=4)))
+    record = run_record(run_closed_loop(load_scenario("paper-s2"), RunConfig(stack=StackConfig("astar"), seed=4)))
     assert record["stalls"] >= 1
     assert record["success"] and record["collisions"] == 0
 
 
 def test_the_plan_verification_outcome_of_each_decision_is_counted():
-    record = run_record(run_closed_loop(load_scenario("paper-s1"), RunConfig(method="afsp", seed=0,
-                                                                             simulator="kinematic", max_time=2.0)))
+    record = run_record(run_closed_loop(load_scenario("paper-s1"), RunConfig(
+        stack=StackConfig("afsp"), seed=0, simulator="kinematic", max_time=2.0)))
     assert record["plan_verification"] == {"verified": 1}
     fixed = run_record(run_closed_loop(load_scenario("paper-s1"), RunConfig(
-        method="afsp", seed=0, simulator="kinematic", max_time=2.0, guide=(Directive.RIGHT,))))
+        stack=StackConfig("afsp", guide=(Directive.RIGHT,)), seed=0, simulator="kinematic", max_time=2.0)))
     assert fixed["plan_verification"] == {}

@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from afsp.runtime import FaultKind, FaultPlan, LatencyModel, NetworkModel, StageLatency, Status, SwitchingConfig
+from afsp.runtime import FaultPlan, LatencyModel, NetworkModel, StageLatency, Status, SwitchingConfig
 from afsp.runtime.switching import ZSwitch
+from afsp.stacks import FaultKind
 
 
 def test_the_paper_model_samples_the_papers_mean_llm_latency_reproducibly():

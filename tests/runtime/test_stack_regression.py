@@ -15,6 +15,7 @@ import pytest
 from afsp.experiments.metrics import run_record
 from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import load_scenario
+from afsp.stacks import StackConfig
 
 FIXTURE = json.loads((Path(__file__).parent.parent / "fixtures" / "stack_regression.json").read_text())
 RELATIVE = 1e-9
@@ -32,7 +33,8 @@ def differences(expected, actual, path="") -> list[str]:
     if isinstance(expected, list) and isinstance(actual, list):
         if len(expected) != len(actual):
             return [f"{path}: {len(expected)} items != {len(actual)}"]
-        return [d for n, (e, a) in enumerate(zip(expected, actual, strict=True)) for d in differences(e, a, f"{path}[{n}]")]
+        pairs = enumerate(zip(expected, actual, strict=True))
+        return [d for n, (e, a) in pairs for d in differences(e, a, f"{path}[{n}]")]
     if isinstance(expected, float) and isinstance(actual, (int, float)) and not isinstance(actual, bool):
         if math.isclose(expected, actual, rel_tol=RELATIVE, abs_tol=RELATIVE):
             return []
@@ -45,7 +47,7 @@ def differences(expected, actual, path="") -> list[str]:
 @pytest.mark.parametrize("expected", FIXTURE["runs"],
                          ids=lambda r: f"{r['simulator']}-{r['scenario']}-{r['method']}-{r['seed']}")
 def test_run_record_matches_the_pre_refactor_fixture(expected):
-    config = RunConfig(method=expected["method"], seed=expected["seed"], simulator=expected["simulator"])
+    config = RunConfig(stack=StackConfig(expected["method"]), seed=expected["seed"], simulator=expected["simulator"])
     record = run_record(run_closed_loop(load_scenario(expected["scenario"]), config))
     for key in FIXTURE["wall_clock_fields"]:
         record.pop(key, None)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from afsp.runtime.cloud import CloudClient
 from afsp.service import ServiceConfig, ServiceThread
+from afsp.service.client import CloudClient
 
 
 @pytest.fixture(scope="module")

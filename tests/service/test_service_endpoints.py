@@ -12,8 +12,8 @@ import pytest
 from afsp.decision import DecisionRequest, make_decision_maker
 from afsp.planning import SemanticCosts, plan_scenario
 from afsp.planning.refinement import MemoryRow, refine_theta
-from afsp.runtime.cloud import CloudClient
 from afsp.scenario import Directive, load_scenario
+from afsp.service.client import CloudClient
 from afsp.service.models import PlanReply
 
 
@@ -47,7 +47,7 @@ def test_plan_reference_is_bit_identical_to_plan_scenario(client):
     theta = SemanticCosts(-5.0, 0.5, 5.0, 0.8)
     local = plan_scenario(scenario, guide, theta, speed=3.7)
     reply = client.plan(scenario, guide, theta, speed=3.7).value
-    assert np.array_equal(reply.reference_samples(), local.reference.samples)
+    assert np.array_equal(reply.reference_samples(), local.reference.as_array())
     assert reply.cells == [tuple(c) for c in local.result.cells]
     assert [c.value for c in reply.categories] == [c.value for c in local.result.categories]
     assert reply.params.theta == tuple(theta)
@@ -61,7 +61,7 @@ def test_plan_vanilla_has_no_semantic_costs(client):
     reply = client.plan(scenario, vanilla=True).value
     local = plan_scenario(scenario, vanilla=True)
     assert reply.params.theta is None and reply.directives == []
-    assert np.array_equal(reply.reference_samples(), local.reference.samples)
+    assert np.array_equal(reply.reference_samples(), local.reference.as_array())
 
 
 def test_plan_from_a_topology_alone_rebuilds_the_scene(service):

@@ -12,9 +12,9 @@ from typer.testing import CliRunner
 
 from afsp.cli.main import app as cli
 from afsp.decision import DecisionRequest
-from afsp.runtime.cloud import CloudClient, CloudRejected
 from afsp.scenario import load_scenario
 from afsp.service import Engine, ServiceConfig, ServiceThread, create_app
+from afsp.service.client import CloudClient, CloudRejected
 
 REQUEST = DecisionRequest.from_scenario(load_scenario("paper-s1")).model_dump(mode="json")
 SCENARIO = load_scenario("paper-s1").model_dump(mode="json")

@@ -6,8 +6,8 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 
 from afsp.planning.refinement import Memory
-from afsp.runtime.cloud import CloudClient
 from afsp.scenario import load_scenario
+from afsp.service.client import CloudClient
 
 
 def test_a_scene_saved_by_one_vehicle_warm_starts_another(memory_service):

@@ -14,10 +14,10 @@ from typer.testing import CliRunner
 from afsp.decision import DecisionRequest
 from afsp.perception import OracleDetector
 from afsp.perception.detector import ego_from_scenario, objects_from_scenario
-from afsp.runtime.cloud import CloudBadAnswer, CloudClient, CloudTimeout, CloudUnavailable
-from afsp.runtime.faults import FaultKind
 from afsp.scenario import load_scenario
 from afsp.service import Engine, ServiceConfig, ServiceThread, create_app
+from afsp.service.client import CloudBadAnswer, CloudClient, CloudTimeout, CloudUnavailable
+from afsp.stacks import FaultKind
 
 REQUEST = DecisionRequest.from_scenario(load_scenario("paper-s1"))
 
@@ -94,21 +94,20 @@ def test_bad_url_is_refused():
 # ---- the cloud's slow job is the in-process one ------------------------------------------------------------------
 
 def _in_process(world, method):
-    from afsp.runtime.config import RefineConfig
-    from afsp.runtime.latency import LatencyModel
-    from afsp.runtime.observation import Observation
-    from afsp.runtime.slow import PipelineContext, SlowJob, run_slow_job
+    from afsp.stacks import Observation, RunSetup, StackConfig, make_stack
 
-    ctx = PipelineContext(world=world, method=method, seed=0, theta=None, guide=None, decider="rules",
-                          decider_options={}, latency=LatencyModel.zero(), refine=RefineConfig(), memory_path=None,
-                          move_threshold_m=1.0, job_timeout_s=12.0)
+    stack = make_stack(StackConfig(method))
+    stack.setup(RunSetup(world=world, seed=0))
     obs = Observation(0.0, 0, ego_from_scenario(world), tuple(objects_from_scenario(world)))
-    return obs, run_slow_job(SlowJob(0, "start", obs, None, 0), ctx)
+    try:
+        return obs, stack.plan(obs, job=0)
+    finally:
+        stack.close()
 
 
 @pytest.mark.parametrize("name", ["paper-s1", "paper-s2", "paper-s3"])
 def test_cloud_slow_job_equals_the_in_process_one(client, name):
-    from afsp.runtime.observation import planner_view
+    from afsp.stacks.observation import planner_view
 
     world = load_scenario(name)
     obs, local = _in_process(world, "afsp")
@@ -118,18 +117,18 @@ def test_cloud_slow_job_equals_the_in_process_one(client, name):
     assert local.error is None and reply.plan.found
     assert tuple(reply.directives) == local.decision.directives
     assert reply.theta == tuple(local.theta)
-    assert np.array_equal(reply.plan.reference_samples(), local.plan.reference.samples)
+    assert np.array_equal(reply.plan.reference_samples(), local.reference.as_array())
     assert reply.plan.to_scenario_plan(scene).result.cells == local.plan.result.cells
 
 
 def test_cloud_vanilla_job_equals_the_in_process_astar_stack(client):
-    from afsp.runtime.observation import planner_view
+    from afsp.stacks.observation import planner_view
 
     world = load_scenario("paper-s2")
     obs, local = _in_process(world, "astar")
     reply = client.slow(scenario=planner_view(world, obs, 1.0), vanilla=True).value
     assert reply.decision is None and reply.theta is None
-    assert np.array_equal(reply.plan.reference_samples(), local.plan.reference.samples)
+    assert np.array_equal(reply.plan.reference_samples(), local.reference.as_array())
 
 
 def test_closed_loop_through_the_service_equals_in_process(service):

@@ -235,7 +235,8 @@ def test_the_factory_builds_it_lazily_and_names_the_extra_when_carla_is_missing(
 
 def test_the_closed_loop_runs_through_the_factory_and_leaves_nothing_behind(fake_server: Server) -> None:
     from afsp.runtime import RunConfig, run_closed_loop
+    from afsp.stacks import StackConfig
 
-    trace = run_closed_loop(scenario(), RunConfig(method="mpc", simulator="carla", max_time=3.0))
+    trace = run_closed_loop(scenario(), RunConfig(stack=StackConfig("mpc"), simulator="carla", max_time=3.0))
     assert len(trace.t) > 10 and trace.states[-1, 0] > 5.0 and not trace.collided
     assert fake_server.live_actors() == [] and not fake_server.settings.synchronous_mode

@@ -10,6 +10,7 @@ import pytest
 from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import load_scenario
 from afsp.sim import KinematicSimulator, check_simulator, make_simulator
+from afsp.stacks import StackConfig
 
 USER_MODULE = '''
 from afsp.sim import KinematicSimulator
@@ -43,10 +44,10 @@ def test_a_users_class_is_built_and_drives_the_closed_loop_like_the_backend_it_w
     sim = make_simulator("my_sims:CountingSimulator")
     assert isinstance(sim, KinematicSimulator) and type(sim).__name__ == "CountingSimulator"
     scenario = load_scenario("paper-s1")
-    config = RunConfig(method="mpc", simulator="my_sims:CountingSimulator", max_time=5.0)
+    config = RunConfig(stack=StackConfig("mpc"), simulator="my_sims:CountingSimulator", max_time=5.0)
     own = run_closed_loop(scenario, config)
     assert type(sim).steps_taken == len(own.t) - 1 > 0
-    builtin = run_closed_loop(scenario, RunConfig(method="mpc", simulator="kinematic", max_time=5.0))
+    builtin = run_closed_loop(scenario, RunConfig(stack=StackConfig("mpc"), simulator="kinematic", max_time=5.0))
     assert (own.states == builtin.states).all()
 
 

@@ -10,9 +10,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from afsp.cli.app import app, ensure_out_dir, print_json, user_errors
-from afsp.cli.options import decision_source, parse_latencies, parse_methods, parse_theta, runtime_config
+from afsp.cli.options import parse_latencies, parse_methods, runtime_config, stack_config
 from afsp.experiments.exp3 import (
-    METHOD_LABEL,
     SCENARIOS,
     Exp3Result,
     SweepResult,
@@ -22,6 +21,7 @@ from afsp.experiments.exp3 import (
     write_sweep_outputs,
 )
 from afsp.runtime import RunConfig
+from afsp.stacks import has_slow_work, stack_label
 
 console = Console(stderr=True)
 
@@ -39,7 +39,7 @@ def print_exp3(result: Exp3Result) -> None:
         paper = row.get("paper") or {}
         cells = [f"{_fmt(row[k], row[f'{k}_std'])} [{paper[k]:.2f}]" if k in paper else _fmt(row[k], row[f"{k}_std"])
                  for k in ("ftime", "tlen", "avg_ld", "svar", "mlat")]
-        table.add_row(row["scenario"], METHOD_LABEL[row["method"]], f"{row['success']}/{row['runs']}",
+        table.add_row(row["scenario"], stack_label(row["method"]), f"{row['success']}/{row['runs']}",
                       str(row["collisions"]), *cells)
     out.print(table)
     for name, change in result.relative.items():
@@ -57,7 +57,7 @@ def print_sweep(result: SweepResult) -> None:
         table.add_column(column)
     for row in result.rows:
         first = "-" if row["cloud_first_used_s"] is None else f"{row['cloud_first_used_s']:.2f}"
-        table.add_row(f"{row['latency_s']:g}", METHOD_LABEL[row["method"]], f"{row['success']}/{row['runs']}",
+        table.add_row(f"{row['latency_s']:g}", stack_label(row["method"]), f"{row['success']}/{row['runs']}",
                       str(row["collisions"]), _fmt(row["ftime"], row["ftime_std"]), _fmt(row["mlat"], row["mlat_std"]),
                       f"{row['z_mean']:.2f}", first)
     out.print(table)
@@ -69,7 +69,8 @@ def print_sweep(result: SweepResult) -> None:
 def exp3(
     repeats: int = typer.Option(10, "--repeats", min=1, help="Runs per scenario and method (seeds 0..N-1)."),
     scenarios: str = typer.Option(",".join(SCENARIOS), "--scenarios", help="Comma-separated scenarios."),
-    methods: str = typer.Option("mpc,astar,afsp", "--methods", help="Comma-separated stacks."),
+    methods: str = typer.Option("mpc,astar,afsp", "--methods", help="Comma-separated stacks: mpc, astar, afsp or "
+                                "module:ClassName (your own; importable in the worker processes too)."),
     workers: int = typer.Option(0, "--workers", min=0, help="Worker processes (0: one per CPU)."),
     sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default), kinematic, carla "
                               "(one worker) or module:ClassName (your own)."),
@@ -94,16 +95,16 @@ def exp3(
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run MPC, A*-MPC and AFSP on the paper's three scenarios; print the paper's table and write the plots."""
-    config = RunConfig(simulator=sim, theta=parse_theta(theta),
-                       **decision_source(guide, decider, base_url, model, cassette),
-                       runtime=runtime_config("sim", latency, slow_delay, fault, refine=refine and theta is None,
-                                              jpeg_compare=jpeg))
+    config = RunConfig(stack=stack_config("afsp", theta=theta, guide=guide, decider=decider, base_url=base_url,
+                                          model=model, cassette=cassette, refine=refine),
+                       simulator=sim, runtime=runtime_config(latency=latency, slow_delay=slow_delay, fault=fault,
+                                                             jpeg_compare=jpeg))
     names = [s.strip() for s in scenarios.split(",") if s.strip()]
     stacks = parse_methods(methods)
     latencies = parse_latencies(latency_sweep) if latency_sweep is not None else None
     total = len(names) * len(stacks) * repeats * (len(latencies) if latencies else 1)
-    if latencies and "mpc" in stacks:
-        total -= len(names) * repeats * (len(latencies) - 1)
+    if latencies:  # a stack without slow work runs once, not at every latency
+        total -= sum(not has_slow_work(m) for m in stacks) * len(names) * repeats * (len(latencies) - 1)
     with Progress(TextColumn("exp3"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console,
                   transient=json_out) as bar:
         task = bar.add_task("runs", total=total)
@@ -146,7 +147,7 @@ def demo(
     table = Table(title=f"AFSP demo on {scenario} (highway-env, seed {seed})")
     table.add_column("metric")
     for record in result["records"]:
-        table.add_column(METHOD_LABEL[record["method"]])
+        table.add_column(stack_label(record["method"]))
     for key in ("success", "collisions", "ftime", "tlen", "avg_ld", "svar", "mlat", "min_clearance",
                 "mpc_ms_median", "mpc_ms_p99", "missed_deadlines", "steps"):
         table.add_row(key, *[f"{r[key]:.2f}" if isinstance(r[key], float) else str(r[key])

@@ -5,25 +5,17 @@ from __future__ import annotations
 import math
 
 from afsp.planning import SemanticCosts, parse_guide
-from afsp.runtime import (
-    CLOCKS,
-    METHODS,
-    FaultPlan,
-    LatencyModel,
-    RefineConfig,
-    RuntimeConfig,
-    TriggerConfig,
-)
+from afsp.runtime import CLOCKS, FaultPlan, LatencyModel, RuntimeConfig, TriggerConfig
+from afsp.stacks import RefineConfig, StackConfig
 
 
 def parse_method(text: str) -> str:
-    if text not in METHODS:
-        raise ValueError(f"--method: expected one of {', '.join(METHODS)}, got {text!r}")
-    return text
+    """A stack name: ``mpc``, ``astar``, ``afsp`` or a user's ``module:ClassName`` (checked before any run)."""
+    return StackConfig(text.strip()).name
 
 
 def parse_methods(text: str) -> tuple[str, ...]:
-    return tuple(parse_method(part.strip()) for part in text.split(",") if part.strip())
+    return tuple(parse_method(part) for part in text.split(",") if part.strip())
 
 
 def parse_theta(text: str | None) -> SemanticCosts | None:
@@ -50,10 +42,10 @@ def parse_latencies(text: str) -> tuple[float, ...]:
     return tuple(dict.fromkeys(values))
 
 
-def runtime_config(clock: str = "sim", latency: str = "zero", slow_delay: float = 0.0, fault: str | None = None,
+def runtime_config(*, clock: str = "sim", latency: str = "zero", slow_delay: float = 0.0, fault: str | None = None,
                    uplink_kbps: float | None = None, rtt_ms: float | None = None,
-                   replan_period: float | None = None, refine: bool = True, job_timeout: float | None = None,
-                   jpeg_compare: bool = True, cloud: str | None = None, detector: str = "oracle") -> RuntimeConfig:
+                   replan_period: float | None = None, job_timeout: float | None = None,
+                   jpeg_compare: bool = True) -> RuntimeConfig:
     """The RuntimeConfig of the runtime options of ``afsp run`` / ``afsp exp3``."""
     if clock not in CLOCKS:
         raise ValueError(f"--clock: expected one of {', '.join(CLOCKS)}, got {clock!r}")
@@ -62,23 +54,24 @@ def runtime_config(clock: str = "sim", latency: str = "zero", slow_delay: float 
     model = LatencyModel.parse(latency).with_delay(slow_delay).with_network(uplink_kbps, rtt_ms)
     triggers = TriggerConfig(period_s=replan_period,
                              **({"job_timeout_s": job_timeout} if job_timeout is not None else {}))
-    if cloud is not None and not cloud.startswith(("http://", "https://")):
-        raise ValueError(f"--cloud: expected the service's URL, e.g. http://127.0.0.1:8765, got {cloud!r}")
     return RuntimeConfig(clock=clock, latency=model, faults=FaultPlan.parse(fault), triggers=triggers,
-                         refine=RefineConfig(enabled=refine), jpeg_compare=jpeg_compare, cloud_url=cloud,
-                         detector=detector)
+                         jpeg_compare=jpeg_compare)
 
 
 DECIDER_CHOICES = ("rules", "scenario", "openai", "replay")
 
 
-def decision_source(guide: str | None, decider: str, base_url: str | None = None, model: str | None = None,
-                    cassette: str | None = None) -> dict:
-    """RunConfig fields for where the AFSP stack's directives come from."""
+def stack_config(method: str = "afsp", *, theta: str | None = None, guide: str | None = None,
+                 decider: str = "rules", base_url: str | None = None, model: str | None = None,
+                 cassette: str | None = None, refine: bool = True, detector: str = "oracle") -> StackConfig:
+    """The StackConfig of the stack options of ``afsp run`` / ``afsp exp3`` / ``afsp demo``."""
     if guide:
-        return {"guide": parse_guide(guide)}
-    options = decider_options(decider, base_url, model, cassette)
-    return {"decider": decider, "decider_options": tuple(sorted(options.items()))}
+        source: dict = {"guide": parse_guide(guide)}
+    else:
+        options = decider_options(decider, base_url, model, cassette)
+        source = {"decider": decider, "decider_options": tuple(sorted(options.items()))}
+    return StackConfig(parse_method(method), theta=parse_theta(theta), refine=RefineConfig(enabled=refine),
+                       detector=detector, **source)
 
 
 def decider_options(decider: str, base_url: str | None, model: str | None, cassette: str | None,

@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from afsp.cli.app import app, print_json, user_errors
-from afsp.cli.options import decision_source, parse_method, parse_theta, runtime_config
+from afsp.cli.options import runtime_config, stack_config
 from afsp.experiments.metrics import run_record
 from afsp.runtime import RunConfig, check_components, run_closed_loop
 from afsp.scenario import load_scenario
@@ -17,8 +17,9 @@ from afsp.scenario import load_scenario
 @user_errors
 def run(
     scenario: str = typer.Option("paper-s1", "--scenario", "-s", help="Built-in scenario name or YAML file."),
-    method: str = typer.Option("afsp", "--method", "-m", help="mpc (lane keeping), astar (vanilla A* reference) or "
-                               "afsp (Semantic-Guided A* with directives)."),
+    method: str = typer.Option("afsp", "--method", "-m", help="mpc (lane keeping), astar (vanilla A* reference), "
+                               "afsp (Semantic-Guided A* with directives) or module:ClassName (your own stack, "
+                               "see afsp.stacks)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the perception noise and the initial-state jitter."),
     sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default), kinematic, carla "
                               "(CARLA_HOST/CARLA_PORT, needs the [carla] extra) or module:ClassName (your own)."),
@@ -48,7 +49,7 @@ def run(
     job_timeout: float | None = typer.Option(None, "--job-timeout", help="Give up on a slow job after this "
                                              "many seconds (default 12)."),
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Refine theta in afsp's slow layer (rules "
-                                "refiner; off when --theta is given)."),
+                                "refiner; a fixed --theta is never refined)."),
     cloud: str | None = typer.Option(None, "--cloud", help="Run the slow layer on an `afsp serve` service at this "
                                      "URL (token from $AFSP_SERVICE_TOKEN); the vehicle keeps its local reference "
                                      "when the service fails."),
@@ -62,14 +63,19 @@ def run(
 ) -> None:
     """Drive a scenario with one stack and print its run record (FTime, TLen, AvgLD, SVar, MLat, ...)."""
     loaded = load_scenario(scenario)
-    config = RunConfig(method=parse_method(method), seed=seed, simulator=sim, max_time=max_time,
-                       theta=parse_theta(theta), **decision_source(guide, decider, base_url, model, cassette),
-                       record_frames=gif is not None,
-                       runtime=runtime_config(clock, latency, slow_delay, fault, uplink_kbps, rtt_ms, replan_period,
-                                              refine and theta is None, job_timeout, cloud=cloud,
-                                              detector=detector))
-    check_components(config)  # a bad --sim or --detector is one line now, not a fault in every slow job
-    trace = run_closed_loop(loaded, config)
+    stack = stack_config(method, theta=theta, guide=guide, decider=decider, base_url=base_url, model=model,
+                         cassette=cassette, refine=refine, detector=detector)
+    config = RunConfig(stack=stack, seed=seed, simulator=sim, max_time=max_time, record_frames=gif is not None,
+                       runtime=runtime_config(clock=clock, latency=latency, slow_delay=slow_delay, fault=fault,
+                                              uplink_kbps=uplink_kbps, rtt_ms=rtt_ms, replan_period=replan_period,
+                                              job_timeout=job_timeout))
+    check_components(config)  # a bad --method, --sim or --detector is one line now, not a fault in every job
+    remote = None
+    if cloud is not None:
+        from afsp.service.remote import RemoteStack
+
+        remote = RemoteStack(stack, cloud, timeout_s=config.runtime.triggers.job_timeout_s)
+    trace = run_closed_loop(loaded, config, stack=remote)
     record = run_record(trace)
     if gif is not None:
         from afsp.experiments.video import write_gif

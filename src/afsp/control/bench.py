@@ -18,6 +18,7 @@ import numpy as np
 from afsp.control.mpc import LTVMPC, MPCConfig, ObstacleCircle, circles_for_box
 from afsp.control.switching import lane_keeping_reference
 from afsp.control.vehicle import VehicleParams, bicycle_step
+from afsp.scenario.reference import Reference
 from afsp.scenario.state import Control, VehicleState
 
 logger = logging.getLogger(__name__)
@@ -26,12 +27,9 @@ logger = logging.getLogger(__name__)
 def lane_change_reference(
     y0: float, dy: float, x_start: float, change_length: float, speed: float,
     x_min: float = -10.0, x_max: float = 150.0, spacing: float = 0.5,
-) -> np.ndarray:
-    """A smooth (quintic) lane change from y0 to y0 + dy [m] over x in [x_start, x_start + change_length].
-
-    Returns the (N, 5) reference [x, y, psi, kappa, v] sampled every ``spacing`` m from ``x_min`` to
-    ``x_max``.
-    """
+) -> Reference:
+    """A smooth (quintic) lane change from y0 to y0 + dy [m] over x in [x_start, x_start + change_length],
+    sampled every ``spacing`` m from ``x_min`` to ``x_max``."""
     if change_length <= 0 or spacing <= 0 or x_max <= x_min:
         raise ValueError("lane_change_reference: expected change_length > 0, spacing > 0, x_max > x_min")
     x = np.arange(x_min, x_max + 1e-9, spacing)
@@ -39,12 +37,7 @@ def lane_change_reference(
     y = y0 + dy * (10 * t**3 - 15 * t**4 + 6 * t**5)
     dydx = dy / change_length * (30 * t**2 - 60 * t**3 + 30 * t**4)
     d2 = dy / change_length**2 * (60 * t - 180 * t**2 + 120 * t**3)
-    ref = np.empty((x.size, 5))
-    ref[:, 0], ref[:, 1] = x, y
-    ref[:, 2] = np.arctan(dydx)
-    ref[:, 3] = d2 / (1 + dydx**2) ** 1.5
-    ref[:, 4] = speed
-    return ref
+    return Reference.from_columns(x, y, np.arctan(dydx), d2 / (1 + dydx**2) ** 1.5, speed, source="bench")
 
 
 def _scene(rng: np.random.Generator, obstacles: int) -> list[ObstacleCircle]:

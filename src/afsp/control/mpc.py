@@ -80,6 +80,7 @@ import scipy.sparse as sp
 
 from afsp.control.passing import FOLLOW, PassingSides
 from afsp.control.vehicle import VehicleParams, bicycle_step, steer_for_curvature
+from afsp.scenario.reference import Reference
 from afsp.scenario.state import Control, VehicleState
 
 __all__ = ["FOLLOW", "LTVMPC", "MPCConfig", "MPCSolution", "ObstacleCircle", "circles_for_box", "horizon_reference"]
@@ -288,16 +289,13 @@ class MPCSolution:
 # ----------------------------------------------------------------------------------------------- reference
 
 
-def _validate_reference(reference: np.ndarray) -> np.ndarray:
-    ref = np.asarray(reference, dtype=float)
-    if ref.ndim != 2 or ref.shape[1] != 5 or ref.shape[0] < 2:
-        raise ValueError(
-            f"reference: expected an (N >= 2, 5) array of [x, y, psi, kappa, v], got shape {ref.shape}"
-        )
-    return ref
+def _validate_reference(reference: Reference) -> np.ndarray:
+    if not isinstance(reference, Reference):
+        raise TypeError(f"reference: expected an afsp.scenario.Reference, got {type(reference).__name__}")
+    return reference.as_array()
 
 
-def horizon_reference(state: VehicleState, reference: np.ndarray, horizon: int, dt: float) -> np.ndarray:
+def horizon_reference(state: VehicleState, reference: Reference, horizon: int, dt: float) -> np.ndarray:
     """Sample ``horizon + 1`` reference points: the ego's projection on the path, then ``v_ref * dt`` steps.
 
     Past the path's end the last point is extended along its heading. Headings are unwrapped and shifted by a
@@ -573,18 +571,19 @@ class LTVMPC:
     def solve(
         self,
         state: VehicleState,
-        reference: np.ndarray,
+        reference: Reference,
         obstacles: Sequence[ObstacleCircle] = (),
         previous_control: Control | None = None,
         *,
         road: tuple[float, float] | None = None,
     ) -> MPCSolution:
-        """The command for ``state`` tracking ``reference`` ((N, 5): x, y, psi, kappa, v) among obstacles.
+        """The command for ``state`` tracking ``reference`` among obstacles.
 
         ``previous_control`` is the command applied during the last control period (it anchors the first rate
         limit); when None the last command this object returned is used. ``road`` = (y_min, y_max) are the
         edges [m] of a road along +x (default ``MPCConfig.road``; None: no road rows). Never raises on solver
-        failure; raises ValueError only for a reference of the wrong shape or malformed road edges.
+        failure; raises TypeError for a reference that is not a :class:`Reference` and ValueError for malformed
+        road edges.
         """
         t_start = time.perf_counter()
         self.solves += 1
@@ -604,7 +603,7 @@ class LTVMPC:
         if not np.all(np.isfinite(st)) or not np.all(np.isfinite(ref)):
             return self._fallback(state, u_prev, "non-finite state or reference", t_start, 0.0)
         try:
-            href = horizon_reference(state, ref, self._h, self.config.dt)
+            href = horizon_reference(state, reference, self._h, self.config.dt)
             obs, ids = self._select_obstacles(state, obstacles)
             sides = self._sides.choose(state, obs, ids, href, road_now, self.solves)
             self.last_sides, self.last_obstacles = sides, obs

@@ -1,10 +1,11 @@
 """Cloud-guided reference switching: s* = (1 - z) tau_local + z tau_cloud.
 
-References are (N, 5) arrays of [x, y, psi, kappa, v] in the world frame. Both the local lane-keeping
-reference and the cloud's reference are graphs over the road axis (x strictly increasing), so they are aligned
-on a common x grid: the blended path is y*(x) = (1 - z) y_local(x) + z y_cloud(x). Its heading and curvature
-follow exactly from the blended slope and second derivative (psi = atan y', kappa = y'' / (1 + y'^2)^1.5),
-rather than blending angles; the speed is blended linearly.
+References are :class:`~afsp.scenario.Reference` samples (x, y, heading, curvature, speed) in the world frame.
+Both the local lane-keeping reference and the cloud's reference are graphs over the road axis (x strictly
+increasing), so they are aligned on a common x grid: the blended path is
+y*(x) = (1 - z) y_local(x) + z y_cloud(x). Its heading and curvature follow exactly from the blended slope and
+second derivative (psi = atan y', kappa = y'' / (1 + y'^2)^1.5), rather than blending angles; the speed is
+blended linearly.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import math
 
 import numpy as np
 
+from afsp.scenario.reference import Reference
 from afsp.scenario.state import VehicleState
 
 BEHIND = 2.0
@@ -21,7 +23,7 @@ BEHIND = 2.0
 
 def lane_keeping_reference(
     state: VehicleState, lane_y: float, speed: float, length: float = 40.0, spacing: float = 0.5
-) -> np.ndarray:
+) -> Reference:
     """tau_local: the centre line y = ``lane_y`` [m] from ``BEHIND`` m behind the ego to ``length`` m ahead.
 
     Sampled every ``spacing`` m, heading 0, curvature 0, speed ``speed`` [m/s].
@@ -32,28 +34,22 @@ def lane_keeping_reference(
         raise ValueError("lane_keeping_reference.speed: expected a finite speed >= 0 (m/s)")
     count = int(math.ceil((length + BEHIND) / spacing)) + 1
     x = state.x - BEHIND + spacing * np.arange(count)
-    ref = np.zeros((count, 5))
-    ref[:, 0] = x
-    ref[:, 1] = lane_y
-    ref[:, 4] = speed
-    return ref
+    return Reference.from_columns(x, lane_y, 0.0, 0.0, speed, source="lane")
 
 
-def _check(name: str, ref: np.ndarray) -> np.ndarray:
-    arr = np.asarray(ref, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != 5 or arr.shape[0] < 2:
-        raise ValueError(f"blend_references.{name}: expected an (N >= 2, 5) array, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"blend_references.{name}: expected finite values")
+def _check(name: str, ref: Reference) -> np.ndarray:
+    if not isinstance(ref, Reference):
+        raise TypeError(f"blend_references.{name}: expected an afsp.scenario.Reference, got {type(ref).__name__}")
+    arr = ref.as_array()
     if np.any(np.diff(arr[:, 0]) <= 0):
         raise ValueError(f"blend_references.{name}: expected x strictly increasing (a path along the road)")
     return arr
 
 
-def blend_references(local: np.ndarray, cloud: np.ndarray, z: float) -> np.ndarray:
+def blend_references(local: Reference, cloud: Reference, z: float) -> Reference:
     """s* = (1 - z) local + z cloud on the x range both references cover.
 
-    ``z`` in [0, 1]; z = 0 returns a copy of ``local`` and z = 1 a copy of ``cloud`` unchanged. Otherwise the
+    ``z`` in [0, 1]; z = 0 returns ``local`` and z = 1 ``cloud`` unchanged (references are immutable). Otherwise the
     grid is the overlap of the two x ranges, sampled at the finer of the two mean spacings.
     """
     if not (isinstance(z, (int, float)) and math.isfinite(z) and 0.0 <= z <= 1.0):
@@ -61,9 +57,9 @@ def blend_references(local: np.ndarray, cloud: np.ndarray, z: float) -> np.ndarr
     loc = _check("local", local)
     cld = _check("cloud", cloud)
     if z == 0.0:
-        return loc.copy()
+        return local
     if z == 1.0:
-        return cld.copy()
+        return cloud
     x0 = max(loc[0, 0], cld[0, 0])
     x1 = min(loc[-1, 0], cld[-1, 0])
     if x1 <= x0:
@@ -88,4 +84,4 @@ def blend_references(local: np.ndarray, cloud: np.ndarray, z: float) -> np.ndarr
     out[:, 2] = np.arctan(slope)
     out[:, 3] = ((1 - z) * cl + z * cc) / (1.0 + slope**2) ** 1.5
     out[:, 4] = (1 - z) * vl + z * vc
-    return out
+    return Reference(out, source="blend", observed_at=cloud.observed_at)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -12,21 +12,29 @@ from afsp.experiments.plots import save_trajectory_figure
 from afsp.experiments.video import write_gif
 from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import load_scenario
+from afsp.stacks import BUILTIN_STACKS
 
 
-def run_demo(out: Path, scenario_name: str = "paper-s1", seed: int = 0, config: RunConfig = RunConfig()) -> dict:
+def run_demo(out: Path, scenario_name: str = "paper-s1", seed: int = 0, config: RunConfig = RunConfig(),
+             stacks: Sequence[str] = BUILTIN_STACKS, gif_stack: str = "afsp") -> dict:
+    """Drive ``scenario_name`` with each of ``stacks``; the run of ``gif_stack`` is also written as a GIF."""
     scenario = load_scenario(scenario_name)
     records, runs = [], []
-    for method in ("mpc", "astar", "afsp"):
-        trace = run_closed_loop(scenario, replace(config, method=method, seed=seed,
-                                                  record_frames=method == "afsp"))
+    gif = None
+    for name in stacks:
+        filmed = name == gif_stack
+        trace = run_closed_loop(scenario, config.with_stack(name, seed=seed, record_frames=filmed))
         record = run_record(trace)
         records.append(record)
-        run = {"method": method, "seed": seed, "trajectory": trace.states[:, :2].tolist()}
+        run = {"method": trace.stack, "seed": seed, "trajectory": trace.states[:, :2].tolist()}
         if trace.plan is not None and trace.plan.reference is not None:
-            run["reference_xy"] = np.asarray(trace.plan.reference.samples[::2, :2]).tolist()
+            reference = trace.plan.reference
+            run["reference_xy"] = np.column_stack([reference.x, reference.y])[::2].tolist()
         runs.append(run)
-        if method == "afsp":
-            gif = write_gif(trace.frames, out / "afsp.gif")
+        if filmed:
+            gif = write_gif(trace.frames, out / f"{name}.gif")
     figure = save_trajectory_figure(out / "trajectories.png", scenario, runs)
-    return {"records": records, "files": {"figure": str(figure), "gif": str(gif)}}
+    files = {"figure": str(figure)}
+    if gif is not None:
+        files["gif"] = str(gif)
+    return {"records": records, "files": files}

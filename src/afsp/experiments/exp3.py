@@ -27,10 +27,9 @@ import numpy as np
 from afsp.experiments.metrics import METRIC_KEYS, run_record
 from afsp.runtime import LatencyModel, RunConfig, check_components, run_closed_loop
 from afsp.scenario import Scenario, load_scenario
+from afsp.stacks import BUILTIN_STACKS, has_slow_work
 
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3")
-METHOD_ORDER = ("mpc", "astar", "afsp")
-METHOD_LABEL = {"mpc": "MPC", "astar": "A*", "afsp": "AFSP"}
 
 PAPER_TABLE: dict[tuple[str, str], dict[str, float]] = {
     ("paper-s1", "mpc"): {"ftime": 17.04, "tlen": 85.96, "avg_ld": 2.00, "svar": 3.01, "mlat": 6.30},
@@ -59,14 +58,15 @@ class RunSpec:
 
 def run_spec(spec: RunSpec) -> dict:
     """One run in a worker: the run record, plus the driven path when asked (for the figures)."""
-    trace = run_closed_loop(load_scenario(spec.scenario), replace(spec.config, method=spec.method, seed=spec.seed))
+    trace = run_closed_loop(load_scenario(spec.scenario), spec.config.with_stack(spec.method, seed=spec.seed))
     record = run_record(trace)
     if spec.latency_s is not None:
         record["latency_s"] = spec.latency_s
     if spec.keep_trajectory:
         record["trajectory"] = np.round(trace.states[:, :2], 3).tolist()
         if trace.plan is not None and trace.plan.reference is not None:
-            record["reference_xy"] = np.round(trace.plan.reference.samples[::2, :2], 3).tolist()
+            reference = trace.plan.reference
+            record["reference_xy"] = np.round(np.column_stack([reference.x, reference.y])[::2], 3).tolist()
     return record
 
 
@@ -98,11 +98,17 @@ def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
     return statistics.fmean(clean), (statistics.stdev(clean) if len(clean) > 1 else 0.0)
 
 
+def stack_order(records: Sequence[dict]) -> list[str]:
+    """The stacks of ``records``: the built-ins in their usual order, then the user's in order of appearance."""
+    seen = list(dict.fromkeys(r["method"] for r in records))
+    return [m for m in BUILTIN_STACKS if m in seen] + [m for m in seen if m not in BUILTIN_STACKS]
+
+
 def summarize(records: Sequence[dict]) -> list[dict]:
     """Mean ± std of each metric per scenario and method, over successful runs for FTime."""
     rows = []
     for scenario in dict.fromkeys(r["scenario"] for r in records):
-        for method in METHOD_ORDER:
+        for method in stack_order(records):
             group = [r for r in records if r["scenario"] == scenario and r["method"] == method]
             if not group:
                 continue
@@ -142,7 +148,7 @@ def relative_changes(summary: Sequence[dict]) -> dict:
 
 def run_exp3(
     scenarios: Sequence[str] = SCENARIOS,
-    methods: Sequence[str] = METHOD_ORDER,
+    methods: Sequence[str] = BUILTIN_STACKS,
     repeats: int = 10,
     config: RunConfig = RunConfig(),
     workers: int | None = None,
@@ -226,7 +232,7 @@ def summarize_sweep(records: Sequence[dict]) -> tuple[list[dict], list[dict]]:
     """Rows per (L, method) over all scenarios, and per (L, scenario, method)."""
     rows, by_scenario = [], []
     for latency in sorted(dict.fromkeys(r["latency_s"] for r in records)):
-        for method in METHOD_ORDER:
+        for method in stack_order(records):
             group = [r for r in records if r["latency_s"] == latency and r["method"] == method]
             if group:
                 rows.append(_sweep_row(group, latency_s=latency, method=method))
@@ -239,7 +245,7 @@ def summarize_sweep(records: Sequence[dict]) -> tuple[list[dict], list[dict]]:
 def run_latency_sweep(
     latencies: Sequence[float],
     scenarios: Sequence[str] = SCENARIOS,
-    methods: Sequence[str] = METHOD_ORDER,
+    methods: Sequence[str] = BUILTIN_STACKS,
     repeats: int = 10,
     config: RunConfig = RunConfig(),
     workers: int | None = None,
@@ -249,18 +255,20 @@ def run_latency_sweep(
     config's latency model; its faults and other runtime options stay."""
     load_distinct(scenarios)
     check_components(config)
+    # A stack without slow work (pure MPC) drives the same run at every L: it is run once.
+    fast_only = {m for m in methods if not has_slow_work(m)}
     specs: list[RunSpec] = []
     for latency in latencies:
         runtime = replace(config.runtime, latency=LatencyModel.fixed(latency))
         for s in scenarios:
             for m in methods:
-                if m == "mpc" and latency != latencies[0]:
-                    continue  # no slow layer: the same run at every L
+                if m in fast_only and latency != latencies[0]:
+                    continue
                 specs.extend(RunSpec(s, m, seed, replace(config, runtime=runtime), latency_s=float(latency))
                              for seed in range(repeats))
     started = time.perf_counter()
     records = _run_specs(specs, workers, progress)
-    for record in [r for r in records if r["method"] == "mpc"]:
+    for record in [r for r in records if r["method"] in fast_only]:
         records.extend({**record, "latency_s": float(latency)} for latency in latencies[1:])
     rows, by_scenario = summarize_sweep(records)
     return SweepResult(tuple(float(v) for v in latencies), records, rows, by_scenario,

@@ -46,10 +46,9 @@ def run_record(trace: RunTrace) -> dict:
     ages = trace.ref_age if trace.ref_age is not None else np.array([])
     used = ages[np.isfinite(ages)]
     used_steps = np.flatnonzero(trace.z > 0) if len(trace.z) else np.array([], dtype=int)
-    theta = None
-    if config.method == "afsp":
-        theta = list(first.theta) if first is not None and first.theta is not None else (
-            list(config.theta) if config.theta is not None else None)
+    # θ: what the first usable plan was made with, else the stack's fixed θ (None for stacks without one).
+    theta = list(first.theta) if first is not None and first.theta is not None else (
+        list(trace.fixed_theta) if trace.fixed_theta is not None else None)
     faults = {kind: 0 for kind in runtime.faults.kinds}
     if slow is not None:
         faults.update(slow.faults)
@@ -58,7 +57,7 @@ def run_record(trace: RunTrace) -> dict:
     record = {
         "version": RECORD_VERSION,
         "scenario": scenario.name,
-        "method": config.method,
+        "method": trace.stack,
         "seed": config.seed,
         "simulator": config.simulator,
         "clock": runtime.clock,
@@ -87,11 +86,11 @@ def run_record(trace: RunTrace) -> dict:
         "reference_age_max_s": float(used.max()) if len(used) else None,
         "reference_age_mean_s": float(used.mean()) if len(used) else None,
         "local_fallbacks": int(trace.local_fallbacks),
-        **trace.detector,
+        **trace.stack_stats,
         "decider": decision.source if decision is not None else None,
         "directives": [d.value for d in decision.directives] if decision is not None else None,
         "theta": theta,
-        "refine_trials": (first.refine or {}).get("trials", 0) if first is not None and config.method == "afsp"
+        "refine_trials": (first.refine or {}).get("trials", 0) if first is not None and first.theta is not None
         else None,
         "refine_accepted": (first.refine or {}).get("accepted") if first is not None else None,
         "decision_latency_s": decision.latency_s if decision is not None else None,

@@ -48,7 +48,7 @@ def save_timeline(path: Path, trace: RunTrace) -> Path:
     ax_z.plot([], [], color="#2ca02c", label="reference ready")
     ax_z.legend(loc="lower right", fontsize=8, ncols=2)
     config = trace.config
-    ax_z.set_title(f"{trace.scenario.name} {config.method} seed {config.seed}: latency "
+    ax_z.set_title(f"{trace.scenario.name} {trace.stack} seed {config.seed}: latency "
                    f"{config.runtime.latency.name}, clock {config.runtime.clock}")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

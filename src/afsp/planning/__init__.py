@@ -3,7 +3,7 @@ reference trajectories."""
 
 from afsp.planning.grid import Footprint, LaneGrid, build_grid
 from afsp.planning.reference import ReferenceParams, ReferenceTrajectory, lane_sequence_reference, reference_from_cells
-from afsp.planning.scenario_plan import ScenarioPlan, parse_guide, plan_scenario
+from afsp.planning.scenario_plan import ScenarioPlan, parse_guide, plan_scenario, reference_speed
 from afsp.planning.semantic_astar import (
     DEFAULT_COSTS,
     Category,
@@ -20,5 +20,6 @@ from afsp.planning.semantic_astar import (
 __all__ = [
     "DEFAULT_COSTS", "Category", "Footprint", "LaneGrid", "Move", "PlanResult", "PlannerParams", "Realization",
     "ReferenceParams", "ReferenceTrajectory", "ScenarioPlan", "SemanticCosts", "lane_sequence_reference",
-    "parse_guide", "plan_scenario", "reference_from_cells", "build_grid", "plan_path", "translate", "vanilla_astar",
+    "parse_guide", "plan_scenario", "reference_from_cells", "reference_speed", "build_grid", "plan_path",
+    "translate", "vanilla_astar",
 ]

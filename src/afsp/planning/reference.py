@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from afsp.planning.grid import LaneGrid
+from afsp.scenario.reference import Reference
 
 SMOOTHSTEP_PEAK_CURVATURE = 10.0 / math.sqrt(3.0)
 """max |S''(ξ)| of the quintic smoothstep."""
@@ -52,26 +53,19 @@ class ReferenceParams:
     """Length of reference beyond the goal [m]."""
 
 
-@dataclass(frozen=True)
-class ReferenceTrajectory:
-    """Samples (N, 5) with columns x [m], y [m], ψ [rad], κ [1/m], v [m/s] in the world frame."""
+class ReferenceTrajectory(Reference):
+    """A planner's reference (x, y, heading, curvature and speed by name; see :class:`afsp.scenario.Reference`)
+    with the bounds it was built to."""
 
-    samples: np.ndarray
-    max_curvature: float
-    """The curvature bound the path was built to [1/m]."""
-    transition_length: float
-    """Length D of each lane-change step [m]."""
+    __slots__ = ("max_curvature", "transition_length")
 
-    @property
-    def x(self) -> np.ndarray:
-        return self.samples[:, 0]
-
-    @property
-    def y(self) -> np.ndarray:
-        return self.samples[:, 1]
-
-    def to_json(self, decimals: int = 4) -> list[list[float]]:
-        return np.round(self.samples, decimals).tolist()
+    def __init__(self, samples: np.ndarray, max_curvature: float, transition_length: float,
+                 source: str = "planner", observed_at: float | None = None) -> None:
+        super().__init__(samples, source, observed_at)
+        self.max_curvature = max_curvature
+        """The curvature bound the path was built to [1/m]."""
+        self.transition_length = transition_length
+        """Length D of each lane-change step [m]."""
 
 
 def _smoothstep(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -33,6 +33,12 @@ class ScenarioPlan:
         return data
 
 
+def reference_speed(style_speed: float | None, scenario: Scenario) -> float:
+    """The speed a reference runs at [m/s]: the decision's style speed when it gave one, else the scenario's
+    target speed (the one place this rule lives)."""
+    return style_speed or scenario.target_speed
+
+
 def plan_scenario(
     scenario: Scenario,
     guide: Sequence[Directive] | None = None,
@@ -55,7 +61,7 @@ def plan_scenario(
         result = plan_path(grid, directives, costs=costs, heuristic=heuristic, params=params)
     reference = None
     if result.found:
-        reference = reference_from_cells(grid, result.cells, speed or scenario.target_speed, reference_params)
+        reference = reference_from_cells(grid, result.cells, reference_speed(speed, scenario), reference_params)
     return ScenarioPlan(grid, result, reference)
 
 

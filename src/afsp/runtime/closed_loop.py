@@ -1,14 +1,10 @@
 """The closed loop of Experiment 3: simulator, local perception, reference choice and LTV-MPC at 10 Hz.
 
-The three stacks differ only in the reference the MPC tracks (DESIGN §5):
+The loop knows a stack only through :class:`afsp.stacks.Stack`: the stacks differ only in the reference the
+MPC tracks (τ_cloud; see :mod:`afsp.stacks.builtin` for MPC, A*-MPC and AFSP, or a user's own). A stack
+without slow work (pure MPC) follows τ_local only (z ≡ 0): the lane the ego is in, at the target speed.
 
-- ``mpc``: τ_local only (z ≡ 0): the lane the ego is in, at the target speed; obstacles are avoided by the
-  MPC's constraints alone.
-- ``astar``: τ_cloud from vanilla A* on the planner's (possibly misaligned) map.
-- ``afsp``: τ_cloud from the Semantic-Guided A* with directives (the scenario's guide, or a decision maker)
-  and θ.
-
-The cloud stacks get τ_cloud from the asynchronous slow layer (:mod:`afsp.runtime.orchestrator`): a
+The other stacks get τ_cloud from the asynchronous slow layer (:mod:`afsp.runtime.orchestrator`): a
 reference is usable only from its request time + latency; with the default ``zero`` latency model it is ready
 at t = 0, the paper's setting. Before it arrives, and whenever it is not valid, the MPC tracks τ_local
 (:mod:`afsp.runtime.switching`). The MPC always perceives the obstacles where they are in the world (plus
@@ -19,12 +15,9 @@ from __future__ import annotations
 
 import logging
 import math
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import Literal
 
 import numpy as np
 
@@ -40,18 +33,16 @@ from afsp.control import (
 from afsp.planning import ScenarioPlan, SemanticCosts
 from afsp.planning.grid import VEHICLE_INFLATION, true_footprints
 from afsp.runtime.config import RuntimeConfig
-from afsp.runtime.observation import Observation, current_lane
 from afsp.runtime.orchestrator import SlowLayer, SlowReport
 from afsp.runtime.scheduler import make_scheduler
-from afsp.runtime.slow import DecisionOutcome, PipelineContext, jpeg_size
+from afsp.runtime.slow import JobRunner, jpeg_size
 from afsp.runtime.switching import ZSwitch
-from afsp.scenario import Control, Directive, ObjectKind, ObjectState, Scenario, VehicleState
+from afsp.scenario import Control, ObjectKind, ObjectState, Reference, Scenario, VehicleState
 from afsp.sim import CONTROL_PERIOD, Overlay, Simulator, make_simulator
+from afsp.stacks import DecisionOutcome, RunSetup, Stack, StackConfig, check_stack, make_stack
+from afsp.stacks.observation import Observation, current_lane
 
 log = logging.getLogger(__name__)
-
-Method = Literal["mpc", "astar", "afsp"]
-METHODS: tuple[str, ...] = ("mpc", "astar", "afsp")
 CONTROL_BUDGET_MS = 100.0
 """Compute budget of one fast step [ms] (10 Hz)."""
 
@@ -76,31 +67,35 @@ class NoiseModel:
         return cls(0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RunConfig:
-    method: Method = "afsp"
+    """Everything one closed-loop run depends on, in typed sub-configurations (hashable and picklable, so it
+    travels to worker processes)."""
+
+    stack: StackConfig = field(default_factory=StackConfig)
+    """Which stack drives (and the AFSP stack's decider, θ, refinement and detector)."""
     seed: int = 0
     simulator: str = "highway"
     max_time: float = 45.0
     """Give up after this much simulated time [s]."""
-    theta: SemanticCosts | None = None
-    """Fixed θ for the AFSP stack; None: θ0 = DEFAULT_COSTS, refined by the slow layer when refinement is on."""
-    guide: tuple[Directive, ...] | None = None
-    """Fixed directives for the AFSP stack; when given, no decision maker is asked."""
-    decider: str = "rules"
-    """Where the AFSP stack's directives come from: ``scenario`` (the scenario's guide) or a decision maker
-    (``rules``, ``openai``, ``replay``; see ``afsp.decision.make_decision_maker``)."""
-    decider_options: tuple[tuple[str, object], ...] = ()
-    """Options of the decision maker, as (name, value) pairs (kept hashable and picklable for workers)."""
     noise: NoiseModel = field(default_factory=NoiseModel)
     mpc: MPCConfig = field(default_factory=MPCConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    """Clock, latency model, faults, triggers and switching of the fast-slow runtime."""
     record_frames: bool = False
     frame_every: int = 2
     """Record every n-th control step as a frame (when recording)."""
-    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
-    """Clock, latency model, faults, triggers, switching and refinement of the fast-slow runtime."""
     road_edges: bool = True
     """Give the MPC the road edges."""
+
+    @property
+    def method(self) -> str:
+        """The stack's name."""
+        return self.stack.name
+
+    def with_stack(self, name: str, **changes) -> RunConfig:
+        """This configuration driven by the stack ``name`` (other fields changed as given)."""
+        return replace(self, stack=replace(self.stack, name=name), **changes)
 
 
 @dataclass
@@ -132,9 +127,13 @@ class RunTrace:
     slow: SlowReport | None = None
     """What the slow layer did (None for the MPC stack, which has none)."""
     local_fallbacks: int = 0
-    detector: dict = field(default_factory=dict)
-    """The topology detector used by the decisions: its spec, frames read and parse errors (VLM)."""
     """How often z fell back to 0 after following a cloud reference."""
+    stack: str = ""
+    """The name of the stack that drove."""
+    stack_stats: dict = field(default_factory=dict)
+    """What the stack adds to the run record (e.g. the topology detector: its spec, frames read, parse errors)."""
+    fixed_theta: SemanticCosts | None = None
+    """The stack's fixed θ, if it has one."""
 
 
 def jittered(scenario: Scenario, rng: np.random.Generator, noise: NoiseModel) -> Scenario:
@@ -186,16 +185,6 @@ def body_clearance(state: VehicleState, footprints, params: VehicleParams) -> fl
     return max(best, 0.0) if best != math.inf else math.inf
 
 
-def _cloud_stack_context(world: Scenario, config: RunConfig, memory_path: Path | None,
-                         cloud: object | None = None) -> PipelineContext:
-    runtime = config.runtime
-    return PipelineContext(
-        world=world, method=config.method, seed=config.seed, theta=config.theta, guide=config.guide,
-        decider=config.decider, decider_options=dict(config.decider_options), latency=runtime.latency,
-        refine=runtime.refine, memory_path=memory_path, move_threshold_m=runtime.triggers.move_threshold_m,
-        job_timeout_s=runtime.triggers.job_timeout_s, cloud=cloud, detector_spec=runtime.detector)
-
-
 class _Period:
     """The fast loop's clock: nothing to wait for in simulated time; a fixed 100 ms period on the wall clock."""
 
@@ -215,18 +204,22 @@ class _Period:
 
 
 def check_components(config: RunConfig) -> None:
-    """The simulator and detector specs of a run, checked up front (a user's ``module:Name`` is built once):
-    a bad one is one error before any run starts, not a failure in every run or a fault in every slow job."""
+    """The stack, simulator and detector specs of a run, checked up front (a user's ``module:Name`` is built
+    once): a bad one is one error before any run starts, not a failure in every run or a fault in every job."""
     from afsp.perception.detector import check_detector
     from afsp.sim import check_simulator
 
+    check_stack(config.stack.name)
     check_simulator(config.simulator)
-    check_detector(config.runtime.detector)
+    check_detector(config.stack.detector)
 
 
-def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
-                    simulator: Simulator | None = None) -> RunTrace:
+def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulator: Simulator | None = None,
+                    stack: Stack | None = None) -> RunTrace:
     """Drive one scenario with one stack until the ego reaches the goal x, collides, or time runs out.
+
+    The stack is ``stack`` when given (a user's object, or a remote stack from :mod:`afsp.service`), else
+    the one ``config.stack`` names; it is set up for this run and closed at its end.
 
     Every control step: observe, let the slow layer deliver and request (:class:`SlowLayer`), choose the
     reference with the switching rule (:mod:`afsp.runtime.switching`), perceive obstacles, solve the MPC, act.
@@ -242,24 +235,13 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
     sim = simulator or make_simulator(config.simulator)
     state = sim.reset(world, config.seed)
     params = VehicleParams(length=world.ego.length, width=world.ego.width)
-    temp = (tempfile.TemporaryDirectory(prefix="afsp-memory-")
-            if config.method == "afsp" and runtime.refine.enabled and runtime.refine.memory is None
-            and config.theta is None else None)
+    stack = stack if stack is not None else make_stack(config.stack)
+    stack.setup(RunSetup(world=world, seed=config.seed, move_threshold_m=runtime.triggers.move_threshold_m))
     slow: SlowLayer | None = None
-    context: PipelineContext | None = None
-    cloud_client = None
-    if config.method != "mpc" and runtime.cloud_url:
-        import os
-
-        from afsp.runtime.cloud import CloudClient
-
-        cloud_client = CloudClient(runtime.cloud_url, os.environ.get("AFSP_SERVICE_TOKEN") or None,
-                            timeout_s=runtime.triggers.job_timeout_s)
-    if config.method != "mpc":
-        context = _cloud_stack_context(world, config, Path(temp.name) / "memory.sqlite" if temp else None,
-                                       cloud_client)
-        slow = SlowLayer(runtime, make_scheduler(runtime.clock, context, runtime.triggers.job_timeout_s),
-                         config.seed, world.road.lane_width, 0.5 * world.ego.width, world.goal.x)
+    if stack.slow:
+        runner = JobRunner(stack, runtime.latency, runtime.triggers.job_timeout_s, world.target_speed)
+        slow = SlowLayer(runtime, make_scheduler(runtime.clock, runner), config.seed, world.road.lane_width,
+                         0.5 * world.ego.width, world.goal.x)
     switch = ZSwitch(runtime.switching, CONTROL_PERIOD)
     mpc = LTVMPC(params, _mpc_config(config))
     solve_kwargs = {"road": (world.road.y_min, world.road.y_max)} if config.road_edges else {}
@@ -300,13 +282,13 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
             if z == 0.0 and z_before:
                 local_fallbacks += 1
             if z == 1.0:
-                reference = cloud.samples
+                reference = cloud.reference
             else:
-                speed = world.target_speed
-                if cloud is not None and cloud.outcome.decision is not None and cloud.outcome.decision.speed:
-                    speed = cloud.outcome.decision.speed
+                # While the stack's reference is not (fully) used, the lane is kept at the speed it planned.
+                speed = cloud.outcome.result.speed if cloud is not None and cloud.outcome.result.speed else \
+                    world.target_speed
                 local = lane_keeping_reference(ego, world.road.lane_center(lane), speed)
-                reference = local if z == 0.0 else _blend(local, cloud.samples, z)
+                reference = local if z == 0.0 else _blend(local, cloud.reference, z)
             rows_age.append(cloud.age(state.time) if z > 0.0 else math.nan)
             obstacles = perceived_obstacles(objects, world, bias, config.noise.position_jitter, rng)
             solution = mpc.solve(ego, reference, obstacles, previous, **solve_kwargs)
@@ -316,7 +298,7 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
             rows_control.append((control.accel, control.steer))
             rows_z.append(z)
             if config.record_frames and step % config.frame_every == 0:
-                frames.append(sim.render([Overlay(reference[:, :2], (40, 110, 255), 2),
+                frames.append(sim.render([Overlay(np.column_stack([reference.x, reference.y]), (40, 110, 255), 2),
                                           Overlay(solution.predicted[:, :2], (230, 40, 40), 3)]))
             previous = control
             state = sim.step(control)
@@ -324,12 +306,7 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
     finally:
         if slow is not None:
             slow.close()
-        if cloud_client is not None:
-            cloud_client.close()
-        if context is not None:
-            context.close()
-        if temp is not None:
-            temp.cleanup()
+        stack.close()
     if config.record_frames:
         frames.append(sim.render())
     collided = state.collided
@@ -347,7 +324,7 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
         decision = next((item.outcome.decision for item in slow.resolved if item.outcome.decision), None)
     if report is not None and first is None:
         (log.info if runtime.faults.rates else log.warning)(
-            "no cloud reference for %s on %s; drove on the local reference", config.method, world.name)
+            "no cloud reference for %s on %s; drove on the local reference", stack.name, world.name)
     return RunTrace(
         scenario=world, config=config, t=np.array(rows_t), states=np.array(rows_state), controls=controls[:n],
         mpc_ms=np.array(rows_mpc), step_ms=np.array(rows_step), fallbacks=mpc.fallbacks,
@@ -355,7 +332,8 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(),
         reached_goal=goal_time is not None and not collided, goal_time=goal_time,
         plan=first.plan if first is not None else None, decision=decision,
         frames=frames, wall_s=time.perf_counter() - started, ref_age=np.array(rows_age), slow=report,
-        local_fallbacks=local_fallbacks, detector=context.detector_stats() if context is not None else {})
+        local_fallbacks=local_fallbacks, stack=stack.name, fixed_theta=getattr(stack, "theta", None),
+        stack_stats=stack.stats() if stack.slow and hasattr(stack, "stats") else {})
 
 
 SIM_CLOCK_SOLVE_LIMIT_S = 5.0
@@ -371,7 +349,7 @@ def _mpc_config(config: RunConfig) -> MPCConfig:
     return config.mpc
 
 
-def _blend(local: np.ndarray, cloud: np.ndarray, z: float) -> np.ndarray:
+def _blend(local: Reference, cloud: Reference, z: float) -> Reference:
     try:
         return blend_references(local, cloud, z)
     except ValueError:  # no overlap in x (the cloud path ends behind the local one): stay local

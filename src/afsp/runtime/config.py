@@ -1,4 +1,4 @@
-"""Options of the fast-slow runtime: clock, latency, faults, triggers, switching and refinement.
+"""Options of the fast-slow runtime: clock, latency, faults, triggers and switching.
 
 All of them are frozen dataclasses, so a run's configuration is hashable and travels to worker processes.
 """
@@ -16,7 +16,7 @@ Clock = Literal["sim", "wall"]
 CLOCKS: tuple[str, ...] = ("sim", "wall")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class TriggerConfig:
     """When the fast loop asks the slow layer for a new reference (besides at the start)."""
 
@@ -52,7 +52,7 @@ class TriggerConfig:
             raise ValueError(f"TriggerConfig.goal_margin_m: expected a distance >= 0 m, got {self.goal_margin_m!r}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SwitchingConfig:
     """The cloud-guided switching rule z_t (see :mod:`afsp.runtime.switching`)."""
 
@@ -84,27 +84,7 @@ class SwitchingConfig:
             raise ValueError(f"SwitchingConfig.block_margin_m: expected a margin >= 0 m, got {self.block_margin_m!r}")
 
 
-@dataclass(frozen=True)
-class RefineConfig:
-    """Agentic refinement of θ inside the AFSP stack's slow pipeline."""
-
-    enabled: bool = True
-    refiner: str = "rules"
-    """``rules`` (offline, default) or ``llm``."""
-    max_retries: int = 5
-    """Re-plans the refiner may make per slow job."""
-    memory: str | None = None
-    """A memory file to warm-start from and save into; None: a fresh temporary memory per run, so runs stay
-    reproducible and parallel-safe."""
-
-    def __post_init__(self) -> None:
-        if self.refiner not in ("rules", "llm"):
-            raise ValueError(f"--refiner: expected rules or llm, got {self.refiner!r}")
-        if self.max_retries < 0:
-            raise ValueError(f"--refine-retries: expected a count >= 0, got {self.max_retries}")
-
-
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RuntimeConfig:
     """How the slow layer runs against the fast loop."""
 
@@ -114,17 +94,10 @@ class RuntimeConfig:
     faults: FaultPlan = field(default_factory=FaultPlan)
     triggers: TriggerConfig = field(default_factory=TriggerConfig)
     switching: SwitchingConfig = field(default_factory=SwitchingConfig)
-    refine: RefineConfig = field(default_factory=RefineConfig)
     jpeg_compare: bool = True
     """Render the front camera frame of each decision's observation and record its JPEG size next to the
     topology text's bytes (the bandwidth comparison)."""
     jpeg_quality: int = 90
-    cloud_url: str | None = None
-    """Run the slow layer on an ``afsp serve`` service at this URL instead of in-process; the service's token,
-    when it has one, comes from ``$AFSP_SERVICE_TOKEN``."""
-    detector: str = "oracle"
-    """The topology detector of the decision: ``oracle``, ``vlm:PATH`` (see ``afsp.perception.vlm``) or a
-    user's ``module:ClassName`` (see ``afsp.plugins``)."""
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:

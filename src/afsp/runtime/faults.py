@@ -17,19 +17,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import StrEnum
 
 import numpy as np
 
-
-class FaultKind(StrEnum):
-    TIMEOUT = "timeout"
-    DROP = "drop"
-    GARBAGE = "garbage"
-    PLANNER_FAIL = "planner-fail"
-
-
-FAULT_KINDS: tuple[str, ...] = tuple(k.value for k in FaultKind)
+from afsp.stacks.faults import FAULT_KINDS, FaultKind
 
 GARBAGE_ANSWERS = (
     "#### ???",

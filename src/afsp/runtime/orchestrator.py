@@ -26,10 +26,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from afsp.runtime.config import RuntimeConfig
-from afsp.runtime.observation import Observation, changed_objects
 from afsp.runtime.scheduler import TIME_EPS, Resolved, SimScheduler, WallScheduler
 from afsp.runtime.slow import SlowJob, SlowOutcome
 from afsp.runtime.switching import CloudReference, Status, reference_status
+from afsp.stacks.observation import Observation, changed_objects
 
 log = logging.getLogger(__name__)
 

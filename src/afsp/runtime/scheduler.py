@@ -19,8 +19,8 @@ import threading
 import time
 from dataclasses import dataclass
 
-from afsp.runtime.faults import FaultKind
-from afsp.runtime.slow import PipelineContext, SlowJob, SlowOutcome, run_slow_job
+from afsp.runtime.slow import JobRunner, SlowJob, SlowOutcome
+from afsp.stacks import FaultKind
 
 log = logging.getLogger(__name__)
 
@@ -58,8 +58,8 @@ def resolve(outcome: SlowOutcome, timeout_s: float) -> tuple[float, str | None]:
 class SimScheduler:
     """Simulated-time scheduling (module docstring)."""
 
-    def __init__(self, ctx: PipelineContext, timeout_s: float) -> None:
-        self.ctx, self.timeout_s = ctx, timeout_s
+    def __init__(self, runner: JobRunner) -> None:
+        self.runner, self.timeout_s = runner, runner.job_timeout_s
         self._pending: list[tuple[float, int, Resolved]] = []
 
     @property
@@ -67,7 +67,7 @@ class SimScheduler:
         return len(self._pending)
 
     def submit(self, job: SlowJob) -> None:
-        outcome = run_slow_job(job, self.ctx)
+        outcome = self.runner(job)
         after, fault = resolve(outcome, self.timeout_s)
         at = job.observation.time + after
         heapq.heappush(self._pending, (at, job.job, Resolved(outcome, at, fault)))
@@ -85,8 +85,8 @@ class SimScheduler:
 class WallScheduler:
     """Wall-clock scheduling in worker threads (module docstring)."""
 
-    def __init__(self, ctx: PipelineContext, timeout_s: float) -> None:
-        self.ctx, self.timeout_s = ctx, timeout_s
+    def __init__(self, runner: JobRunner) -> None:
+        self.runner, self.timeout_s = runner, runner.job_timeout_s
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._running: dict[int, tuple[SlowJob, float]] = {}
@@ -105,7 +105,7 @@ class WallScheduler:
         self.workers_started += 1
 
     def _work(self, job: SlowJob) -> None:
-        outcome = run_slow_job(job, self.ctx, wait=self._stop.wait)
+        outcome = self.runner(job, wait=self._stop.wait)
         with self._lock:
             if job.job in self._running:
                 self._done[job.job] = outcome
@@ -140,9 +140,9 @@ class WallScheduler:
             self._done.clear()
 
 
-def make_scheduler(clock: str, ctx: PipelineContext, timeout_s: float) -> SimScheduler | WallScheduler:
+def make_scheduler(clock: str, runner: JobRunner) -> SimScheduler | WallScheduler:
     if clock == "wall":
-        return WallScheduler(ctx, timeout_s)
-    if not math.isfinite(timeout_s):
+        return WallScheduler(runner)
+    if not math.isfinite(runner.job_timeout_s):
         raise ValueError("job timeout: expected a finite timeout in seconds")
-    return SimScheduler(ctx, timeout_s)
+    return SimScheduler(runner)

@@ -1,54 +1,38 @@
-"""The slow pipeline: topology → uplink → decision → planning + refinement → downlink, for one observation.
+"""A slow job as the runtime runs it: one call of the stack's slow work, its stages charged by the latency model.
 
-:func:`run_slow_job` runs one job to completion and reports what it produced and how long each stage took in
-the latency model's terms (:class:`StageTiming`). It is a plain function of the job, so the simulated-time
-scheduler calls it inline and the wall-clock scheduler in a worker thread; in wall-clock mode it also *waits*
-out the modelled latencies (``wait``), so the result really arrives that late. It never raises: a fault, a
-planner without a path or an error in a stage ends the job with ``error`` set.
+:func:`run_slow_job` asks the stack to plan from the job's observation (:meth:`afsp.stacks.Stack.plan`) and
+charges each stage the stack reports (:mod:`afsp.stacks.pipeline`) in the latency model's terms
+(:class:`StageTiming`): ``topology``, ``decision`` and ``planning`` (refinement included) by their stage
+models, ``uplink`` and ``downlink`` by bytes over the network model, and the model's fixed delay once, before
+planning (or at the end, for a stack that reports no planning stage). It is a plain function of the job, so the
+simulated-time scheduler calls it inline and the wall-clock scheduler in a worker thread; in wall-clock mode it
+also *waits* out the modelled latencies (``wait``), so the result really arrives that late. It never raises: a
+fault, a planner without a path or an error in a stage ends the job with ``error`` set.
 
-Stages per stack: ``mpc`` has no slow layer; ``astar`` runs planning (vanilla A*) and the network round trip;
-``afsp`` runs all stages, with refinement of θ when enabled and θ is not fixed by the caller.
+Injected faults (``afsp.runtime.faults``) act at their stage: ``timeout`` after the uplink (the call hangs),
+``garbage`` on the decision (a malformed answer fails the parser on its way to the planner: nothing is
+planned), ``planner-fail`` at the start of planning.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from afsp.planning import ScenarioPlan, SemanticCosts, plan_scenario
-from afsp.runtime.config import RefineConfig
-from afsp.runtime.faults import GARBAGE_ANSWERS, FaultKind
-from afsp.runtime.latency import LatencyModel, StageLatency
-from afsp.runtime.observation import Observation, planner_view
-from afsp.scenario import Directive, Scenario
+from afsp.runtime.faults import GARBAGE_ANSWERS
+from afsp.runtime.latency import LatencyModel
+from afsp.scenario import Reference, Scenario
+from afsp.stacks import FaultKind, JobEnded, Observation, Stack, StackFault, StackResult, as_result
+from afsp.stacks.pipeline import DecisionOutcome
 
 log = logging.getLogger(__name__)
 
 JOB_VERSION = 1
 
-
-@dataclass(frozen=True)
-class DecisionOutcome:
-    """What the slow layer's decision step hands the planner."""
-
-    directives: tuple[Directive, ...]
-    source: str
-    speed: float | None = None
-    """Reference speed of the plan [m/s] (None: the scenario's target speed)."""
-    latency_s: float = 0.0
-    """Latency the decision maker reported [s] (local work plus model calls)."""
-    uplink_bytes: int = 0
-    """Bytes of the topology text sent up for this decision."""
-    invalid_answers: int = 0
-    fallbacks: int = 0
-    verification: str | None = None
-    """Outcome of the decision layer's plan verification: verified, repaired, rejected or skipped."""
 
 
 @dataclass(frozen=True)
@@ -74,27 +58,22 @@ class SlowJob:
 
 @dataclass
 class SlowOutcome:
-    """What a slow job produced (module docstring)."""
+    """What a slow job produced: the stack's result, the stages it was charged, and how it ended."""
 
     job: SlowJob
+    result: StackResult = field(default_factory=StackResult)
     stages: list[StageTiming] = field(default_factory=list)
-    decision: DecisionOutcome | None = None
-    plan: ScenarioPlan | None = None
-    theta: SemanticCosts | None = None
-    refine: dict | None = None
-    """``{"accepted", "trials", "theta", "stop_reason"}`` when θ was refined."""
-    uplink_bytes: int = 0
-    downlink_bytes: int = 0
     jpeg_bytes: int | None = None
     """Size of a JPEG of the front camera frame of the same observation (the bandwidth comparison)."""
-    invalid_answers: int = 0
+    injected_invalid: int = 0
+    """Malformed answers the ``garbage`` fault injected (on top of the decision maker's own)."""
     error: str | None = None
     hung: bool = False
     """The job never answers (an injected timeout)."""
     dropped: bool = False
     """The answer was computed but never delivered (an injected drop)."""
     observed_fault: FaultKind | None = None
-    """A real fault of the job (a failed cloud call), counted like an injected one."""
+    """A fault of the stack's own (a failed cloud call), counted like an injected one."""
 
     @property
     def latency_s(self) -> float:
@@ -106,8 +85,36 @@ class SlowOutcome:
         return self.observed_fault or self.job.fault
 
     @property
-    def reference(self) -> np.ndarray | None:
-        return None if self.error or self.plan is None or self.plan.reference is None else self.plan.reference.samples
+    def decision(self) -> DecisionOutcome | None:
+        return self.result.decision
+
+    @property
+    def theta(self):
+        return self.result.theta
+
+    @property
+    def plan(self):
+        return self.result.plan
+
+    @property
+    def refine(self) -> dict | None:
+        return self.result.refine_summary
+
+    @property
+    def uplink_bytes(self) -> int:
+        return self.result.uplink_bytes
+
+    @property
+    def downlink_bytes(self) -> int:
+        return self.result.downlink_bytes
+
+    @property
+    def invalid_answers(self) -> int:
+        return self.result.invalid_answers + self.injected_invalid
+
+    @property
+    def reference(self) -> Reference | None:
+        return None if self.error else self.result.reference
 
     def summary(self) -> dict:
         """A JSON-ready line for the run record."""
@@ -119,124 +126,6 @@ class SlowOutcome:
                 "theta": list(self.theta) if self.theta is not None else None,
                 "uplink_bytes": self.uplink_bytes, "jpeg_bytes": self.jpeg_bytes,
                 "stages": {s.stage: round(s.latency_s, 6) for s in self.stages}}
-
-
-@dataclass
-class PipelineContext:
-    """Everything a run's slow jobs share: the world, the stack and its options, the latency model."""
-
-    world: Scenario
-    method: str
-    seed: int
-    theta: SemanticCosts | None
-    """Fixed θ (no refinement); None: θ0, refined when refinement is on."""
-    guide: tuple[Directive, ...] | None
-    decider: str
-    decider_options: dict
-    latency: LatencyModel
-    refine: RefineConfig
-    memory_path: Path | None
-    move_threshold_m: float
-    job_timeout_s: float
-    cloud: object | None = None
-    """A :class:`~afsp.runtime.cloud.CloudClient`: the slow job then runs on the service."""
-    detector_spec: str = "oracle"
-    _maker: object | None = None
-    _detector: object | None = None
-
-    def maker(self):
-        """The decision maker, built once per run (a replay cassette is read once)."""
-        if self._maker is None:
-            from afsp.decision import make_decision_maker
-
-            self._maker = make_decision_maker(self.decider, **self.decider_options)
-        return self._maker
-
-    def detector(self, job: int):
-        """The topology detector for a job. The oracle's noise is reseeded per job (job 0 uses the run's seed, so
-        a run planned only at the start sees what the one-shot layer saw); a VLM detector is built once."""
-        from afsp.perception import OracleDetector
-
-        if self.detector_spec == "oracle":
-            return OracleDetector(seed=self.seed if job == 0 else self.seed + 7919 * job)
-        if self._detector is None:
-            from afsp.perception.detector import make_detector
-
-            self._detector = make_detector(self.detector_spec, road=self.world.road, seed=self.seed)
-        return self._detector
-
-    def detector_stats(self) -> dict:
-        """For the run record: which detector, and for a VLM how many frames it read and failed to parse."""
-        stats: dict = {"detector": self.detector_spec}
-        if self._detector is not None:
-            stats.update({"detector_frames": int(getattr(self._detector, "frames", 0)),
-                          "detector_parse_errors": int(getattr(self._detector, "parse_errors", 0))})
-        return stats
-
-    def close(self) -> None:
-        close = getattr(self._detector, "close", None)
-        if close is not None:
-            close()
-
-
-Wait = Callable[[float], object]
-"""Blocks for the given seconds (wall clock) — ``threading.Event.wait`` so a run's end can cut it short."""
-
-
-def _no_wait(_seconds: float) -> None:
-    return None
-
-
-class _Stages:
-    """Charges stage latencies; in wall-clock mode waits out what the model asks beyond the real compute."""
-
-    def __init__(self, outcome: SlowOutcome, rng: np.random.Generator, wait: Wait | None) -> None:
-        self.outcome, self.rng, self.wait = outcome, rng, wait or _no_wait
-
-    def charge(self, stage: str, compute_s: float, model: StageLatency | None = None,
-               latency_s: float | None = None) -> None:
-        latency = latency_s if latency_s is not None else (model or StageLatency()).latency(compute_s, self.rng)
-        self.outcome.stages.append(StageTiming(stage, latency, compute_s))
-        if latency > compute_s:
-            self.wait(latency - compute_s)
-
-
-def _decide(ctx: PipelineContext, job: SlowJob, outcome: SlowOutcome, stages: _Stages) -> DecisionOutcome | None:
-    """Topology, uplink and decision for the AFSP stack; None when the job ends here."""
-    world, obs = ctx.world, job.observation
-    if ctx.guide is not None:
-        return DecisionOutcome(ctx.guide, "guide")
-    if ctx.decider == "scenario":
-        return DecisionOutcome(world.guide or (), "scenario")
-    from afsp.decision import DecisionRequest, PlanParseError, parse_answer
-
-    started = time.perf_counter()
-    request = DecisionRequest.from_state(world, list(obs.objects), obs.ego, ctx.detector(job.job))
-    stages.charge("topology", time.perf_counter() - started, ctx.latency.topology)
-    outcome.uplink_bytes = request.topology.text_bytes
-    stages.charge("uplink", 0.0, latency_s=ctx.latency.network.uplink_s(outcome.uplink_bytes))
-    if job.fault is FaultKind.TIMEOUT:
-        return None
-    started = time.perf_counter()
-    result = ctx.maker().decide(request)
-    compute = time.perf_counter() - started
-    # The decision maker's own latency covers replayed model calls, which took no wall time here.
-    stages.charge("decision", max(compute, result.latency_s), ctx.latency.decision)
-    decision = DecisionOutcome(tuple(result.plan.directives), f"{ctx.decider}:{result.source}",
-                               speed=result.plan.reference_speed, latency_s=result.latency_s,
-                               uplink_bytes=outcome.uplink_bytes, invalid_answers=result.invalid_answers,
-                               fallbacks=int(result.fallback_used), verification=result.verification.status.value)
-    outcome.invalid_answers = result.invalid_answers
-    if job.fault is FaultKind.GARBAGE:
-        answer = GARBAGE_ANSWERS[int(stages.rng.integers(len(GARBAGE_ANSWERS)))]
-        try:
-            parse_answer(answer, request.target_speed)
-        except PlanParseError as exc:
-            outcome.invalid_answers += 1
-            outcome.decision = decision
-            outcome.error = f"garbage: malformed decision answer ({exc})"
-            return None
-    return decision
 
 
 def jpeg_size(world: Scenario, obs: Observation, quality: int) -> int | None:
@@ -252,35 +141,110 @@ def jpeg_size(world: Scenario, obs: Observation, quality: int) -> int | None:
         return None
 
 
-def _refined_theta(ctx: PipelineContext, scenario: Scenario, directives: tuple[Directive, ...],
-                   outcome: SlowOutcome) -> SemanticCosts:
-    from afsp.planning import DEFAULT_COSTS
-
-    if ctx.theta is not None:
-        return ctx.theta
-    if not ctx.refine.enabled or not directives:
-        return DEFAULT_COSTS
-    try:
-        from afsp.planning.refinement import Memory, refine_theta
-
-        memory = Memory.open(ctx.refine.memory or ctx.memory_path) if (ctx.refine.memory or ctx.memory_path) \
-            else None
-        refined = refine_theta(scenario, directives, ctx.refine.refiner, memory, ctx.refine.max_retries)
-    except Exception as exc:  # noqa: BLE001 - a refiner failure falls back to θ0, it does not end the job
-        log.warning("refinement failed, planning with the default theta: %r", exc)
-        outcome.refine = {"accepted": False, "trials": 0, "theta": list(DEFAULT_COSTS), "error": repr(exc)}
-        return DEFAULT_COSTS
-    outcome.refine = {"accepted": refined.accepted, "trials": len(refined.trials), "theta": list(refined.theta),
-                      "stop_reason": refined.stop_reason}
-    return refined.theta
 
 
-def run_slow_job(job: SlowJob, ctx: PipelineContext, wait: Wait | None = None) -> SlowOutcome:
+Wait = Callable[[float], object]
+"""Blocks for the given seconds (wall clock) — ``threading.Event.wait`` so a run's end can cut it short."""
+
+
+def _no_wait(_seconds: float) -> None:
+    return None
+
+
+class LatencySink:
+    """Charges a job's stages in the latency model's terms, waits them out on the wall clock, and injects the
+    job's fault at its stage (module docstring)."""
+
+    def __init__(self, outcome: SlowOutcome, latency: LatencyModel, rng: np.random.Generator,
+                 wait: Wait | None, target_speed: float) -> None:
+        self.outcome, self.latency, self.rng, self.wait = outcome, latency, rng, wait or _no_wait
+        self.target_speed = target_speed
+        self._delayed = False
+        self._refine_s = 0.0
+
+    def begin(self, stage: str) -> None:
+        if stage != "planning":
+            return
+        self.charge_delay()
+        if self.outcome.job.fault is FaultKind.PLANNER_FAIL:
+            self.end("planning", 0.0)
+            raise JobEnded("planner-fail: the planning stage failed")
+
+    def end(self, stage: str, compute_s: float, *, n_bytes: int = 0, reported_s: float | None = None,
+            like: str | None = None) -> None:
+        model, fault = self.latency, self.outcome.job.fault
+        if stage == "refine":  # refinement is charged with the planning it serves
+            self._refine_s += compute_s
+            return
+        if stage == "uplink":
+            self._charge(stage, compute_s, model.network.uplink_s(n_bytes))
+            if fault is FaultKind.TIMEOUT:
+                raise JobEnded("timeout: the cloud call never answered")
+            return
+        if stage == "downlink":
+            self._charge(stage, compute_s, model.network.downlink_s(n_bytes))
+            return
+        if stage == "decision":
+            compute_s = max(compute_s, reported_s or 0.0)
+            self._charge(stage, compute_s, model.decision.latency(compute_s, self.rng))
+            if fault is FaultKind.GARBAGE:
+                self._garbage()
+            return
+        if stage == "planning":
+            compute_s += self._refine_s
+            self._refine_s = 0.0
+        kind = like or stage
+        stage_model = {"topology": model.topology, "decision": model.decision}.get(kind, model.planning)
+        self._charge(stage, compute_s, stage_model.latency(max(compute_s, reported_s or 0.0), self.rng))
+
+    def charge_delay(self) -> None:
+        """The model's fixed delay, once per job."""
+        if not self._delayed and self.latency.fixed_s > 0:
+            self._charge("delay", 0.0, self.latency.fixed_s)
+        self._delayed = True
+
+    def _charge(self, stage: str, compute_s: float, latency_s: float) -> None:
+        self.outcome.stages.append(StageTiming(stage, latency_s, compute_s))
+        if latency_s > compute_s:
+            self.wait(latency_s - compute_s)
+
+    def _garbage(self) -> None:
+        from afsp.decision import PlanParseError, parse_answer
+
+        answer = GARBAGE_ANSWERS[int(self.rng.integers(len(GARBAGE_ANSWERS)))]
+        try:
+            parse_answer(answer, self.target_speed)
+        except PlanParseError as exc:
+            self.outcome.injected_invalid += 1
+            raise JobEnded(f"garbage: malformed decision answer ({exc})") from None
+
+
+@dataclass(frozen=True)
+class JobRunner:
+    """Runs a run's slow jobs: its stack, latency model, job timeout and target speed."""
+
+    stack: Stack
+    latency: LatencyModel
+    job_timeout_s: float
+    target_speed: float
+
+    def __call__(self, job: SlowJob, wait: Wait | None = None) -> SlowOutcome:
+        return run_slow_job(job, self, wait)
+
+
+def run_slow_job(job: SlowJob, runner: JobRunner, wait: Wait | None = None) -> SlowOutcome:
     """Run one slow job (module docstring)."""
     outcome = SlowOutcome(job)
-    stages = _Stages(outcome, np.random.default_rng(job.seed), wait)
+    sink = LatencySink(outcome, runner.latency, np.random.default_rng(job.seed), wait, runner.target_speed)
     try:
-        _run(job, ctx, outcome, stages)
+        outcome.result = as_result(runner.stack.plan(job.observation, job=job.job, sink=sink))
+        sink.charge_delay()
+        if outcome.result.reference is not None:  # every reference carries the time of what it was planned from
+            outcome.result.reference = outcome.result.reference.stamped(observed_at=job.observation.time)
+        outcome.error = outcome.result.error
+    except StackFault as exc:
+        outcome.observed_fault = exc.fault
+        outcome.error = f"{exc.fault.value}: {exc}"
     except Exception as exc:  # noqa: BLE001 - the slow layer never takes the fast loop down
         log.warning("slow job %d failed: %r", job.job, exc)
         outcome.error = f"error: {exc!r}"
@@ -288,93 +252,8 @@ def run_slow_job(job: SlowJob, ctx: PipelineContext, wait: Wait | None = None) -
         outcome.hung = True
         outcome.error = "timeout: the cloud call never answered"
         # A hung call holds its worker until the run ends (or well past the deadline).
-        (wait or _no_wait)(2.0 * ctx.job_timeout_s)
+        (wait or _no_wait)(2.0 * runner.job_timeout_s)
     elif job.fault is FaultKind.DROP and outcome.error is None:
         outcome.dropped = True
         outcome.error = "drop: the answer never arrived"
     return outcome
-
-
-def _run_in_cloud(job: SlowJob, ctx: PipelineContext, outcome: SlowOutcome, stages: _Stages) -> None:
-    """The whole slow job as one round trip to the service (decision, refinement and planning run there)."""
-    from afsp.runtime.cloud import CloudError
-
-    world, obs = ctx.world, job.observation
-    scene = planner_view(world, obs, ctx.move_threshold_m)
-    guide = ctx.guide if ctx.guide is not None else (tuple(world.guide or ()) if ctx.decider == "scenario" else None)
-    request = None
-    if ctx.method == "afsp" and guide is None:
-        from afsp.decision import DecisionRequest
-
-        request = DecisionRequest.from_state(world, list(obs.objects), obs.ego, ctx.detector(job.job))
-    started = time.perf_counter()
-    try:
-        reply = ctx.cloud.slow(request=request, scenario=scene, guide=guide, theta=ctx.theta,  # type: ignore[attr-defined]
-                               refine=ctx.refine.enabled and ctx.theta is None, max_retries=ctx.refine.max_retries,
-                               vanilla=ctx.method == "astar")
-    except CloudError as exc:
-        stages.charge("cloud", time.perf_counter() - started)
-        outcome.observed_fault = exc.fault
-        outcome.error = f"{exc.fault.value}: {exc}"
-        return
-    # The latency model decides when the answer is usable: zero (the paper's setting) at once, measured after the
-    # real round trip, paper after its modelled LLM latency; the measured round trip is kept as the compute time.
-    stages.charge("cloud", reply.stats.rtt_s, ctx.latency.decision if ctx.method == "afsp" else ctx.latency.planning)
-    if ctx.latency.fixed_s > 0:
-        stages.charge("delay", 0.0, latency_s=ctx.latency.fixed_s)
-    value = reply.value
-    outcome.uplink_bytes, outcome.downlink_bytes = reply.stats.uplink_bytes, reply.stats.downlink_bytes
-    if ctx.method == "afsp":
-        decided = value.decision
-        outcome.decision = DecisionOutcome(
-            tuple(value.directives), f"cloud:{decided.source}" if decided else "cloud:guide",
-            speed=decided.plan.reference_speed if decided else None,
-            latency_s=decided.latency_s if decided else 0.0, uplink_bytes=outcome.uplink_bytes,
-            invalid_answers=decided.invalid_answers if decided else 0,
-            fallbacks=int(decided.fallback_used) if decided else 0,
-            verification=decided.verification.status.value if decided else None)
-    outcome.theta = SemanticCosts(*value.theta) if value.theta is not None else None
-    outcome.plan = value.plan.to_scenario_plan(scene)
-    if outcome.plan.reference is None:
-        outcome.error = f"no path: {outcome.plan.result.reason}"
-
-
-def _run(job: SlowJob, ctx: PipelineContext, outcome: SlowOutcome, stages: _Stages) -> None:
-    world, obs = ctx.world, job.observation
-    if ctx.cloud is not None:
-        _run_in_cloud(job, ctx, outcome, stages)
-        return
-    decision: DecisionOutcome | None = None
-    if ctx.method == "afsp":
-        decision = _decide(ctx, job, outcome, stages)
-        if decision is None:
-            return
-        outcome.decision = decision
-    else:
-        stages.charge("uplink", 0.0, latency_s=ctx.latency.network.uplink_s(0))
-        if job.fault is FaultKind.TIMEOUT:
-            return
-    if ctx.latency.fixed_s > 0:
-        stages.charge("delay", 0.0, latency_s=ctx.latency.fixed_s)
-    started = time.perf_counter()
-    if job.fault is FaultKind.PLANNER_FAIL:
-        stages.charge("planning", time.perf_counter() - started, ctx.latency.planning)
-        outcome.error = "planner-fail: the planning stage failed"
-        return
-    scenario = planner_view(world, obs, ctx.move_threshold_m)
-    if ctx.method == "astar":
-        plan = plan_scenario(scenario, vanilla=True)
-    else:
-        assert decision is not None
-        theta = _refined_theta(ctx, scenario, decision.directives, outcome)
-        outcome.theta = theta
-        plan = plan_scenario(scenario, decision.directives, theta, vanilla=not decision.directives,
-                             speed=decision.speed)
-    stages.charge("planning", time.perf_counter() - started, ctx.latency.planning)
-    outcome.plan = plan
-    if plan.reference is None:
-        outcome.error = f"no path: {plan.result.reason}"
-        return
-    # The reference goes down as float32 samples [x, y, psi, kappa, v].
-    outcome.downlink_bytes = int(plan.reference.samples.astype(np.float32).nbytes)
-    stages.charge("downlink", 0.0, latency_s=ctx.latency.network.downlink_s(outcome.downlink_bytes))

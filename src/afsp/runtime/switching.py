@@ -28,9 +28,9 @@ from enum import StrEnum
 import numpy as np
 
 from afsp.runtime.config import SwitchingConfig
-from afsp.runtime.observation import Observation, changed_objects
 from afsp.runtime.slow import SlowOutcome
-from afsp.scenario import ObjectState
+from afsp.scenario import ObjectState, Reference
+from afsp.stacks.observation import Observation, changed_objects
 
 
 class Status(StrEnum):
@@ -51,8 +51,7 @@ class CloudReference:
     """Simulated time of the observation it was planned from [s]."""
     ready_at: float
     """Simulated time from which it was usable [s]."""
-    samples: np.ndarray
-    """(N, 5) [x, y, psi, kappa, v]."""
+    reference: Reference
     objects: tuple[ObjectState, ...]
     outcome: SlowOutcome
 
@@ -61,14 +60,15 @@ class CloudReference:
         return now - self.observed_at
 
 
-def _blocks(samples: np.ndarray, objects: list[ObjectState], ego_x: float, lookahead: float,
+def _blocks(reference: Reference, objects: list[ObjectState], ego_x: float, lookahead: float,
             clearance: float) -> bool:
-    ahead = samples[(samples[:, 0] >= ego_x) & (samples[:, 0] <= ego_x + lookahead)]
-    if not len(ahead):
+    ahead = (reference.x >= ego_x) & (reference.x <= ego_x + lookahead)
+    if not ahead.any():
         return False
+    x, y = reference.x[ahead], reference.y[ahead]
     for obj in objects:
         size = obj.radius if obj.radius is not None else 0.5 * math.hypot(obj.length, obj.width)
-        gap = np.min(np.hypot(ahead[:, 0] - obj.x, ahead[:, 1] - obj.y))
+        gap = np.min(np.hypot(x - obj.x, y - obj.y))
         if gap < size + clearance:
             return True
     return False
@@ -79,15 +79,15 @@ def reference_status(ref: CloudReference, obs: Observation, lane_width: float, e
     """The status of ``ref`` for the fast step of ``obs`` (module docstring, rule 2); ``followed``: whether the
     fast loop has already followed it (then it cannot be ``lost``)."""
     ego = obs.ego
-    xs = ref.samples[:, 0]
+    xs = ref.reference.x
     if ego.x > xs[-1]:
         return Status.ENDED
-    if not followed and (abs(ego.y - float(np.interp(ego.x, xs, ref.samples[:, 1])))
+    if not followed and (abs(ego.y - float(np.interp(ego.x, xs, ref.reference.y)))
                          > config.max_offset_lanes * lane_width):
         return Status.LOST
     age = ref.age(obs.time)
     changed = changed_objects(obs.objects, ref.objects, age, move_threshold)
-    if changed and _blocks(ref.samples, changed, ego.x, config.lookahead_m, ego_half_width + config.block_margin_m):
+    if changed and _blocks(ref.reference, changed, ego.x, config.lookahead_m, ego_half_width + config.block_margin_m):
         return Status.BLOCKED
     if age > config.max_age_s:
         return Status.STALE

@@ -1,9 +1,9 @@
 """What the service computes, free of HTTP: decide, plan, refine and the whole slow job, on shared state.
 
-The slow job mirrors the in-process pipeline (:mod:`afsp.runtime.slow`) step for step — decide on the
-topology, refine θ on the planner's scene unless θ is fixed, plan with the plan's reference speed — so a
-vehicle that sends the scene it would have planned on gets the same reference from the service as from a
-local call.
+The slow job is one call of the slow pipeline (:mod:`afsp.stacks.pipeline`), the same code the in-process
+stacks run — decide on the topology, refine θ on the planner's scene unless θ is fixed, plan at the plan's
+reference speed — so a vehicle that sends the scene it would have planned on gets the same reference from the
+service as from a local call. Its stages fill the reply's timings.
 
 Shared memory. All clients of one service refine against one :class:`SharedMemory`: the library's SQLite store
 (WAL journal, one ``BEGIN IMMEDIATE`` transaction per write, so several processes may write) with, in addition,
@@ -29,7 +29,7 @@ from pathlib import Path
 
 from afsp.decision import DecisionMaker, DecisionRequest, DecisionResult, make_decision_maker
 from afsp.decision.scene import RoadContext, perceive
-from afsp.planning import DEFAULT_COSTS, SemanticCosts, plan_scenario
+from afsp.planning import DEFAULT_COSTS, ScenarioPlan, SemanticCosts, plan_scenario
 from afsp.planning.refinement import Memory, MemoryRow, RefinementOutcome, refine_theta, scene_features
 from afsp.planning.refinement.refiners import Refiner, make_refiner
 from afsp.scenario import Directive, ObjectKind, Scenario, category_kind
@@ -45,6 +45,7 @@ from afsp.service.models import (
     SlowTiming,
     theta_of,
 )
+from afsp.stacks import FixedTheta, RefinedTheta, SlowPipeline, ThetaPolicy
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +98,24 @@ def scenario_from_request(request: DecisionRequest, name: str = "topology") -> S
         "target_speed": request.target_speed,
         "obstacles": obstacles,
     })
+
+
+class _TimingSink:
+    """Fills a reply's timings from the pipeline's stages."""
+
+    FIELDS = {"decision": "decide_ms", "refine": "refine_ms", "planning": "plan_ms"}
+
+    def __init__(self, timing: SlowTiming) -> None:
+        self.timing = timing
+
+    def begin(self, stage: str) -> None:
+        return None
+
+    def end(self, stage: str, compute_s: float, *, n_bytes: int = 0, reported_s: float | None = None,
+            like: str | None = None) -> None:
+        name = self.FIELDS.get(stage)
+        if name is not None:
+            setattr(self.timing, name, getattr(self.timing, name) + 1e3 * compute_s)
 
 
 def outcome_model(outcome: RefinementOutcome) -> RefineOutcomeModel:
@@ -167,8 +186,10 @@ class Engine:
 
     def plan(self, scenario: Scenario, directives: Sequence[Directive] | None, theta: SemanticCosts | None,
              *, vanilla: bool = False, heuristic: str = "default", speed: float | None = None) -> PlanReply:
-        plan = plan_scenario(scenario, directives, theta or DEFAULT_COSTS, vanilla=vanilla,
-                             heuristic=heuristic, speed=speed)  # type: ignore[arg-type]
+        return self._counted(plan_scenario(scenario, directives, theta or DEFAULT_COSTS, vanilla=vanilla,
+                                           heuristic=heuristic, speed=speed))  # type: ignore[arg-type]
+
+    def _counted(self, plan: ScenarioPlan) -> PlanReply:
         with self.counters.lock:
             self.counters.plans += 1
             self.counters.no_path += int(plan.reference is None)
@@ -200,52 +221,33 @@ class Engine:
     # ---- the whole slow job ------------------------------------------------------------------------------------
 
     def slow(self, body: SlowBody) -> SlowReply:
-        """Decide, refine and plan as the in-process slow pipeline does (module docstring)."""
+        """Decide, refine and plan with the slow pipeline (module docstring)."""
         started = time.perf_counter()
         timing = SlowTiming()
         scenario = body.scenario
+        request = body.request.decision_request() if body.request is not None else None
         if scenario is None:
-            assert body.request is not None
-            scenario = scenario_from_request(body.request.decision_request())
-        if body.vanilla:
-            t0 = time.perf_counter()
-            plan = self.plan(scenario, None, None, vanilla=True)
-            timing.plan_ms = 1e3 * (time.perf_counter() - t0)
-            timing.total_ms = 1e3 * (time.perf_counter() - started)
-            return SlowReply(decision=None, directives=[], theta=None, plan=plan, timing=timing)
-        decision: DecisionResult | None = None
-        speed: float | None = None
-        if body.guide is not None:
-            directives = tuple(body.guide)
-        else:
-            assert body.request is not None
-            t0 = time.perf_counter()
-            decision = self.decide(body.request.decision_request())
-            timing.decide_ms = 1e3 * (time.perf_counter() - t0)
-            directives, speed = tuple(decision.plan.directives), decision.plan.reference_speed
-        refined: RefineOutcomeModel | None = None
-        refine_error: str | None = None
+            assert request is not None
+            scenario = scenario_from_request(request)
         theta = theta_of(body.theta)
-        if theta is None:
-            theta = DEFAULT_COSTS
-            if body.refine and directives:
-                t0 = time.perf_counter()
-                try:
-                    outcome = self.refine(scenario, directives, body.max_retries)
-                    theta, refined = outcome.theta, outcome_model(outcome)
-                except Exception as exc:  # noqa: BLE001 - as in-process: a refiner failure plans with θ0
-                    log.warning("refinement failed, planning with the default theta: %s", type(exc).__name__)
-                    refine_error = f"{type(exc).__name__}: {exc}"[:300]
-                    with self.counters.lock:
-                        self.counters.refine_errors += 1
-                timing.refine_ms = 1e3 * (time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        plan = self.plan(scenario, directives, theta, vanilla=not directives, speed=speed)
-        timing.plan_ms = 1e3 * (time.perf_counter() - t0)
+        if theta is not None or not body.refine:
+            policy: ThetaPolicy = FixedTheta(theta or DEFAULT_COSTS)
+        else:
+            policy = RefinedTheta(lambda scene, directives: self.refine(scene, directives, body.max_retries))
+        pipeline = SlowPipeline(decide=self.decide, theta=policy, vanilla=body.vanilla)
+        result = pipeline.run(scenario, guide=body.guide, request=None if body.guide is not None else request,
+                              sink=_TimingSink(timing))
+        assert result.plan is not None  # the service's sink never ends a job early
+        if result.refine_error is not None:
+            with self.counters.lock:
+                self.counters.refine_errors += 1
+        plan = self._counted(result.plan)  # type: ignore[arg-type]
         timing.total_ms = 1e3 * (time.perf_counter() - started)
-        return SlowReply(decision=decision, directives=list(directives),
-                         theta=tuple(theta) if directives else None, refine=refined, refine_error=refine_error,
-                         plan=plan, timing=timing)
+        directives = result.decision.directives if result.decision is not None else ()
+        return SlowReply(decision=result.decision_result, directives=list(directives),
+                         theta=tuple(result.theta) if directives and result.theta is not None else None,
+                         refine=outcome_model(result.refinement) if result.refinement is not None else None,
+                         refine_error=result.refine_error, plan=plan, timing=timing)
 
     # ---- memory ------------------------------------------------------------------------------------------------
 

@@ -282,7 +282,7 @@ class PlanReply(_Reply):
             grid=GridModel(rows=g.rows, lanes=g.lanes, cell_length=g.cell_length, lane_width=g.lane_width,
                            origin=(g.origin_x, g.lateral_offset), start=g.start, goal=g.goal,
                            blocked=g.blocked_cells()),
-            reference=[tuple(row) for row in ref.samples.tolist()] if ref is not None else [],
+            reference=[tuple(row) for row in ref.as_array().tolist()] if ref is not None else [],
             reference_max_curvature=ref.max_curvature if ref is not None else None,
             reference_transition_length=ref.transition_length if ref is not None else None)
 

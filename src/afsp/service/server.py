@@ -3,6 +3,7 @@ or in a child process (the load test, so the load generator does not share the s
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import socket
@@ -90,19 +91,21 @@ class ServiceThread:
 
 
 class ServiceProcess:
-    """``afsp serve`` in a child process on ``127.0.0.1`` and a free port; use as a context manager."""
+    """The service in a child process (``python -m afsp.service``) on ``127.0.0.1`` and a free port; use as a
+    context manager."""
 
     def __init__(self, memory: Path | None = None, token: str | None = None, decider: str = "rules",
                  max_concurrency: int | None = None) -> None:
         probe = bind("127.0.0.1", 0)
         self.port = int(probe.getsockname()[1])
         probe.close()
-        args = [sys.executable, "-m", "afsp.cli.main", "serve", "--host", "127.0.0.1", "--port", str(self.port),
-                "--decider", decider]
-        args += ["--memory", str(memory)] if memory is not None else ["--no-memory"]
+        fields: dict = {"host": "127.0.0.1", "port": self.port, "decider": decider,
+                        "memory": str(memory) if memory is not None else None}
         if max_concurrency is not None:
-            args += ["--max-concurrency", str(max_concurrency)]
+            fields["max_concurrency"] = max_concurrency
+        args = [sys.executable, "-m", "afsp.service"]
         env = dict(os.environ)
+        env["AFSP_SERVICE_CONFIG"] = json.dumps(fields)
         env.pop(TOKEN_ENV, None)
         if token:
             env[TOKEN_ENV] = token  # the environment, not argv: argv is visible to every user

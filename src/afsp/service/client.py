@@ -2,7 +2,7 @@
 
 Every call returns a :class:`CloudReply` — the typed answer and its :class:`CallStats` (uplink and downlink
 bytes of the HTTP bodies, round-trip time on the wall clock) — or raises a :class:`CloudError` whose ``fault``
-is the :class:`~afsp.runtime.faults.FaultKind` the runtime's fault logic counts it as:
+is the :class:`~afsp.stacks.FaultKind` the runtime's fault logic counts it as:
 
 | what happened | error | ``fault`` |
 | --- | --- | --- |
@@ -14,8 +14,9 @@ is the :class:`~afsp.runtime.faults.FaultKind` the runtime's fault logic counts 
 In every case the vehicle keeps the reference it has (DESIGN §5): the client never retries on its own, so the
 runtime's back-off decides when to ask again. The bearer token is sent in a header and never logged.
 
-Typical use in the slow pipeline (the planner's scene is what :func:`afsp.runtime.observation.planner_view`
-gives; the service then plans exactly what an in-process call would)::
+Typical use (the remote stack, :mod:`afsp.service.remote`, does this in every slow job; the planner's scene is
+what :func:`afsp.stacks.planner_view` gives, and the service then plans exactly what an in-process call
+would)::
 
     client = CloudClient(url, timeout_s=job_timeout_s)          # token from $AFSP_SERVICE_TOKEN
     reply = client.slow(request=decision_request, scenario=planner_scene, theta=fixed_theta_or_None,
@@ -39,8 +40,9 @@ from pydantic import BaseModel, ValidationError
 
 from afsp.decision import DecisionRequest, DecisionResult
 from afsp.planning import SemanticCosts
-from afsp.runtime.faults import FaultKind
 from afsp.scenario import Directive, Scenario
+from afsp.service.models import HealthReply, PlanReply, RefineReply, SlowReply
+from afsp.stacks import FaultKind, StackFault
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +56,7 @@ DEFAULT_CONNECT_TIMEOUT_S = 2.0
 T = TypeVar("T", bound=BaseModel)
 
 
-class CloudError(RuntimeError):
+class CloudError(StackFault):
     """A cloud call that yielded no usable answer; ``fault`` says how the runtime counts it."""
 
     fault: FaultKind = FaultKind.DROP
@@ -145,8 +147,6 @@ class CloudClient:
     # ---- the endpoints -----------------------------------------------------------------------------------------
 
     def health(self) -> CloudReply:
-        from afsp.service.models import HealthReply
-
         return self._call("GET", "/v1/health", None, HealthReply)
 
     def decide(self, request: DecisionRequest | dict, *, topology_as_text: bool = False
@@ -160,8 +160,6 @@ class CloudClient:
     def plan(self, scenario: Scenario, directives: Sequence[Directive] | None = None,
              theta: SemanticCosts | None = None, *, vanilla: bool = False, speed: float | None = None,
              heuristic: str = "default") -> CloudReply:
-        from afsp.service.models import PlanReply
-
         body = {"scenario": scenario.model_dump(mode="json"), "vanilla": vanilla, "heuristic": heuristic,
                 "directives": [Directive(d).value for d in directives] if directives is not None else None,
                 "theta": list(theta) if theta is not None else None, "speed": speed}
@@ -169,8 +167,6 @@ class CloudClient:
 
     def refine(self, scenario: Scenario, directives: Sequence[Directive] | None = None, max_retries: int = 5
                ) -> CloudReply:
-        from afsp.service.models import RefineReply
-
         body = {"scenario": scenario.model_dump(mode="json"), "max_retries": max_retries,
                 "directives": [Directive(d).value for d in directives] if directives is not None else None}
         return self._call("POST", "/v1/refine", body, RefineReply)
@@ -179,8 +175,6 @@ class CloudClient:
              guide: Sequence[Directive] | None = None, theta: SemanticCosts | None = None, refine: bool = True,
              max_retries: int = 5, vanilla: bool = False) -> CloudReply:
         """One slow job in one round trip: decide (unless ``guide``), refine (unless ``theta``), plan."""
-        from afsp.service.models import SlowReply
-
         body = {"request": request.model_dump(mode="json") if request is not None else None,
                 "scenario": scenario.model_dump(mode="json") if scenario is not None else None,
                 "guide": [Directive(d).value for d in guide] if guide is not None else None,

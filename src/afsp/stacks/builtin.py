@@ -1,0 +1,175 @@
+"""The built-in stacks of Experiment 3: they differ only in the reference the MPC tracks (the paper's setup).
+
+- :class:`MPCStack`: no slow work; the MPC follows the lane the ego is in and avoids obstacles alone.
+- :class:`AStarStack`: vanilla A* on the planner's (possibly misaligned) map, no directives.
+- :class:`AFSPStack`: the Semantic-Guided A* with directives from a decision maker (or a fixed guide) and a θ
+  policy — a fixed θ, or θ refined per job by the refinement agent.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from afsp.decision import DecisionRequest
+from afsp.planning import SemanticCosts
+from afsp.scenario import Directive
+from afsp.stacks.base import BaseStack, RunSetup
+from afsp.stacks.observation import Observation
+from afsp.stacks.pipeline import NULL_SINK, FixedTheta, RefinedTheta, SlowPipeline, StackResult, StageSink, ThetaPolicy
+
+DeciderOption = str | int | float | bool | None
+
+
+@dataclass(frozen=True, kw_only=True)
+class RefineConfig:
+    """Agentic refinement of θ inside the AFSP stack's slow pipeline."""
+
+    enabled: bool = True
+    refiner: str = "rules"
+    """``rules`` (offline, default) or ``llm``."""
+    max_retries: int = 5
+    """Re-plans the refiner may make per slow job."""
+    memory: str | None = None
+    """A memory file to warm-start from and save into; None: a fresh temporary memory per run, so runs stay
+    reproducible and parallel-safe."""
+
+    def __post_init__(self) -> None:
+        if self.refiner not in ("rules", "llm"):
+            raise ValueError(f"--refiner: expected rules or llm, got {self.refiner!r}")
+        if self.max_retries < 0:
+            raise ValueError(f"--refine-retries: expected a count >= 0, got {self.max_retries}")
+
+
+class MPCStack(BaseStack):
+    """Pure MPC: lane keeping, no slow work."""
+
+    name, label, slow = "mpc", "MPC", False
+
+
+class ObservingStack(BaseStack):
+    """A stack that observes through a topology detector (the record names it)."""
+
+    def __init__(self, detector: str = "oracle") -> None:
+        self.detector_spec = detector
+        self._detector = None
+        self._lock = threading.Lock()
+
+    def detector(self, job: int):
+        """The topology detector for a job. The oracle's noise is reseeded per job (job 0 uses the run's seed,
+        so a run planned only at the start sees what a one-shot plan sees); any other detector is built once."""
+        from afsp.perception import OracleDetector
+
+        if self.detector_spec == "oracle":
+            return OracleDetector(seed=self.run.seed if job == 0 else self.run.seed + 7919 * job)
+        with self._lock:
+            if self._detector is None:
+                from afsp.perception.detector import make_detector
+
+                self._detector = make_detector(self.detector_spec, road=self.world.road, seed=self.run.seed)
+        return self._detector
+
+    def stats(self) -> dict:
+        stats: dict = {"detector": self.detector_spec}
+        if self._detector is not None:
+            stats.update({"detector_frames": int(getattr(self._detector, "frames", 0)),
+                          "detector_parse_errors": int(getattr(self._detector, "parse_errors", 0))})
+        return stats
+
+    def close(self) -> None:
+        close = getattr(self._detector, "close", None)
+        if close is not None:
+            close()
+
+
+class AStarStack(ObservingStack):
+    """A*-MPC: the reference of vanilla A* (no directives, no semantic costs)."""
+
+    name, label = "astar", "A*"
+
+    def __init__(self, detector: str = "oracle") -> None:
+        super().__init__(detector)
+        self.pipeline = SlowPipeline(vanilla=True)
+
+    def plan(self, observation: Observation, *, job: int = 0, sink: StageSink = NULL_SINK) -> StackResult:
+        return self.pipeline.run(self.scene(observation), sink=sink, source=self.name)
+
+
+class AFSPStack(ObservingStack):
+    """AFSP: the Semantic-Guided A* on the decision maker's directives with a θ policy (module docstring).
+
+    ``theta`` fixes θ; without it θ is refined per job while ``refine.enabled`` (θ0 otherwise). ``guide`` fixes
+    the directives (no decision maker is asked).
+    """
+
+    name, label = "afsp", "AFSP"
+
+    def __init__(self, *, decider: str = "rules", decider_options: Sequence[tuple[str, DeciderOption]] = (),
+                 guide: Sequence[Directive] | None = None, theta: SemanticCosts | None = None,
+                 refine: RefineConfig = RefineConfig(), detector: str = "oracle") -> None:
+        super().__init__(detector)
+        self.decider, self.decider_options = decider, tuple(decider_options)
+        self.guide = tuple(guide) if guide is not None else None
+        self.theta, self.refine = theta, refine
+        self._temp: tempfile.TemporaryDirectory | None = None
+        self.pipeline: SlowPipeline | None = None
+
+    @property
+    def asks_decider(self) -> bool:
+        return self.guide is None and self.decider != "scenario"
+
+    def theta_policy(self) -> ThetaPolicy:
+        """A fixed θ when given; else θ refined per job while refinement is on; else θ0 (the one place this
+        rule lives)."""
+        if self.theta is not None:
+            return FixedTheta(self.theta)
+        if self.refine.enabled:
+            return RefinedTheta(self._refined)
+        return FixedTheta()
+
+    def setup(self, run: RunSetup) -> None:
+        super().setup(run)
+        decide = None
+        if self.asks_decider:
+            from afsp.decision import make_decision_maker
+
+            decide = make_decision_maker(self.decider, **dict(self.decider_options)).decide
+        policy = self.theta_policy()
+        if isinstance(policy, RefinedTheta) and self.refine.memory is None:
+            self._temp = tempfile.TemporaryDirectory(prefix="afsp-memory-")
+        self.pipeline = SlowPipeline(decide=decide, theta=policy, source=self.decider)
+
+    def _memory_path(self) -> Path | None:
+        if self.refine.memory is not None:
+            return Path(self.refine.memory)
+        return Path(self._temp.name) / "memory.sqlite" if self._temp is not None else None
+
+    def _refined(self, scene, directives):
+        from afsp.planning.refinement import Memory, refine_theta
+
+        path = self._memory_path()
+        memory = Memory.open(path) if path is not None else None
+        return refine_theta(scene, directives, self.refine.refiner, memory, self.refine.max_retries)
+
+    def plan(self, observation: Observation, *, job: int = 0, sink: StageSink = NULL_SINK) -> StackResult:
+        assert self.pipeline is not None, "AFSPStack.plan before setup"
+        world = self.world
+        scene = self.scene(observation)
+        if not self.asks_decider:
+            guide = self.guide if self.guide is not None else tuple(world.guide or ())
+            return self.pipeline.run(scene, guide=guide, guide_source="guide" if self.guide is not None
+                                     else "scenario", sink=sink, source=self.name)
+
+        def observe() -> DecisionRequest:
+            return DecisionRequest.from_state(world, list(observation.objects), observation.ego, self.detector(job))
+
+        return self.pipeline.run(scene, observe=observe, sink=sink, source=self.name)
+
+    def close(self) -> None:
+        super().close()
+        if self._temp is not None:
+            self._temp.cleanup()
+            self._temp = None
