@@ -31,7 +31,8 @@ PARAMS = VehicleParams()
 
 def closed_loop(ref, state, obstacles=(), steps=200, config=None, move=None):
     """Run the MPC at 10 Hz against the bicycle integrated at 20 Hz (a finer plant than the MPC's model)."""
-    mpc = LTVMPC(PARAMS, config or MPCConfig())
+    # No real-time limit: these tests check what the controller does, which a loaded machine must not change.
+    mpc = LTVMPC(PARAMS, config or MPCConfig(time_limit=5.0))
     prev = None
     rows, sols = [], []
     obs = list(obstacles)

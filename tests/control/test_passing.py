@@ -36,7 +36,8 @@ def stopped_car(x: float, y: float, obstacle_id: int | None = None) -> list[Obst
 
 def drive(obstacles, steps=200, road=ROAD, lane_y=LANE_Y, y0=LANE_Y, config=None):
     """Closed loop; returns the (steps, 4) states [x, y, psi, v] and the committed side of every obstacle."""
-    mpc = LTVMPC(PARAMS, config or MPCConfig())
+    # No real-time limit: these tests check what the controller does, which a loaded machine must not change.
+    mpc = LTVMPC(PARAMS, config or MPCConfig(time_limit=5.0))
     state, prev = VehicleState(0.0, y0, 0.0, SPEED), None
     states, sides = [], []
     for _ in range(steps):

@@ -67,14 +67,14 @@ def _stats(times: list[float], totals: list[float], iters: list[int]) -> dict:
 
 
 def _blocked_lane_sequence(solves: int, horizon: int, slots: int, rng: np.random.Generator,
-                           params: VehicleParams) -> dict:
+                           params: VehicleParams, config: MPCConfig) -> dict:
     """A stopped car on the lane-keeping reference of a 3-lane road; the MPC has to swerve around it.
 
     Lanes 3 m wide at y = 0, 3, 6 (edges -1.5 and 7.5); the ego keeps lane 1 at 4.2 m/s, the car (4.5 x 1.8,
     covered with ``inflate=1.1``) stands in lane 1 20-30 m ahead, four small props sit on the road edges away
     from it. An episode ends at x = 60 m (a pass) or after 25 s (stuck), then a new one starts.
     """
-    mpc = LTVMPC(params, MPCConfig(horizon=horizon, max_obstacles=slots))
+    mpc = LTVMPC(params, config)
     speed, lane_y, road = 4.2, 3.0, (-1.5, 7.5)
     offsets, disc_r = params.footprint_circles(3)
     times: list[float] = []
@@ -119,7 +119,8 @@ def _blocked_lane_sequence(solves: int, horizon: int, slots: int, rng: np.random
     return out
 
 
-def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: int = 0) -> dict:
+def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: int = 0,
+              time_limit: float | None = None) -> dict:
     """Time ``solves`` MPC calls closed-loop against the bicycle at 10 Hz; restart the drive when it ends.
 
     Returns {median_ms, p99_ms, mean_ms, max_ms, total_median_ms, total_p99_ms, solves, horizon, obstacles,
@@ -128,14 +129,18 @@ def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: in
     level is the lane-change sequence among ``obstacles`` scattered obstacles; ``blocked_lane`` holds the same
     timing keys (plus episodes_finished, passes, failures, fallbacks, min_clearance_m [m] between the ego's
     and the obstacles' discs) for ``solves`` calls of a second sequence where a stopped car sits on the
-    lane-keeping reference (see :func:`_blocked_lane_sequence`).
+    lane-keeping reference (see :func:`_blocked_lane_sequence`). ``time_limit`` [s] replaces the MPC's real-time
+    limit on a solve (a test of what the controller does, not of how fast, sets it high: on a loaded machine
+    the real-time limit turns slow solves into fallbacks).
     """
     if solves < 1 or horizon < 2 or obstacles < 0:
         raise ValueError("bench_mpc: expected solves >= 1, horizon >= 2, obstacles >= 0")
     rng = np.random.default_rng(seed)
     params = VehicleParams()
     slots = max(10, 3 * min(obstacles, 3) + max(obstacles - 3, 0))
-    mpc = LTVMPC(params, MPCConfig(horizon=horizon, max_obstacles=slots))
+    config = MPCConfig(horizon=horizon, max_obstacles=slots,
+                       **({"time_limit": time_limit} if time_limit is not None else {}))
+    mpc = LTVMPC(params, config)
     speed = 4.2
     ref = lane_change_reference(0.0, 3.0, 15.0, 25.0, speed)
     times, totals, iters = [], [], []
@@ -168,7 +173,7 @@ def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: in
         "failures": mpc.failures,
         "fallbacks": fallbacks,
     })
-    result["blocked_lane"] = _blocked_lane_sequence(solves, horizon, slots, rng, params)
+    result["blocked_lane"] = _blocked_lane_sequence(solves, horizon, slots, rng, params, config)
     result["wall_s"] = time.perf_counter() - wall0
     logger.info("bench_mpc", extra={k: v for k, v in result.items() if k != "blocked_lane"})
     return result

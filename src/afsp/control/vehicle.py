@@ -9,8 +9,9 @@ middle of a 5 m wheelbase, with one explicit Euler step per call::
     psi'  = v sin(beta) / (L / 2)
     v'    = a
 
-:func:`bicycle_step` is exactly that step in our frame (y to the left, steering positive to the left); it is
-the plant in the tests and the prediction model of :class:`afsp.control.mpc.LTVMPC`.
+:func:`bicycle_step` is that step in our frame (y to the left, steering positive to the left), on states; it is
+the plant in the tests and the prediction model of :class:`afsp.control.mpc.LTVMPC`. The integration itself
+lives once, in :func:`afsp.sim.bicycle.bicycle_step`, which the kinematic simulator runs too.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from afsp.scenario.state import Control, VehicleState
+from afsp.sim.bicycle import bicycle_step as euler_step
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,12 +105,5 @@ def bicycle_step(
     The control is applied as given (no clipping) so that tests can see what a controller really commanded.
     Speed is not clipped at zero either, as in highway-env.
     """
-    lr = (params.length if params is not None else 5.0) / 2.0
-    beta = math.atan(0.5 * math.tan(control.steer))
-    course = state.psi + beta
-    return VehicleState(
-        x=state.x + state.v * math.cos(course) * dt,
-        y=state.y + state.v * math.sin(course) * dt,
-        psi=state.psi + state.v * math.sin(beta) / lr * dt,
-        v=state.v + control.accel * dt,
-    )
+    length = (params or VehicleParams()).length
+    return VehicleState(*euler_step(state.x, state.y, state.psi, state.v, control.accel, control.steer, dt, length))

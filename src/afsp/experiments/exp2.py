@@ -109,7 +109,7 @@ def run_exp2(scenario: Scenario | str = "exp2", theta: SemanticCosts = DEFAULT_C
                 world = world.with_changes(goal=world.goal.model_copy(
                     update={"lane": final_lane(world.ego.lane, guide)}))
             grid = build_grid(world)
-            result = plan_path(grid, guide, costs=theta if guide else None, heuristic=heuristic)
+            result = plan_path(grid, guide, theta=theta if guide else None, heuristic=heuristic)
             sequence = lateral_sequence(result.moves) if result.found else ()
             if guide:
                 consistent = result.complete and sequence == guide_lateral(guide)

@@ -42,7 +42,7 @@ def reference_speed(style_speed: float | None, scenario: Scenario) -> float:
 def plan_scenario(
     scenario: Scenario,
     guide: Sequence[Directive] | None = None,
-    costs: SemanticCosts = DEFAULT_COSTS,
+    theta: SemanticCosts = DEFAULT_COSTS,
     *,
     vanilla: bool = False,
     heuristic: Heuristic = "default",
@@ -56,9 +56,9 @@ def plan_scenario(
     grid = grid or build_grid(scenario)
     directives = tuple(guide) if guide is not None else (scenario.guide or ())
     if vanilla or not directives:
-        result = plan_path(grid, (), costs=None, heuristic=heuristic, params=params)
+        result = plan_path(grid, (), theta=None, heuristic=heuristic, params=params)
     else:
-        result = plan_path(grid, directives, costs=costs, heuristic=heuristic, params=params)
+        result = plan_path(grid, directives, theta=theta, heuristic=heuristic, params=params)
     reference = None
     if result.found:
         reference = reference_from_cells(grid, result.cells, reference_speed(speed, scenario), reference_params)

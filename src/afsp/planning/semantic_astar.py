@@ -134,7 +134,7 @@ class PlanResult:
     complete: bool
     reason: str
     directives: tuple[Directive, ...]
-    costs: SemanticCosts | None
+    theta: SemanticCosts | None
     cells: tuple[tuple[int, int], ...] = ()
     moves: tuple[Move, ...] = ()
     categories: tuple[Category, ...] = ()
@@ -150,7 +150,7 @@ class PlanResult:
         return sum(c is Category.OVERACT for c in self.categories)
 
     def to_json(self) -> dict:
-        theta = list(self.costs) if self.costs is not None else None
+        theta = list(self.theta) if self.theta is not None else None
         return {
             "found": self.found, "complete": self.complete, "reason": self.reason,
             "directives": [d.value for d in self.directives],
@@ -205,7 +205,7 @@ def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> 
 
 
 @functools.lru_cache(maxsize=256)
-def _semantic_table(directives: tuple[Directive, ...], costs: SemanticCosts
+def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts
                     ) -> tuple[list[list[list[tuple]]], list[list[list[tuple[Category, bool]]]]]:
     """From Φ, for every k, previous move and move: the search's (semantic cost, k after the move, state offset
     of (move, k') within a cell), and the (category, advances) pair for tracing a path."""
@@ -217,7 +217,7 @@ def _semantic_table(directives: tuple[Directive, ...], costs: SemanticCosts
         for previous in Move:
             outcomes = [translate(directive, move, previous) for move in Move]
             trace_k.append(outcomes)
-            search_k.append([(costs.of(category), k + int(advances), int(move) * layers + k + int(advances))
+            search_k.append([(theta.of(category), k + int(advances), int(move) * layers + k + int(advances))
                              for move, (category, advances) in zip(Move, outcomes, strict=True)])
         search.append(search_k)
         trace.append(trace_k)
@@ -227,27 +227,27 @@ def _semantic_table(directives: tuple[Directive, ...], costs: SemanticCosts
 def plan_path(
     grid: LaneGrid,
     directives: Sequence[Directive] = (),
-    costs: SemanticCosts | None = DEFAULT_COSTS,
+    theta: SemanticCosts | None = DEFAULT_COSTS,
     heuristic: Heuristic = "default",
     params: PlannerParams = PlannerParams(),
 ) -> PlanResult:
     """Search the lane grid for a path to the goal that realizes ``directives`` in order.
 
-    ``costs=None`` switches the semantic costs off (vanilla A*, which must be given no directives).
+    ``theta=None`` switches the semantic costs off (vanilla A*, which must be given no directives).
     ``heuristic="none"`` makes the search Dijkstra's, which returns the minimum-cost path. Ties break on
     insertion order, so the same input always gives the same path. Never raises on an infeasible request: the
     result says why.
     """
     started = time.perf_counter()
     directives = tuple(directives)
-    if costs is None and directives:
-        raise ValueError("directives need semantic costs: pass costs=SemanticCosts() or no directives")
+    if theta is None and directives:
+        raise ValueError("directives need semantic costs: pass theta=SemanticCosts() or no directives")
     if heuristic not in ("default", "none"):
         raise ValueError(f"heuristic: expected 'default' or 'none', got {heuristic!r}")
     total = len(directives)
 
     def result(**kwargs: object) -> PlanResult:
-        return PlanResult(directives=directives, costs=costs, heuristic=heuristic, params=params,
+        return PlanResult(directives=directives, theta=theta, heuristic=heuristic, params=params,
                           time_ms=(time.perf_counter() - started) * 1e3, **kwargs)  # type: ignore[arg-type]
 
     (si, sj), (gi, gj) = grid.start, grid.goal
@@ -263,8 +263,8 @@ def plan_path(
     lanes = grid.lanes
     # A state is an integer: ((cell · 3) + previous move) · (T + 1) + k. Without semantic costs the previous
     # move changes no cost, so vanilla search keeps it at 0 and its state space is just the cells.
-    semantic = costs is not None
-    step = _semantic_table(directives, costs)[0] if semantic else None
+    semantic = theta is not None
+    step = _semantic_table(directives, theta)[0] if semantic else None
     layers = total + 1
     stride = 3 * layers
     start_cell, goal_cell = si * lanes + sj, gi * lanes + gj
@@ -338,24 +338,24 @@ def plan_path(
         s, m = divmod(parent[s], 3)
         path_moves.append(_MOVES[m])
     path_moves.reverse()
-    return _trace(grid, directives, costs, path_moves, g_score[goal_state], result, expansions, complete, reason)
+    return _trace(grid, directives, theta, path_moves, g_score[goal_state], result, expansions, complete, reason)
 
 
 _MOVES = tuple(Move)
 
 
-def _trace(grid, directives, costs, path_moves, cost, result, expansions, complete, reason) -> PlanResult:
+def _trace(grid, directives, theta, path_moves, cost, result, expansions, complete, reason) -> PlanResult:
     """Replay a move sequence through Φ to recover cells, categories and realization markers."""
     i, j = grid.start
     cells = [(i, j)]
     categories: list[Category] = []
     realized: list[Realization] = []
-    outcomes = _semantic_table(directives, costs)[1] if costs is not None else None
+    outcomes = _semantic_table(directives, theta)[1] if theta is not None else None
     previous, k = Move.F, 0
     for index, move in enumerate(path_moves):
         i, j = i + 1, j + LANE_DELTA[move]
         cells.append((i, j))
-        if costs is None:
+        if theta is None:
             categories.append(Category.NEUTRAL)
             continue
         category, advances = outcomes[k][previous][move]  # type: ignore[index]
@@ -372,4 +372,4 @@ def _trace(grid, directives, costs, path_moves, cost, result, expansions, comple
 def vanilla_astar(grid: LaneGrid, heuristic: Heuristic = "default", params: PlannerParams = PlannerParams()
                   ) -> PlanResult:
     """Vanilla A*: the same search with no directives and no semantic costs."""
-    return plan_path(grid, (), costs=None, heuristic=heuristic, params=params)
+    return plan_path(grid, (), theta=None, heuristic=heuristic, params=params)

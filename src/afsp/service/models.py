@@ -276,7 +276,7 @@ class PlanReply(_Reply):
                                     clearance=None if math.isinf(x.clearance) else x.clearance)
                       for x in r.realized],
             expansions=r.expansions, time_ms=r.time_ms, heuristic=r.heuristic,  # type: ignore[arg-type]
-            params=PlanParamsModel(theta=tuple(r.costs) if r.costs is not None else None, eps=r.params.eps,
+            params=PlanParamsModel(theta=tuple(r.theta) if r.theta is not None else None, eps=r.params.eps,
                                    w_dev=r.params.w_dev, w_goal=r.params.w_goal, w_rep=r.params.w_rep,
                                    influence=r.params.influence, route_lane=g.route_lane),
             grid=GridModel(rows=g.rows, lanes=g.lanes, cell_length=g.cell_length, lane_width=g.lane_width,
@@ -297,7 +297,7 @@ class PlanReply(_Reply):
         p = self.params
         result = PlanResult(
             found=self.found, complete=self.complete, reason=self.reason, directives=tuple(self.directives),
-            costs=SemanticCosts(*p.theta) if p.theta is not None else None, cells=tuple(self.cells),
+            theta=SemanticCosts(*p.theta) if p.theta is not None else None, cells=tuple(self.cells),
             moves=tuple(Move[m] for m in self.moves), categories=tuple(self.categories),
             cost=math.inf if self.cost is None else self.cost,
             realized=tuple(Realization(x.directive, x.index, x.cell, x.xy,

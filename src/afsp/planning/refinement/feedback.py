@@ -174,7 +174,7 @@ def path_clearance(grid: LaneGrid, cells: tuple[tuple[int, int], ...]) -> float 
 def build_feedback(grid: LaneGrid, result: PlanResult, trial: int, artifact: str | None = None) -> TrialFeedback:
     """Turn a plan into the trial's feedback (module docstring)."""
     directives = result.directives
-    theta = result.costs if result.costs is not None else SemanticCosts()
+    theta = result.theta if result.theta is not None else SemanticCosts()
     if not result.found:
         return TrialFeedback(trial, theta, directives, False, False, result.reason,
                              tuple(DirectiveFeedback(p, d, False, "keep" if d is Directive.KEEP else "pass")

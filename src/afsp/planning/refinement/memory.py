@@ -29,7 +29,6 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from afsp.planning.refinement.features import SceneFeatures
-from afsp.planning.semantic_astar import SemanticCosts
 from afsp.scenario.model import Directive
 
 log = logging.getLogger(__name__)
@@ -103,10 +102,6 @@ class MemoryRow(BaseModel):
         if not all(math.isfinite(v) for v in value):
             raise ValueError("expected four finite numbers C_CORR,C_DELAY,C_WRONG,C_OVER")
         return value
-
-    @property
-    def costs(self) -> SemanticCosts:
-        return SemanticCosts(*self.theta)
 
     @property
     def scene_features(self) -> SceneFeatures:
