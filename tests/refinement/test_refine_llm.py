@@ -24,8 +24,8 @@ def generate(theta: list[float], trial: int) -> tuple[str, str]:
 
 
 def config(server: ScriptedServer, **changes) -> LLMConfig:
-    return LLMConfig(**{"model": "scripted", "base_url": server.url, "request_timeout_s": 0.5,
-                        "time_budget_s": 20.0, "request_retries": 1, **changes})
+    return LLMConfig(**{"model": "scripted", "base_url": server.url, "timeout_s": 0.5,
+                        "time_budget_s": 20.0, "max_retries": 1, **changes})
 
 
 def test_the_model_drives_the_tools_through_a_bad_call_and_a_timeout(tmp_path, monkeypatch):
@@ -88,7 +88,7 @@ def test_a_model_that_never_answers_in_time_stops_the_loop_cleanly():
     script = [Reply(delay_s=1.0), Reply(delay_s=1.0), Reply(delay_s=1.0)]
     with ScriptedServer(script) as server:
         toolbox = ToolBox(load_scenario("refine-case"), (Directive.RIGHT, Directive.KEEP, Directive.LEFT))
-        outcome = LLMRefiner(config(server, request_timeout_s=0.3, request_retries=1)).refine(toolbox)
+        outcome = LLMRefiner(config(server, timeout_s=0.3, max_retries=1)).refine(toolbox)
     assert outcome.trials == [] and not outcome.accepted
     assert "failed 2 times" in outcome.stop_reason and len(outcome.events) == 2
     assert outcome.theta == SemanticCosts()
@@ -99,6 +99,6 @@ def test_the_time_budget_bounds_the_loop():
              [Reply(calls=[generate([-5, 0.5, 5, 0.8], 2)], delay_s=0.2) for _ in range(5)]
     with ScriptedServer(script) as server:
         toolbox = ToolBox(load_scenario("refine-case"), (Directive.RIGHT, Directive.KEEP, Directive.LEFT))
-        outcome = LLMRefiner(config(server, time_budget_s=0.3, request_timeout_s=1.0)).refine(toolbox)
+        outcome = LLMRefiner(config(server, time_budget_s=0.3, timeout_s=1.0)).refine(toolbox)
     assert "time budget" in outcome.stop_reason
     assert len(server.requests) <= 2

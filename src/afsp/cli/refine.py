@@ -107,7 +107,7 @@ def refine(
         from afsp.planning.refinement.agent import DEFAULT_MODEL, LLMConfig
 
         llm = LLMConfig(model=model or DEFAULT_MODEL, base_url=base_url, time_budget_s=time_budget,
-                        request_timeout_s=request_timeout)
+                        timeout_s=request_timeout)
     outcome = refine_theta(loaded, directives, refiner, store, max_retries, artifacts=ArtifactStore(artifacts),
                            llm=llm)
     if plot is not None:

@@ -9,6 +9,7 @@ from afsp.decision.backends import (
     ChatReply,
     OpenAIChat,
     OpenAIConfig,
+    OpenAIEndpoint,
     ReplayChat,
 )
 from afsp.decision.consistency import consistency_score, levenshtein, plan_similarity
@@ -32,7 +33,7 @@ from afsp.decision.verify import Verification, VerifyConfig, verify_plan
 __all__ = [
     "DECIDERS", "DEFAULT_MODEL", "PROMPT_VERSION", "BackendError", "CassetteMiss", "ChatBackend", "ChatReply",
     "DecisionMaker", "DecisionRequest", "DecisionResult", "DrivePlan", "Geometry", "LLMDecisionMaker",
-    "OpenAIChat", "OpenAIConfig", "PlanParseError", "Prompt", "PromptBuilder", "Repair", "ReplayChat",
+    "OpenAIChat", "OpenAIConfig", "OpenAIEndpoint", "PlanParseError", "Prompt", "PromptBuilder", "Repair", "ReplayChat",
     "RoadContext", "RulesConfig", "RulesDecisionMaker", "Style", "StyleSpeeds", "TokenUsage", "Verification",
     "VerificationReport", "VerificationStatus", "VerifyConfig", "consistency_score", "format_answer",
     "levenshtein", "make_decision_maker", "parse_answer", "plan_similarity", "verify_plan",

@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 import os
 import threading
 import time
@@ -112,29 +113,41 @@ class LazyOpenAIClient:
             return self._client
 
 
-@dataclass(frozen=True)
-class OpenAIConfig:
-    """How to reach an OpenAI-compatible chat-completions server."""
+@dataclass(frozen=True, kw_only=True)
+class OpenAIEndpoint:
+    """How to reach an OpenAI-compatible chat-completions server: what the decision backend and the refinement
+    agent share (the key itself comes from the environment variable ``api_key_env``, never from here)."""
 
     model: str = DEFAULT_MODEL
     base_url: str | None = None
     """None: ``$OPENAI_BASE_URL``, else the SDK default (api.openai.com)."""
     api_key_env: str = "OPENAI_API_KEY"
     timeout_s: float = 30.0
-    """Per-request timeout [s]."""
+    """Limit on one request [s]."""
     max_retries: int = 2
-    """Retries of the SDK (timeouts, 429, 5xx) after the first try."""
+    """Further attempts after a failed or timed-out request."""
     temperature: float = 0.0
-    max_tokens: int = 800
-    json_mode: bool = False
 
     def __post_init__(self) -> None:
-        if self.timeout_s <= 0:
+        if not (math.isfinite(self.timeout_s) and self.timeout_s > 0):
             raise ValueError(f"timeout: expected a positive number of seconds, got {self.timeout_s}")
         if not 0 <= self.max_retries <= 10:
             raise ValueError(f"retries: expected 0..10, got {self.max_retries}")
         if not self.model:
             raise ValueError("model: expected a model name, got an empty string")
+        if not (math.isfinite(self.temperature) and 0.0 <= self.temperature <= 2.0):
+            raise ValueError(f"temperature: expected 0..2, got {self.temperature}")
+
+    def resolved_base_url(self) -> str | None:
+        return resolve_base_url(self.base_url)
+
+
+@dataclass(frozen=True, kw_only=True)
+class OpenAIConfig(OpenAIEndpoint):
+    """The decision backend's endpoint: the SDK retries ``max_retries`` times (timeouts, 429, 5xx)."""
+
+    max_tokens: int = 800
+    json_mode: bool = False
 
 
 def _scrub(text: str, secret: str | None) -> str:

@@ -31,6 +31,7 @@ from afsp.decision import DecisionMaker, DecisionRequest, DecisionResult, make_d
 from afsp.decision.scene import RoadContext, perceive
 from afsp.planning import DEFAULT_COSTS, ScenarioPlan, SemanticCosts, plan_scenario
 from afsp.planning.refinement import Memory, MemoryRow, RefinementOutcome, refine_theta, scene_features
+from afsp.planning.refinement.agent import LLMConfig
 from afsp.planning.refinement.refiners import Refiner, make_refiner
 from afsp.scenario import Directive, ObjectKind, Scenario, category_kind
 from afsp.service.models import (
@@ -154,7 +155,7 @@ class Engine:
     """The service's decision maker, refiner and shared memory (one per service process)."""
 
     def __init__(self, decider: str = "rules", decider_options: dict | None = None, refiner: str = "rules",
-                 memory: SharedMemory | None = None, refiner_llm: object | None = None) -> None:
+                 memory: SharedMemory | None = None, refiner_llm: LLMConfig | None = None) -> None:
         self.decider_name = decider
         self.maker: DecisionMaker = make_decision_maker(decider, **(decider_options or {}))
         self.refiner_name = refiner

@@ -17,23 +17,37 @@ import time
 from afsp.decision import DecisionRequest
 from afsp.planning import SemanticCosts, reference_speed
 from afsp.service.client import TOKEN_ENV, CloudClient
-from afsp.stacks import NULL_SINK, Observation, RunSetup, StackConfig, StackResult, StageSink
+from afsp.stacks import (
+    BUILTIN_STACKS,
+    NULL_SINK,
+    AFSPStack,
+    AStarStack,
+    BaseStack,
+    Observation,
+    RunSetup,
+    StackConfig,
+    StackResult,
+    StageSink,
+    make_stack,
+)
 from afsp.stacks.builtin import ObservingStack
 from afsp.stacks.pipeline import DecisionOutcome
 
 
-class RemoteStack(ObservingStack):
-    """The stack ``config`` names (``astar`` or ``afsp``), its slow work on the service at ``url``. The
-    service's token, when it has one, comes from ``$AFSP_SERVICE_TOKEN``."""
+class RemoteStack(BaseStack):
+    """The built-in stack ``config`` names (``astar`` or ``afsp``), its slow work on the service at ``url``: it
+    observes as that stack does and sends what that stack would plan from. The service's token, when it has
+    one, comes from ``$AFSP_SERVICE_TOKEN``."""
 
     def __init__(self, config: StackConfig, url: str, *, timeout_s: float = 12.0, token: str | None = None) -> None:
-        if config.name not in ("astar", "afsp"):
-            raise ValueError(f"--cloud: expected --method astar or afsp (the stacks with slow work), "
-                             f"got {config.name!r}")
         if not url.startswith(("http://", "https://")):
             raise ValueError(f"--cloud: expected the service's URL, e.g. http://127.0.0.1:8765, got {url!r}")
-        super().__init__(config.detector)
-        self.name, self.config, self.url = config.name, config, url
+        local = make_stack(config) if config.name in BUILTIN_STACKS else None
+        if not isinstance(local, AStarStack | AFSPStack):
+            raise ValueError(f"--cloud: expected --method astar or afsp (the built-in stacks with slow work), "
+                             f"got {config.name!r}")
+        self.local: AStarStack | AFSPStack = local
+        self.name, self.label, self.config, self.url = local.name, local.label, config, url
         self.timeout_s, self._token = timeout_s, token
         self.client: CloudClient | None = None
 
@@ -42,23 +56,21 @@ class RemoteStack(ObservingStack):
 
     def setup(self, run: RunSetup) -> None:
         super().setup(run)
+        ObservingStack.setup(self.local, run)  # observing only: its decider and refiner run on the service
         token = self._token if self._token is not None else (os.environ.get(TOKEN_ENV) or None)
         self.client = CloudClient(self.url, token, timeout_s=self.timeout_s)
 
-    def _guide(self):
-        if self.config.guide is not None:
-            return self.config.guide
-        return tuple(self.world.guide or ()) if self.config.decider == "scenario" else None
-
     def plan(self, observation: Observation, *, job: int = 0, sink: StageSink = NULL_SINK) -> StackResult:
         assert self.client is not None, "RemoteStack.plan before setup"
-        afsp = self.name == "afsp"
+        local = self.local
+        afsp = isinstance(local, AFSPStack)
         scene = self.scene(observation)
-        guide = self._guide() if afsp else None
-        request = None
-        if afsp and guide is None:
+        guide = request = None
+        if afsp and not local.asks_decider:
+            guide = local.guide if local.guide is not None else tuple(self.world.guide or ())
+        elif afsp:
             request = DecisionRequest.from_state(self.world, list(observation.objects), observation.ego,
-                                                 self.detector(job))
+                                                 local.detector(job))
         config = self.config
         started = time.perf_counter()
         reply = self.client.slow(request=request, scenario=scene, guide=guide, theta=config.theta,
@@ -84,8 +96,11 @@ class RemoteStack(ObservingStack):
             result.reference = result.plan.reference.stamped(source=self.name)
         return result
 
+    def stats(self) -> dict:
+        return self.local.stats()
+
     def close(self) -> None:
-        super().close()
+        self.local.close()
         if self.client is not None:
             self.client.close()
             self.client = None

@@ -4,7 +4,7 @@ The model gets the scene, the guidance, the acceptance rule and the three tools,
 SelectRefHyperparams, then AStarPathGenerate trial after trial, then SaveScene. The loop is bounded by the
 number of trials (``max_retries + 1``), a wall-clock budget and a cap on model rounds. It never crashes on the
 model's behaviour: a malformed tool call (bad JSON, unknown tool or argument, out-of-range θ) is answered with
-the error as the tool's result; a request that times out or fails is retried ``request_retries`` times, then
+the error as the tool's result; a request that times out or fails is retried ``LLMConfig.max_retries`` times, then
 the loop stops and reports what it has. Honours ``OPENAI_BASE_URL`` / ``OPENAI_API_KEY`` like the SDK.
 """
 
@@ -16,7 +16,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from afsp.decision.backends import DEFAULT_MODEL  # one default model for every LLM user
+from afsp.decision.backends import OpenAIEndpoint  # one endpoint configuration for every LLM user
 from afsp.planning.refinement.acceptance import AcceptanceRule
 from afsp.planning.refinement.refiners import (
     DEFAULT_MAX_RETRIES,
@@ -42,28 +42,17 @@ its "acceptable" verdict; when acceptable, call SaveScene with that theta and fi
 Before each new AStarPathGenerate call, say in one sentence which weight you change and why."""
 
 
-@dataclass(frozen=True)
-class LLMConfig:
-    """How to reach the model."""
+@dataclass(frozen=True, kw_only=True)
+class LLMConfig(OpenAIEndpoint):
+    """The refinement agent's endpoint (the decision backend's, :class:`~afsp.decision.OpenAIEndpoint`) and its
+    budget. Retries are the agent loop's own: ``max_retries`` further attempts after a failed request."""
 
-    model: str = DEFAULT_MODEL
-    base_url: str | None = None
-    """None: ``$OPENAI_BASE_URL``, else the SDK's default."""
-    api_key_env: str = "OPENAI_API_KEY"
-    request_timeout_s: float = 60.0
-    """Limit [s] on one model request."""
+    timeout_s: float = 60.0
+    max_retries: int = 1
     time_budget_s: float = 300.0
     """Limit [s] on the whole refinement."""
-    request_retries: int = 1
-    """Further attempts after a failed or timed-out request."""
-    temperature: float = 0.0
     max_rounds: int = 0
-    """Cap on model requests; 0: 2 · (max_retries + 1) + 4."""
-
-    def resolved_base_url(self) -> str | None:
-        from afsp.decision.backends import resolve_base_url
-
-        return resolve_base_url(self.base_url)
+    """Cap on model requests; 0: 2 · (max_retries of the refiner + 1) + 4."""
 
 
 def scene_brief(toolbox: ToolBox, rule: AcceptanceRule, trials: int) -> str:
@@ -96,9 +85,9 @@ class LLMRefiner:
 
         self.config = config or LLMConfig()
         self._given_client = client
-        # Retries are the agent loop's own (request_retries), so the SDK makes none.
+        # Retries are the agent loop's own (max_retries), so the SDK makes none.
         self._lazy_client = LazyOpenAIClient(self.config.base_url, self.config.api_key_env,
-                                             self.config.request_timeout_s, 0, key_required_for_default_server=True)
+                                             self.config.timeout_s, 0, key_required_for_default_server=True)
 
     def client(self) -> Any:
         return self._given_client if self._given_client is not None else self._lazy_client.get()
@@ -133,7 +122,7 @@ class LLMRefiner:
                 stop = f"{max_rounds} model rounds used"
                 break
             rounds += 1
-            timeout = max(0.1, min(cfg.request_timeout_s, cfg.time_budget_s - elapsed))
+            timeout = max(0.1, min(cfg.timeout_s, cfg.time_budget_s - elapsed))
             try:
                 response = client.chat.completions.create(model=cfg.model, messages=messages, tools=tools,
                                                           tool_choice="auto", temperature=cfg.temperature,
@@ -147,7 +136,7 @@ class LLMRefiner:
                 events.append(f"round {rounds}: model request failed ({kind}: {str(exc)[:160]})")
                 log.warning("refinement model request failed: %s", kind)
                 failures += 1
-                if failures > cfg.request_retries:
+                if failures > cfg.max_retries:
                     stop = f"model request failed {failures} times in a row ({kind})"
                     break
                 continue

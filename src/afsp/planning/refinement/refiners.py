@@ -30,7 +30,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol
 
 from afsp.planning.refinement.acceptance import DEFAULT_RULE, AcceptanceRule, Verdict
 from afsp.planning.refinement.feedback import TrialFeedback
@@ -38,6 +38,9 @@ from afsp.planning.refinement.memory import Memory
 from afsp.planning.refinement.tools import THETA_NAMES, ArtifactStore, ToolBox, TrialRecord
 from afsp.planning.semantic_astar import SemanticCosts
 from afsp.scenario.model import Directive, Scenario
+
+if TYPE_CHECKING:  # the agent imports this module
+    from afsp.planning.refinement.agent import LLMConfig
 
 log = logging.getLogger(__name__)
 
@@ -238,7 +241,7 @@ def _warm_json(warm: dict) -> dict:
     return {"theta": warm["theta"], "source": warm["source"], "neighbour": warm["neighbour"]}
 
 
-def make_refiner(name: str, llm: object | None = None) -> Refiner:
+def make_refiner(name: str, llm: LLMConfig | None = None) -> Refiner:
     """``rules`` or ``llm`` (``llm`` takes an :class:`~afsp.planning.refinement.agent.LLMConfig`)."""
     if name == "rules":
         return RulesRefiner()
@@ -252,7 +255,7 @@ def make_refiner(name: str, llm: object | None = None) -> Refiner:
 def refine_theta(scenario: Scenario, guide: tuple[Directive, ...] | list[Directive] | None = None,
                  refiner: str | Refiner = "rules", memory: Memory | None = None,
                  max_retries: int = DEFAULT_MAX_RETRIES, *, rule: AcceptanceRule = DEFAULT_RULE,
-                 artifacts: Path | ArtifactStore | None = None, llm: object | None = None) -> RefinementOutcome:
+                 artifacts: Path | ArtifactStore | None = None, llm: LLMConfig | None = None) -> RefinementOutcome:
     """Refine θ for a scenario (the closed loop's slow-layer entry point).
 
     ``guide``: the directives (default: the scenario's guide). ``memory``: warm start and save (None: start
