@@ -12,12 +12,17 @@ from pathlib import Path
 
 import pytest
 
+from afsp.control import MPCConfig
 from afsp.experiments.metrics import run_record
 from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import load_scenario
 from afsp.stacks import StackConfig
 
 FIXTURE = json.loads((Path(__file__).parent.parent / "fixtures" / "stack_regression.json").read_text())
+LEGACY_STACK = {"astar_heuristic": "potential"}
+LEGACY_MPC = {"side_rule": "commit"}
+"""The options that restore the behaviour of the fixture's commit, where the defaults have since changed to the
+paper's definitions of the baselines (``--astar-heuristic potential --mpc-side commit``)."""
 RELATIVE = 1e-9
 """Floats may differ in their last bits only (an operation reordered), not in any digit a metric shows."""
 
@@ -47,7 +52,8 @@ def differences(expected, actual, path="") -> list[str]:
 @pytest.mark.parametrize("expected", FIXTURE["runs"],
                          ids=lambda r: f"{r['simulator']}-{r['scenario']}-{r['method']}-{r['seed']}")
 def test_run_record_matches_the_pre_refactor_fixture(expected):
-    config = RunConfig(stack=StackConfig(expected["method"]), seed=expected["seed"], simulator=expected["simulator"])
+    config = RunConfig(stack=StackConfig(expected["method"], **LEGACY_STACK), mpc=MPCConfig(**LEGACY_MPC),
+                       seed=expected["seed"], simulator=expected["simulator"])
     record = run_record(run_closed_loop(load_scenario(expected["scenario"]), config))
     for key in FIXTURE["wall_clock_fields"]:
         record.pop(key, None)

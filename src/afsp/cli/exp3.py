@@ -10,7 +10,15 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from afsp.cli.app import app, ensure_out_dir, print_json, user_errors
-from afsp.cli.options import parse_latencies, parse_methods, runtime_config, stack_config
+from afsp.cli.options import (
+    ASTAR_HEURISTIC_HELP,
+    MPC_SIDE_HELP,
+    mpc_config,
+    parse_latencies,
+    parse_methods,
+    runtime_config,
+    stack_config,
+)
 from afsp.experiments.exp3 import (
     SCENARIOS,
     Exp3Result,
@@ -91,14 +99,17 @@ def exp3(
                                      "planner-fail)."),
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Refine theta in afsp's slow layer."),
     jpeg: bool = typer.Option(True, "--jpeg/--no-jpeg", help="Record the JPEG size of each decision's front frame."),
+    mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
+    astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     out: Path = typer.Option(Path("afsp-out/exp3"), "--out", help="Directory for records, CSV and figures."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run MPC, A*-MPC and AFSP on the paper's three scenarios; print the paper's table and write the plots."""
     config = RunConfig(stack=stack_config("afsp", theta=theta, guide=guide, decider=decider, base_url=base_url,
-                                          model=model, cassette=cassette, refine=refine),
-                       simulator=sim, runtime=runtime_config(latency=latency, slow_delay=slow_delay, fault=fault,
-                                                             jpeg_compare=jpeg))
+                                          model=model, cassette=cassette, refine=refine,
+                                          astar_heuristic=astar_heuristic),
+                       simulator=sim, mpc=mpc_config(mpc_side),
+                       runtime=runtime_config(latency=latency, slow_delay=slow_delay, fault=fault, jpeg_compare=jpeg))
     names = [s.strip() for s in scenarios.split(",") if s.strip()]
     stacks = parse_methods(methods)
     latencies = parse_latencies(latency_sweep) if latency_sweep is not None else None
@@ -135,12 +146,15 @@ def demo(
     out: Path = typer.Option(Path("afsp-demo"), "--out", help="Directory for the figure and the AFSP GIF."),
     scenario: str = typer.Option("paper-s1", "--scenario", "-s", help="Scenario to drive."),
     seed: int = typer.Option(0, "--seed", help="Seed of the runs."),
+    mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
+    astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the three run records as JSON."),
 ) -> None:
     """MPC, A*-MPC and AFSP on paper-s1 with the embedded defaults: records side by side, a figure and a GIF."""
     from afsp.experiments.demo import run_demo
 
-    result = run_demo(ensure_out_dir(out), scenario, seed)
+    config = RunConfig(stack=stack_config(astar_heuristic=astar_heuristic), mpc=mpc_config(mpc_side))
+    result = run_demo(ensure_out_dir(out), scenario, seed, config)
     if json_out:
         print_json(result)
         return

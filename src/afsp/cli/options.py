@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from afsp.control import MPCConfig
 from afsp.planning import SemanticCosts, parse_guide
 from afsp.runtime import CLOCKS, FaultPlan, LatencyModel, RuntimeConfig, TriggerConfig
 from afsp.stacks import RefineConfig, StackConfig
@@ -61,9 +62,17 @@ def runtime_config(*, clock: str = "sim", latency: str = "zero", slow_delay: flo
 DECIDER_CHOICES = ("rules", "scenario", "openai", "replay")
 
 
+MPC_SIDE_HELP = ("How the MPC picks the side to pass a stopped obstacle on: reference (default: the side the "
+                 "reference passes on, else the cheaper of two solves), local (plain local avoidance) or commit "
+                 "(the look-ahead rule: free room and obstacle clusters).")
+ASTAR_HEURISTIC_HELP = ("The A* stack's heuristic: plain (default: distance only, the classical A*) or potential "
+                        "(plus the repulsive field the Semantic-Guided A* keeps).")
+
+
 def stack_config(method: str = "afsp", *, theta: str | None = None, guide: str | None = None,
                  decider: str = "rules", base_url: str | None = None, model: str | None = None,
-                 cassette: str | None = None, refine: bool = True, detector: str = "oracle") -> StackConfig:
+                 cassette: str | None = None, refine: bool = True, detector: str = "oracle",
+                 astar_heuristic: str = "plain") -> StackConfig:
     """The StackConfig of the stack options of ``afsp run`` / ``afsp exp3`` / ``afsp demo``."""
     if guide:
         source: dict = {"guide": parse_guide(guide)}
@@ -71,7 +80,12 @@ def stack_config(method: str = "afsp", *, theta: str | None = None, guide: str |
         options = decider_options(decider, base_url, model, cassette)
         source = {"decider": decider, "decider_options": tuple(sorted(options.items()))}
     return StackConfig(parse_method(method), theta=parse_theta(theta), refine=RefineConfig(enabled=refine),
-                       detector=detector, **source)
+                       detector=detector, astar_heuristic=astar_heuristic, **source)
+
+
+def mpc_config(side: str = "reference") -> MPCConfig:
+    """The MPCConfig of ``--mpc-side``."""
+    return MPCConfig(side_rule=side)
 
 
 def decider_options(decider: str, base_url: str | None, model: str | None, cassette: str | None,

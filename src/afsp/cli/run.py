@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from afsp.cli.app import app, print_json, user_errors
-from afsp.cli.options import runtime_config, stack_config
+from afsp.cli.options import ASTAR_HEURISTIC_HELP, MPC_SIDE_HELP, mpc_config, runtime_config, stack_config
 from afsp.experiments.metrics import run_record
 from afsp.runtime import RunConfig, check_components, run_closed_loop
 from afsp.scenario import load_scenario
@@ -56,6 +56,8 @@ def run(
     detector: str = typer.Option("oracle", "--detector", help="Topology detector: oracle (ground truth + noise), "
                                  "vlm:PATH (a local VLM checkpoint, needs the [vlm] extra) or module:ClassName "
                                  "(your own, with detect(objects, ego))."),
+    mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
+    astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     timeline: Path | None = typer.Option(None, "--timeline", help="Write a PNG of z_t and the reference age."),
     gif: Path | None = typer.Option(None, "--gif", help="Write an animated GIF of the top-down view."),
     out: Path | None = typer.Option(None, "--out", help="Directory to write the run record (run.json) into."),
@@ -64,8 +66,9 @@ def run(
     """Drive a scenario with one stack and print its run record (FTime, TLen, AvgLD, SVar, MLat, ...)."""
     loaded = load_scenario(scenario)
     stack = stack_config(method, theta=theta, guide=guide, decider=decider, base_url=base_url, model=model,
-                         cassette=cassette, refine=refine, detector=detector)
+                         cassette=cassette, refine=refine, detector=detector, astar_heuristic=astar_heuristic)
     config = RunConfig(stack=stack, seed=seed, simulator=sim, max_time=max_time, record_frames=gif is not None,
+                       mpc=mpc_config(mpc_side),
                        runtime=runtime_config(clock=clock, latency=latency, slow_delay=slow_delay, fault=fault,
                                               uplink_kbps=uplink_kbps, rtt_ms=rtt_ms, replan_period=replan_period,
                                               job_timeout=job_timeout))

@@ -78,7 +78,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from afsp.control.passing import FOLLOW, PassingSides
+from afsp.control.passing import FOLLOW, SIDE_RULES, UNDECIDED, PassingSides
 from afsp.control.vehicle import VehicleParams, bicycle_step, steer_for_curvature
 from afsp.scenario.reference import Reference
 from afsp.scenario.state import Control, VehicleState
@@ -175,6 +175,13 @@ class MPCConfig:
     side_room_tie: float = 0.1
     """Free lateral room differences below this [m] count as a tie (then the ego's own side wins, then
     the left)."""
+    side_switch_margin: float = 0.1
+    """``side_rule = "reference"``: the side chosen at the last solve is kept unless the other side's plan is
+    cheaper by more than this fraction of its cost (hysteresis against flip-flopping between near-equal sides)."""
+    side_rule: str = "reference"
+    """How a slow obstacle in the corridor gets its passing side (:mod:`afsp.control.passing`): ``reference``
+    (the reference's side, else the cheaper of two solves; the paper's baselines), ``local`` (plain local
+    avoidance) or ``commit`` (the look-ahead rule with free room and clusters)."""
 
     def __post_init__(self) -> None:
         if self.horizon < 2:
@@ -197,6 +204,8 @@ class MPCConfig:
             raise ValueError("MPCConfig.pass_speed_max/side_match_distance/side_room_tie: expected values >= 0")
         if self.side_memory_solves < 1:
             raise ValueError("MPCConfig.side_memory_solves: expected an integer >= 1")
+        if self.side_rule not in SIDE_RULES:
+            raise ValueError(f"--mpc-side: expected one of {', '.join(SIDE_RULES)}, got {self.side_rule!r}")
 
 
 def _check_road(road: object, name: str) -> tuple[float, float]:
@@ -609,19 +618,28 @@ class LTVMPC:
             self.last_sides, self.last_obstacles = sides, obs
             passes = 1 if self._plan_inputs is not None else self.config.cold_start_iterations
             t_qp = time.perf_counter()
-            ubar = self._nominal_inputs(href)
-            status, status_val, iters, x = "", None, 0, None
-            for _ in range(passes):
-                zbar = self._rollout(state, ubar)
-                self._update_qp(st, zbar, ubar, href, obs, sides, road_now, u_prev)
-                res = self._solver.solve(raise_error=False)
-                status, status_val, iters = res.info.status, res.info.status_val, res.info.iter
-                x = None if res.x is None else res.x + self._xbar
-                if status_val not in _ACCEPTED:
-                    break
-                if x is None or not np.all(np.isfinite(x)):
-                    break
-                ubar = x[self._iu : self._is].reshape(self._h, _NU).copy()
+            undecided = sides == UNDECIDED
+            if undecided.any():
+                # No side from the reference: solve for each and keep the cheaper plan (then remembered).
+                trials = []
+                for side in (1, -1):
+                    trial_sides = np.where(undecided, side, sides)
+                    outcome = self._passes(state, st, href, obs, trial_sides, road_now, u_prev, passes)
+                    trials.append((outcome, side, trial_sides))
+                usable = [t for t in trials if t[0][1] in _ACCEPTED and t[0][3] is not None]
+                preferred = int(np.sign(self._sides.preferred[undecided].sum()))
+                margin = self.config.side_switch_margin
+
+                def cost(trial) -> float:  # the side chosen before keeps a head start (hysteresis)
+                    objective = trial[0][4]
+                    return objective - margin * abs(objective) if trial[1] == preferred else objective
+
+                (status, status_val, iters, x, _), side, sides = min(usable or trials, key=cost)
+                if usable:
+                    self._sides.remember(obs, ids, undecided, side, self.solves)
+                self.last_sides = sides
+            else:
+                status, status_val, iters, x, _ = self._passes(state, st, href, obs, sides, road_now, u_prev, passes)
             solve_ms = (time.perf_counter() - t_qp) * 1e3
         except Exception as exc:  # noqa: BLE001 - the control loop must never see a solver exception
             self.failures += 1
@@ -658,6 +676,24 @@ class LTVMPC:
         )
 
     # -- internals
+    def _passes(self, state: VehicleState, st: np.ndarray, href: np.ndarray, obs: np.ndarray, sides: np.ndarray,
+                road: tuple[float, float] | None, u_prev: Control | None, passes: int) -> tuple:
+        """Linearise and solve ``passes`` times: (status, status value, iterations, solution or None,
+        objective; infinite when not solved)."""
+        ubar = self._nominal_inputs(href)
+        status, status_val, iters, x, objective = "", None, 0, None, math.inf
+        for _ in range(passes):
+            zbar = self._rollout(state, ubar)
+            self._update_qp(st, zbar, ubar, href, obs, sides, road, u_prev)
+            res = self._solver.solve(raise_error=False)
+            status, status_val, iters = res.info.status, res.info.status_val, res.info.iter
+            x = None if res.x is None else res.x + self._xbar
+            if status_val not in _ACCEPTED or x is None or not np.all(np.isfinite(x)):
+                return status, status_val, iters, x, math.inf
+            objective = float(res.info.obj_val)
+            ubar = x[self._iu : self._is].reshape(self._h, _NU).copy()
+        return status, status_val, iters, x, objective
+
     def _select_obstacles(
         self, state: VehicleState, obstacles: Sequence[ObstacleCircle]
     ) -> tuple[np.ndarray, list[int | None]]:

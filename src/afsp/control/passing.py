@@ -1,7 +1,20 @@
 """Which side the MPC commits to passing an obstacle on, and the memory that keeps that choice steady.
 
-The rule is described with the obstacle constraints in :mod:`afsp.control.mpc` ("committed side" and
-"follow"); this module holds it so the QP code does not have to.
+The rules are described with the obstacle constraints in :mod:`afsp.control.mpc` ("committed side" and
+"follow"); this module holds them so the QP code does not have to. ``MPCConfig.side_rule`` picks one:
+
+- ``reference`` (default; the paper's baselines): a slow obstacle in the ego's corridor is passed on the side
+  the reference passes it on; where the reference gives none (it runs through the obstacle, as pure MPC's
+  lane keeping does through a stopped car), the side is :data:`UNDECIDED` and the MPC decides from its own
+  horizon and cost: at every solve it solves the QP once per side and keeps the cheaper, where the side it
+  chose before (``preferred``) is kept unless the other is cheaper by more than ``side_switch_margin``
+  (hysteresis; :meth:`PassingSides.remember`). Nothing beyond the horizon's reach is looked at and no free
+  room is measured.
+- ``local``: plain local avoidance: the ordinary normal from the obstacle's predicted position to the ego,
+  a side committed only where the reference passes on one.
+- ``commit``: the look-ahead rule: clusters of obstacles, free room to the road edges and the next obstacles,
+  and a side committed on the first solve (rules (1)-(6) in :mod:`afsp.control.mpc`). It makes pure MPC a
+  planner of its own, so it is an option, not the default.
 """
 
 from __future__ import annotations
@@ -23,6 +36,9 @@ logger = logging.getLogger("afsp.control.mpc")
 
 FOLLOW = 2
 """Side value of an obstacle the ego stays behind (longitudinal normal)."""
+UNDECIDED = 3
+"""Side value of an obstacle whose side the MPC decides by solving for both (``side_rule = "reference"``)."""
+SIDE_RULES = ("reference", "local", "commit")
 
 
 @dataclass(slots=True)
@@ -44,6 +60,8 @@ class PassingSides:
     def __init__(self, config: MPCConfig, params: VehicleParams, disc_radius: float, horizon: int) -> None:
         self.config, self.params, self.disc_radius, self.horizon = config, params, disc_radius, horizon
         self.memory: list[SideMemory] = []
+        self.preferred = np.zeros(0, dtype=int)
+        """Per obstacle of the last :meth:`choose`: the side remembered for an :data:`UNDECIDED` one (0: none)."""
 
     def reset(self) -> None:
         self.memory = []
@@ -68,8 +86,10 @@ class PassingSides:
 
         ``obs`` is (n, 5) [x, y, radius, vx, vy], ``href`` the horizon reference, ``now`` the solve count."""
         cfg, prm = self.config, self.params
+        rule = cfg.side_rule
         n = obs.shape[0]
         sides = np.zeros(n, dtype=int)
+        self.preferred = np.zeros(n, dtype=int)
         half_len = 0.5 * prm.length
         # forget sides of obstacles not seen for a while or left behind
         self.memory = [
@@ -98,6 +118,10 @@ class PassingSides:
         near_x &= ahead[:, None] & ahead[None, :]
         gap_y = np.abs(oy[:, None] - oy[None, :]) - rad[:, None] - rad[None, :]
         linked = near_x & (gap_y < 2.0 * clear_e)
+        if rule != "commit":
+            # Without the look-ahead rule only what blocks the corridor is passed as one: a prop beside the road
+            # is not pulled into a car's cluster (and given that car's side).
+            linked &= blocking[:, None] & blocking[None, :]
         label = np.full(n, -1)
         y_min, y_max = road if road is not None else (-np.inf, np.inf)
         side_lo = y_min + 0.5 * prm.width + cfg.road_margin  # lowest / highest centre the road allows
@@ -125,12 +149,18 @@ class PassingSides:
             remembered = [e.side for e in entries if e is not None]
             ref_here = float(np.mean(ref_y[mem]))
             side = 0
-            if remembered and int(np.sign(sum(remembered))) in feasible:
-                side = int(np.sign(sum(remembered)))  # hysteresis: keep the side while it stays passable
-            elif ref_here >= hi_c and 1 in feasible:
+            kept = int(np.sign(sum(remembered))) if remembered else 0
+            passable = feasible if rule == "commit" else [1, -1]  # free room is the commit rule's alone
+            if kept and kept in passable and rule != "reference":
+                side = kept  # hysteresis: keep the side while it stays passable
+            elif ref_here >= hi_c and 1 in passable:
                 side = 1  # the reference itself passes on that side
-            elif ref_here <= lo_c and -1 in feasible:
+            elif ref_here <= lo_c and -1 in passable:
                 side = -1
+            elif rule == "reference":
+                side = UNDECIDED
+            elif rule == "local":
+                side = 0
             elif len(feasible) == 1:
                 side = feasible[0]
             elif feasible:
@@ -140,19 +170,31 @@ class PassingSides:
                     side = 1 if state.y > centre else -1
                 else:
                     side = 1
-            if remembered and side != int(np.sign(sum(remembered))):
+            if remembered and side != kept:
                 logger.info("MPC passing side changed", extra={"side": side, "room": room})
             for i, entry in zip(members, entries, strict=True):
                 if not slow[i]:
                     continue
-                sides[i] = side if side != 0 else (FOLLOW if in_corridor[i] else 0)
+                if side == UNDECIDED:
+                    sides[i], self.preferred[i] = UNDECIDED, kept
+                    continue
+                # no side: the commit rule found none passable (follow); plain local avoidance never commits
+                sides[i] = side if side != 0 else (FOLLOW if in_corridor[i] and rule == "commit" else 0)
                 if side == 0:
                     if entry is not None and entry in self.memory:
                         self.memory.remove(entry)
                     continue
-                if entry is None:
-                    entry = SideMemory(ids[i], 0.0, 0.0, 0.0, 0.0, side, now)
-                    self.memory.append(entry)
-                entry.x, entry.y, entry.vx, entry.vy = (float(v) for v in obs[i, [0, 1, 3, 4]])
-                entry.side, entry.seen = side, now
+                self._store(entry, obs[i], ids[i], side, now)
         return sides
+
+    def _store(self, entry: SideMemory | None, row: np.ndarray, obstacle_id: int | None, side: int, now: int) -> None:
+        if entry is None:
+            entry = SideMemory(obstacle_id, 0.0, 0.0, 0.0, 0.0, side, now)
+            self.memory.append(entry)
+        entry.x, entry.y, entry.vx, entry.vy = (float(v) for v in row[[0, 1, 3, 4]])
+        entry.side, entry.seen = side, now
+
+    def remember(self, obs: np.ndarray, ids: list[int | None], undecided: np.ndarray, side: int, now: int) -> None:
+        """Keep ``side``, the one the MPC chose, for the obstacles it solved :data:`UNDECIDED` ones with."""
+        for i in np.flatnonzero(undecided):
+            self._store(self._recall(float(obs[i, 0]), float(obs[i, 1]), ids[i], now), obs[i], ids[i], side, now)

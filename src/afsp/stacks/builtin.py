@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from afsp.decision import DecisionRequest
-from afsp.planning import SemanticCosts
+from afsp.planning import PlannerParams, SemanticCosts
 from afsp.scenario import Directive
 from afsp.stacks.base import BaseStack, RunSetup
 from afsp.stacks.observation import Observation
@@ -85,14 +85,25 @@ class ObservingStack(BaseStack):
             close()
 
 
+ASTAR_HEURISTICS = ("plain", "potential")
+
+
 class AStarStack(ObservingStack):
-    """A*-MPC: the reference of vanilla A* (no directives, no semantic costs)."""
+    """A*-MPC: the reference of vanilla A* (no directives, no semantic costs).
+
+    ``heuristic``: ``plain`` (default) is the classical A*, the straight-line distance to the goal only, which
+    with this admissible heuristic returns the shortest path; ``potential`` adds the obstacles' repulsive
+    potential field that the Semantic-Guided A* uses (the paper's A* baseline has none)."""
 
     name, label = "astar", "A*"
 
-    def __init__(self, detector: str = "oracle") -> None:
+    def __init__(self, detector: str = "oracle", heuristic: str = "plain") -> None:
         super().__init__(detector)
-        self.pipeline = SlowPipeline(vanilla=True)
+        if heuristic not in ASTAR_HEURISTICS:
+            raise ValueError(f"--astar-heuristic: expected one of {', '.join(ASTAR_HEURISTICS)}, got {heuristic!r}")
+        self.heuristic = heuristic
+        planner = PlannerParams(w_rep=0.0) if heuristic == "plain" else PlannerParams()
+        self.pipeline = SlowPipeline(vanilla=True, planner=planner)
 
     def plan(self, observation: Observation, *, job: int = 0, sink: StageSink = NULL_SINK) -> StackResult:
         return self.pipeline.run(self.scene(observation), sink=sink, source=self.name)

@@ -13,7 +13,7 @@ from dataclasses import KW_ONLY, dataclass, field
 from afsp.planning import SemanticCosts
 from afsp.scenario import Directive
 from afsp.stacks.base import Stack
-from afsp.stacks.builtin import AFSPStack, AStarStack, DeciderOption, MPCStack, RefineConfig
+from afsp.stacks.builtin import ASTAR_HEURISTICS, AFSPStack, AStarStack, DeciderOption, MPCStack, RefineConfig
 
 BUILTIN_STACKS: tuple[str, ...] = ("mpc", "astar", "afsp")
 LABELS = {"mpc": "MPC", "astar": "A*", "afsp": "AFSP"}
@@ -40,6 +40,9 @@ class StackConfig:
     refine: RefineConfig = field(default_factory=RefineConfig)
     detector: str = "oracle"
     """The topology detector of the decisions: ``oracle``, ``vlm:PATH`` or a user's ``module:ClassName``."""
+    astar_heuristic: str = "plain"
+    """The A* stack's heuristic: ``plain`` (distance only, the classical A*) or ``potential`` (plus the
+    repulsive field the Semantic-Guided A* keeps)."""
 
     def __post_init__(self) -> None:
         if not self.name or (self.name not in BUILTIN_STACKS and ":" not in self.name):
@@ -47,6 +50,9 @@ class StackConfig:
                              f"got {self.name!r}")
         if self.decider not in DECIDERS:
             raise ValueError(f"--decider: expected one of {', '.join(DECIDERS)}, got {self.decider!r}")
+        if self.astar_heuristic not in ASTAR_HEURISTICS:
+            raise ValueError(f"--astar-heuristic: expected one of {', '.join(ASTAR_HEURISTICS)}, "
+                             f"got {self.astar_heuristic!r}")
 
 
 def make_stack(config: StackConfig) -> Stack:
@@ -54,7 +60,7 @@ def make_stack(config: StackConfig) -> Stack:
     if config.name == "mpc":
         return MPCStack()
     if config.name == "astar":
-        return AStarStack(config.detector)
+        return AStarStack(config.detector, config.astar_heuristic)
     if config.name == "afsp":
         return AFSPStack(decider=config.decider, decider_options=config.decider_options, guide=config.guide,
                          theta=config.theta, refine=config.refine, detector=config.detector)

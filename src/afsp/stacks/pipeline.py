@@ -32,7 +32,14 @@ from typing import Protocol
 import numpy as np
 
 from afsp.decision import DecisionRequest, DecisionResult
-from afsp.planning import DEFAULT_COSTS, ScenarioPlan, SemanticCosts, plan_scenario, reference_speed
+from afsp.planning import (
+    DEFAULT_COSTS,
+    PlannerParams,
+    ScenarioPlan,
+    SemanticCosts,
+    plan_scenario,
+    reference_speed,
+)
 from afsp.planning.refinement import RefinementOutcome
 from afsp.scenario import Directive, Reference, Scenario
 
@@ -158,8 +165,9 @@ class SlowPipeline:
     always given); ``theta`` the θ policy; ``vanilla`` plans without directives (the A* stack)."""
 
     def __init__(self, *, decide: Callable[[DecisionRequest], DecisionResult] | None = None,
-                 theta: ThetaPolicy = FixedTheta(), vanilla: bool = False, source: str = "") -> None:
-        self.decide, self.theta, self.vanilla = decide, theta, vanilla
+                 theta: ThetaPolicy = FixedTheta(), vanilla: bool = False, source: str = "",
+                 planner: PlannerParams = PlannerParams()) -> None:
+        self.decide, self.theta, self.vanilla, self.planner = decide, theta, vanilla, planner
         self.source = source
         """Prefix of the decision source in the result (e.g. the decider's name)."""
 
@@ -211,7 +219,7 @@ class SlowPipeline:
         result.speed = reference_speed(result.decision.speed if result.decision else None, scene)
         started = time.perf_counter()
         plan = plan_scenario(scene, directives, theta or DEFAULT_COSTS, vanilla=not directives,
-                             speed=result.speed)
+                             speed=result.speed, params=self.planner)
         sink.end("planning", time.perf_counter() - started)
         result.plan = plan
         if plan.reference is None:
