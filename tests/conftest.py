@@ -3,6 +3,7 @@
 import os
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 os.environ.setdefault("MPLBACKEND", "Agg")
@@ -12,6 +13,19 @@ from hypothesis import settings  # noqa: E402
 
 settings.register_profile("ci", deadline=None, max_examples=150, derandomize=True)
 settings.load_profile("ci")
+
+CHECKOUT = Path(__file__).resolve().parents[1]
+CACHES = {".pytest_cache", ".hypothesis", ".ruff_cache", "__pycache__"}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def checkout_stays_clean():
+    """Tests write only to temporary folders. Anything new at the top of the checkout after the session is a
+    test writing into the user's working tree (a refused `vlm train` once left an empty runs/vlm/ there)."""
+    before = {p.name for p in CHECKOUT.iterdir()}
+    yield
+    left = {p.name for p in CHECKOUT.iterdir()} - before - CACHES
+    assert not left, f"the tests left {sorted(left)} in the checkout {CHECKOUT}"
 
 
 @dataclass(frozen=True)

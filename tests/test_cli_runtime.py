@@ -65,6 +65,8 @@ def test_exp3_latency_sweep_writes_rows_per_latency_and_stack_and_the_plot(tmp_p
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
     assert data["latencies_s"] == [0.0, 3.0] and data["runs"] == 6
+    # Without a terminal the progress is plain lines on stderr, ending at the whole count.
+    assert result.stderr.strip().splitlines()[-1].startswith("exp3: 5/5 runs")
     rows = list(csv.DictReader((tmp_path / "sweep.csv").open()))
     assert [(r["latency_s"], r["method"]) for r in rows] == [
         ("0.0", "mpc"), ("0.0", "astar"), ("0.0", "afsp"), ("3.0", "mpc"), ("3.0", "astar"), ("3.0", "afsp")]

@@ -162,11 +162,15 @@ def test_cli_train_and_eval_print_json_and_user_errors_are_one_line(stage1, data
                                  "--max-new-tokens", "4"])
     assert result.exit_code == 0, result.output
     assert '"parse_errors"' in result.stdout and '"oracle"' in result.stdout
-    result = runner.invoke(app, ["vlm", "train", "--model", str(tmp_path / "nope"), "--data", str(data)])
+    out = tmp_path / "train-out"
+    result = runner.invoke(app, ["vlm", "train", "--model", str(tmp_path / "nope"), "--data", str(data),
+                                 "--out", str(out)])
     assert result.exit_code == 2
     assert result.stderr.strip().count("\n") == 0 and "--allow-download" in result.stderr
-    result = runner.invoke(app, ["vlm", "train", "--model", stage1.best, "--data", str(data), "--stage", "3"])
+    result = runner.invoke(app, ["vlm", "train", "--model", stage1.best, "--data", str(data), "--stage", "3",
+                                 "--out", str(out)])
     assert result.exit_code == 2 and "--stage" in result.stderr
+    assert not out.exists()  # a refused training leaves no output folder behind
 
 
 def test_cli_compare_runs_the_three_strategies_and_the_oracle_row(tiny, data, tmp_path):

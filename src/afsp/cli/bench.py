@@ -17,7 +17,7 @@ app.add_typer(bench_app, name="bench")
 def bench_planner_command(
     repeats: int = typer.Option(300, "--repeats", min=5, help="Timed runs per planner on paper-s1."),
     repeats_large: int = typer.Option(20, "--repeats-large", min=3, help="Timed runs per planner on the 1 km case."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the generated 1 km road."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the generated 1 km road."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
 ) -> None:
     """Semantic-Guided A*, vanilla A* and networkx's astar_path on paper-s1 and a 1 km x 6-lane road."""
@@ -48,7 +48,7 @@ def bench_mpc_command(
     solves: int = typer.Option(500, "--solves", min=10, help="MPC solves to time."),
     horizon: int = typer.Option(15, "--horizon", min=2, help="Prediction horizon H."),
     obstacles: int = typer.Option(7, "--obstacles", min=0, help="Obstacles around the lane change."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the obstacle layout."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the obstacle layout."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
 ) -> None:
     """OSQP solve time of the LTV-MPC along a closed-loop lane change with obstacles nearby."""
@@ -72,9 +72,12 @@ def bench_closed_loop_command(
     """Wall time and real-time factor of the Experiment-3 sweep (3 scenarios x 3 stacks x repeats)."""
     import os
 
-    from afsp.experiments.exp3 import run_exp3
+    from afsp.cli.progress import progress
+    from afsp.experiments.exp3 import METHOD_ORDER, SCENARIOS, run_exp3
 
-    result = run_exp3(repeats=repeats, workers=workers or None)
+    total = len(SCENARIOS) * len(METHOD_ORDER) * repeats
+    with progress("bench closed-loop", total, "runs", transient=json_out) as tick:
+        result = run_exp3(repeats=repeats, workers=workers or None, progress=tick)
     data = {"runs": len(result.records), "workers": workers or os.cpu_count(), "wall_s": result.wall_s,
             "sim_s": result.sim_s, "real_time_factor": result.real_time_factor,
             "run_wall_s_median": sorted(r["wall_s"] for r in result.records)[len(result.records) // 2],

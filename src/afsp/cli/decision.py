@@ -9,6 +9,7 @@ from typing import Any
 import typer
 
 from afsp.cli.app import UsageError, app, configure_logging, ensure_out_dir, print_json, user_errors
+from afsp.cli.paths import check_out_dir, check_out_file
 
 _BACKEND_HELP = "Decision maker: rules (offline default), openai (any OpenAI-compatible server) or replay."
 
@@ -74,7 +75,7 @@ def decide(
     record: bool = _RECORD,
     on_miss: str = _ON_MISS,
     noise: bool = typer.Option(True, "--noise/--no-noise", help="Oracle detector noise (paper Table I)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the detector noise."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the detector noise."),
     ego_x: float | None = typer.Option(None, "--ego-x", help="Decide from a later ego position x [m]."),
     ego_lane: int | None = typer.Option(None, "--ego-lane", help="Decide with the ego in this lane."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
@@ -88,6 +89,7 @@ def decide(
 
     configure_logging(verbose)
     _check_backend(backend, "--backend")
+    _check_outputs(out, cassette, record)
     llm = _llm_options(model, base_url, api_key_env, timeout, retries, temperature, answer_format, cassette,
                        record, on_miss)
     loaded = load_scenario(scenario)
@@ -136,6 +138,12 @@ def decide(
                f"verification {result.verification.status.value}{extra}")
 
 
+def _check_outputs(out: Path | None, cassette: Path | None, record: bool) -> None:
+    check_out_dir(out)
+    if record:  # --record appends the answers to the cassette
+        check_out_file(cassette, "--cassette")
+
+
 def _parse_samples(text: str) -> tuple[int, int]:
     parts = text.split(",")
     try:
@@ -154,7 +162,7 @@ def exp1(
     b: str = typer.Option("rules", "--b", help="Decision maker B (rules, openai or replay)."),
     samples: str = typer.Option("5,5", "--samples", help="M,N: samples of A and of B per scene."),
     scenes: int = typer.Option(20, "--scenes", help="Decision-worthy random scenes besides the built-ins."),
-    seed: int = typer.Option(0, "--seed", help="First random-scenario seed."),
+    seed: int = typer.Option(0, "--seed", min=0, help="First random-scenario seed."),
     noise: bool = typer.Option(True, "--noise/--no-noise", help="Oracle detector noise (paper Table I)."),
     model: str | None = _MODEL,
     base_url: str | None = _BASE_URL,
@@ -176,6 +184,7 @@ def exp1(
     configure_logging(verbose)
     _check_backend(a, "--a")
     _check_backend(b, "--b")
+    _check_outputs(out, cassette, record)
     if a == "replay" and b == "replay":
         raise UsageError("--a/--b: only one side can replay the cassette; use rules or openai for the other")
     config = Exp1Config(a=a, b=b, samples=_parse_samples(samples), scenes=scenes, seed=seed, noise=noise)

@@ -9,6 +9,8 @@ from rich.console import Console
 from rich.table import Table
 
 from afsp.cli.app import app, ensure_out_dir, print_json, user_errors
+from afsp.cli.options import parse_theta
+from afsp.cli.paths import check_out_dir
 from afsp.experiments.exp2 import exp2_figure, run_exp2
 from afsp.planning import SemanticCosts
 from afsp.scenario import load_scenario
@@ -24,10 +26,11 @@ def exp2(
     json_out: bool = typer.Option(False, "--json", help="Print the results as JSON."),
 ) -> None:
     """Run vanilla A* and the guides G1-G3 on three map shifts; print the realized sequences and write a figure."""
+    check_out_dir(out)
     base = load_scenario(scenario)
     if heuristic not in ("default", "none"):
         raise ValueError(f"--heuristic: expected default or none, got {heuristic!r}")
-    result = run_exp2(base, SemanticCosts.parse(theta) if theta else SemanticCosts(), heuristic)  # type: ignore[arg-type]
+    result = run_exp2(base, parse_theta(theta) or SemanticCosts(), heuristic)  # type: ignore[arg-type]
     out_dir = ensure_out_dir(out)
     figure = exp2_figure(result, out_dir / "exp2.png", base.road.lanes)
     data = result.to_json() | {"figure": str(figure)}

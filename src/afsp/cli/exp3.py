@@ -6,11 +6,12 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from afsp.cli.app import app, ensure_out_dir, print_json, user_errors
 from afsp.cli.options import decision_source, parse_latencies, parse_methods, parse_theta, runtime_config
+from afsp.cli.paths import check_out_dir
+from afsp.cli.progress import progress
 from afsp.experiments.exp3 import (
     METHOD_LABEL,
     SCENARIOS,
@@ -94,6 +95,7 @@ def exp3(
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run MPC, A*-MPC and AFSP on the paper's three scenarios; print the paper's table and write the plots."""
+    check_out_dir(out)  # now, not after a sweep of minutes
     config = RunConfig(simulator=sim, theta=parse_theta(theta),
                        **decision_source(guide, decider, base_url, model, cassette),
                        runtime=runtime_config("sim", latency, slow_delay, fault, refine=refine and theta is None,
@@ -104,10 +106,7 @@ def exp3(
     total = len(names) * len(stacks) * repeats * (len(latencies) if latencies else 1)
     if latencies and "mpc" in stacks:
         total -= len(names) * repeats * (len(latencies) - 1)
-    with Progress(TextColumn("exp3"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console,
-                  transient=json_out) as bar:
-        task = bar.add_task("runs", total=total)
-        tick = lambda done, _total: bar.update(task, completed=done)  # noqa: E731
+    with progress("exp3", total, "runs", transient=json_out, console=console) as tick:
         if latencies:
             sweep = run_latency_sweep(latencies, names, stacks, repeats, config, workers or None, progress=tick)
         else:
@@ -133,12 +132,13 @@ def exp3(
 def demo(
     out: Path = typer.Option(Path("afsp-demo"), "--out", help="Directory for the figure and the AFSP GIF."),
     scenario: str = typer.Option("paper-s1", "--scenario", "-s", help="Scenario to drive."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the runs."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the runs."),
     json_out: bool = typer.Option(False, "--json", help="Print the three run records as JSON."),
 ) -> None:
     """MPC, A*-MPC and AFSP on paper-s1 with the embedded defaults: records side by side, a figure and a GIF."""
     from afsp.experiments.demo import run_demo
 
+    check_out_dir(out)
     result = run_demo(ensure_out_dir(out), scenario, seed)
     if json_out:
         print_json(result)

@@ -27,8 +27,8 @@ def parse_methods(text: str) -> tuple[str, ...]:
 
 
 def parse_theta(text: str | None) -> SemanticCosts | None:
-    """θ from ``C_CORR,C_DELAY,C_WRONG,C_OVER``; None when not given (θ0, refined by the AFSP stack)."""
-    return SemanticCosts.parse(text) if text else None
+    """θ from ``--theta C_CORR,C_DELAY,C_WRONG,C_OVER``; None when not given (θ0, refined by the AFSP stack)."""
+    return SemanticCosts.parse(text, "--theta") if text else None
 
 
 def parse_latencies(text: str) -> tuple[float, ...]:

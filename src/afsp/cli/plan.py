@@ -7,6 +7,8 @@ from pathlib import Path
 import typer
 
 from afsp.cli.app import app, print_json, user_errors
+from afsp.cli.options import parse_theta
+from afsp.cli.paths import FIGURE_SUFFIXES, check_out_file
 from afsp.planning import SemanticCosts, parse_guide, plan_scenario
 from afsp.scenario import load_scenario
 
@@ -27,8 +29,9 @@ def plan(
     """Plan a path through the scenario's lane grid that realizes the directives in order."""
     if heuristic not in ("default", "none"):
         raise ValueError(f"--heuristic: expected default or none, got {heuristic!r}")
+    check_out_file(plot, "--plot", FIGURE_SUFFIXES)
     loaded = load_scenario(scenario)
-    costs = SemanticCosts.parse(theta) if theta else SemanticCosts()
+    costs = parse_theta(theta) or SemanticCosts()
     directives = parse_guide(guide) if guide else None
     planned = plan_scenario(loaded, directives, costs, vanilla=vanilla, heuristic=heuristic)  # type: ignore[arg-type]
     result = planned.result

@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from afsp.cli.app import app, configure_logging, print_json, user_errors
+from afsp.cli.paths import FIGURE_SUFFIXES, check_memory_file, check_out_dir, check_out_file
 from afsp.planning import parse_guide
 from afsp.planning.refinement import DEFAULT_MAX_RETRIES, Memory, RefinementOutcome, default_memory_path, refine_theta
 from afsp.planning.refinement.tools import ArtifactStore
@@ -25,7 +26,7 @@ def _theta_text(theta) -> str:
 
 
 def _open_memory(path: Path | None, reset: bool) -> Memory:
-    return Memory.open(path or default_memory_path(), reset=reset)
+    return Memory.open(check_memory_file(path or default_memory_path()), reset=reset)  # type: ignore[arg-type]
 
 
 def _print_trace(outcome: RefinementOutcome, memory: Memory | None) -> None:
@@ -97,6 +98,8 @@ def refine(
         raise ValueError(f"--max-retries: expected an integer >= 0, got {max_retries}")
     if time_budget <= 0 or request_timeout <= 0:
         raise ValueError("--time-budget/--request-timeout: expected positive seconds")
+    check_out_file(plot, "--plot", FIGURE_SUFFIXES)
+    check_out_dir(artifacts, "--artifacts")
     loaded = load_scenario(scenario)
     directives = parse_guide(guide) if guide else None
     store = None if no_memory else _open_memory(memory, reset_memory)
@@ -157,6 +160,7 @@ def memory_export(
     json_out: bool = typer.Option(False, "--json", help="Print {memory, out, rows} as JSON."),
 ) -> None:
     """Write every row as one JSON line."""
+    check_out_file(out, "--out")
     store = _open_memory(memory, False)
     count = store.export_jsonl(out)
     if json_out:

@@ -8,6 +8,7 @@ import typer
 
 from afsp.cli.app import app, print_json, user_errors
 from afsp.cli.options import decision_source, parse_method, parse_theta, runtime_config
+from afsp.cli.paths import FIGURE_SUFFIXES, check_out_dir, check_out_file
 from afsp.experiments.metrics import run_record
 from afsp.runtime import RunConfig, check_components, run_closed_loop
 from afsp.scenario import load_scenario
@@ -19,7 +20,7 @@ def run(
     scenario: str = typer.Option("paper-s1", "--scenario", "-s", help="Built-in scenario name or YAML file."),
     method: str = typer.Option("afsp", "--method", "-m", help="mpc (lane keeping), astar (vanilla A* reference) or "
                                "afsp (Semantic-Guided A* with directives)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the perception noise and the initial-state jitter."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the perception noise and the initial-state jitter."),
     sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default), kinematic, carla "
                               "(CARLA_HOST/CARLA_PORT, needs the [carla] extra) or module:ClassName (your own)."),
     guide: str | None = typer.Option(None, "--guide", help="Fixed directives for afsp, e.g. right,keep,left."),
@@ -61,6 +62,9 @@ def run(
     json_out: bool = typer.Option(False, "--json", help="Print the run record as JSON."),
 ) -> None:
     """Drive a scenario with one stack and print its run record (FTime, TLen, AvgLD, SVar, MLat, ...)."""
+    check_out_dir(out)
+    check_out_file(gif, "--gif", (".gif",))
+    check_out_file(timeline, "--timeline", FIGURE_SUFFIXES)
     loaded = load_scenario(scenario)
     config = RunConfig(method=parse_method(method), seed=seed, simulator=sim, max_time=max_time,
                        theta=parse_theta(theta), **decision_source(guide, decider, base_url, model, cassette),
@@ -88,13 +92,13 @@ def run(
     if json_out:
         print_json(record)
         return
-    typer.echo(f"{record['scenario']} {record['method']} seed {seed}: "
-               f"{'success' if record['success'] else 'FAILED'}, collisions {record['collisions']}")
+    typer.echo(f"{record['scenario']} {record['method']} seed {seed}: {_outcome(record, max_time)}, "
+               f"collisions {record['collisions']}")
     for key in ("ftime", "tlen", "avg_ld", "svar", "mlat", "min_clearance", "mpc_ms_median", "mpc_ms_p99",
                 "missed_deadlines", "steps", "z_mean", "cloud_first_used_s", "reference_age_max_s", "uplink_bytes",
                 "jpeg_bytes_per_decision", "invalid_llm_answers", "fallbacks"):
         value = record[key]
-        typer.echo(f"  {key:<24} {value:.3f}" if isinstance(value, float) else f"  {key:<24} {value}")
+        typer.echo(f"  {key:<24} {_number(key, value)}")
     if record["directives"] is not None:
         typer.echo(f"  directives       {','.join(record['directives']) or '(none)'} from {record['decider']}")
     if record["faults"]:
@@ -102,3 +106,18 @@ def run(
     for path in (gif, timeline):
         if path is not None:
             typer.echo(f"wrote {path}")
+
+
+def _outcome(record: dict, max_time: float) -> str:
+    if record["success"]:
+        return "success"
+    if record["collisions"]:
+        return "FAILED (collision)"
+    return f"FAILED (goal not reached within --max-time {max_time:g} s)"
+
+
+def _number(key: str, value: object) -> str:
+    if isinstance(value, float):
+        # Byte counts are means of whole bytes: 21257, not 21257.000.
+        return f"{value:.0f}" if "bytes" in key else f"{value:.3f}"
+    return str(value)

@@ -10,6 +10,7 @@ import typer
 from afsp.cli.app import UsageError, app, configure_logging, print_json, user_errors
 from afsp.cli.bench import bench_app
 from afsp.cli.options import decider_options
+from afsp.cli.paths import check_memory_file
 
 
 @app.command()
@@ -50,7 +51,8 @@ def serve(
     if not no_memory:
         from afsp.planning.refinement import Memory, default_memory_path
 
-        store = Memory.open(memory or default_memory_path()).path  # refuses a foreign or corrupt file now
+        # Refuses a foreign or corrupt file, or a folder it cannot write in, now rather than at the first request.
+        store = Memory.open(check_memory_file(memory or default_memory_path())).path
     config = ServiceConfig(host=host, port=port, token=read_token(token_file), memory=store, decider=decider,
                            decider_options=options, refiner=refiner, max_body_bytes=max_body,
                            max_concurrency=max_concurrency, access_log=access_log).check()

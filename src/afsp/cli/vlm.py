@@ -11,6 +11,7 @@ from pathlib import Path
 import typer
 
 from afsp.cli.app import app, configure_logging, print_json, user_errors
+from afsp.cli.paths import check_out_dir, check_out_file
 
 dataset_app = typer.Typer(help="Build datasets of rendered front-camera frames and their topology.",
                           no_args_is_help=True)
@@ -67,6 +68,7 @@ def render(
     from afsp.perception.vlm.renderer import make_renderer
     from afsp.scenario import load_scenario
 
+    check_out_file(out, "--out", (".png", ".jpg", ".jpeg"))
     loaded = load_scenario(scenario)
     camera = Camera(width=width, height=height)
     ego = ego_from_scenario(loaded, x=x, lane=lane)
@@ -102,7 +104,7 @@ def render(
 def dataset_build(
     frames: int = typer.Option(..., "--frames", "-n", min=1, help="Number of informative frames."),
     out: Path = typer.Option(..., "--out", "-o", help="Dataset directory (resumes a partial build there)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of scenes, poses and the split."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of scenes, poses and the split."),
     test_fraction: float = typer.Option(0.1, "--test-fraction", help="Share of frames in the test split."),
     renderer: str = typer.Option("auto", "--renderer", help=_RENDERER_HELP),
     width: int = typer.Option(800, "--width", min=16, help="Image width [px]."),
@@ -111,17 +113,16 @@ def dataset_build(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log progress details."),
 ) -> None:
     """Build a dataset: rendered frames, chat conversations (JSON lines) and a train/test split."""
-    from rich.progress import Progress
-
+    check_out_dir(out)
+    from afsp.cli.progress import progress
     from afsp.perception.vlm.dataset import DatasetOptions, build_dataset
 
     configure_logging(verbose)
     options = DatasetOptions(frames=frames, seed=seed, test_fraction=test_fraction, width=width, height=height,
                              renderer=renderer)
     try:
-        with Progress(transient=True, disable=json_out) as bar:
-            task = bar.add_task("frames", total=frames)
-            manifest = build_dataset(out, options, progress=lambda done, total: bar.update(task, completed=done))
+        with progress("dataset build", frames, "frames", transient=True) as tick:
+            manifest = build_dataset(out, options, progress=tick)
     except _library_errors() as exc:
         _one_line(exc)
     if json_out:
@@ -137,10 +138,11 @@ def dataset_build(
 def vlm_tiny(
     out: Path = typer.Option(..., "--out", "-o", help="Directory to write the checkpoint to."),
     family: str = typer.Option("qwen2_vl", "--family", help="qwen2_vl, qwen2_5_vl or internvl."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the random weights."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the random weights."),
     json_out: bool = typer.Option(False, "--json", help="Print where the checkpoint went as JSON."),
 ) -> None:
     """Write a tiny random checkpoint (a few hundred thousand parameters) for smoke tests of the pipeline."""
+    check_out_dir(out)
     _quiet_transformers()
     from afsp.perception.vlm.tiny import build_tiny_checkpoint
 
@@ -172,7 +174,7 @@ def vlm_train(
     max_steps: int | None = typer.Option(None, "--max-steps", help="Optimizer steps per stage at most."),
     select: str = typer.Option("loss", "--select", help="Best checkpoint by validation loss or iou."),
     lora: bool = typer.Option(False, "--lora", help="Stage 2 with LoRA adapters on the language model (peft)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of shuffling and the validation split."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of shuffling and the validation split."),
     precision: str = PRECISION_OPTION,
     device: str | None = typer.Option(None, "--device", help="cpu, cuda or cuda:N (default: this rank's GPU if "
                                       "there is one, else the CPU)."),
@@ -182,6 +184,7 @@ def vlm_train(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log every epoch."),
 ) -> None:
     """Fine-tune a VLM on a dataset: stage 1 (language frozen), stage 2 (everything) or both."""
+    check_out_dir(out)
     configure_logging(verbose)
     _quiet_transformers()
     from afsp.perception.vlm.train import TrainConfig, train
@@ -313,6 +316,7 @@ def vlm_compare(
     json_out: bool = typer.Option(False, "--json", help="Print the comparison as JSON."),
 ) -> None:
     """The paper's strategy comparison: vision-only, full-parameter and two-stage fine-tuning, then eval."""
+    check_out_dir(out)
     _quiet_transformers()
     from afsp.perception.vlm.train import TrainConfig, compare_strategies
 

@@ -60,14 +60,20 @@ class SemanticCosts(NamedTuple):
         return self[_COST_INDEX[category]]
 
     @classmethod
-    def parse(cls, text: str) -> SemanticCosts:
-        """Parse ``"c1,c2,c3,c4"``."""
+    def parse(cls, text: str, name: str = "theta") -> SemanticCosts:
+        """Parse ``"c1,c2,c3,c4"``; ``name`` is the field the error messages name (e.g. ``--theta``)."""
+        expected = f"{name}: expected four numbers C_CORR,C_DELAY,C_WRONG,C_OVER, got {text!r}"
+        parts = text.split(",")
         try:
-            values = [float(v) for v in text.split(",")]
+            values = [float(v) for v in parts]
         except ValueError:
-            raise ValueError(f"theta: expected four numbers C_CORR,C_DELAY,C_WRONG,C_OVER, got {text!r}") from None
+            raise ValueError(expected) from None
         if len(values) != 4:
-            raise ValueError(f"theta: expected four numbers C_CORR,C_DELAY,C_WRONG,C_OVER, got {text!r}")
+            raise ValueError(expected)
+        for label, part, value in zip(("C_CORR", "C_DELAY", "C_WRONG", "C_OVER"), parts, values, strict=True):
+            # float() accepts "nan" and "inf"; a NaN cost breaks the search's ordering and --json's output.
+            if not math.isfinite(value):
+                raise ValueError(f"{name}: {label} must be a finite number, got {part.strip()!r}")
         return cls(*values)
 
 

@@ -431,7 +431,6 @@ def train(model: str | Path, data_dir: str | Path, out: str | Path, config: Trai
     world, rank, owns_group = _distributed(device)
     torch.manual_seed(config.seed)
     root, out = Path(data_dir), Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     records = load_records(root, "train")
     if not records:
         raise ValueError(f"--data {root}: the train split is empty")
@@ -447,6 +446,7 @@ def train(model: str | Path, data_dir: str | Path, out: str | Path, config: Trai
         if loaded.remote_code:
             raise CheckpointError(f"--model {model}: training needs a native checkpoint (Qwen2-VL, Qwen2.5-VL or "
                                   "InternVL -hf); remote-code checkpoints are inference-only here")
+        out.mkdir(parents=True, exist_ok=True)  # only once there is a model to train: a typo leaves no folder
         result = _train_stage(loaded, stage, train_records, val_records, root, out, config, precision, world, rank,
                               progress)
         results.append(result)
