@@ -93,3 +93,16 @@ def test_refine_with_the_llm_refiner_talks_to_the_given_base_url(tmp_path, monke
     assert result.exit_code == 0, result.output
     data = json.loads(result.output)
     assert data["refiner"] == "llm" and data["accepted"] and data["saved"]
+
+
+def test_refining_a_scene_the_memory_holds_adds_no_duplicate_row(tmp_path):
+    db = tmp_path / "m.sqlite"
+    first = json.loads(invoke("refine", "--scenario", "refine-case", "--memory", str(db), "--json").output)
+    again = [json.loads(invoke("refine", "--scenario", "refine-case", "--memory", str(db), "--json").output)
+             for _ in range(2)]
+    assert first["saved"] and "saved as memory row" in first["stop_reason"]
+    for outcome in again:
+        assert outcome["warm_start"]["source"] == "memory" and len(outcome["trials"]) == 1
+        assert outcome["saved_id"] == first["saved_id"] and "already in memory" in outcome["stop_reason"]
+    shown = json.loads(invoke("memory", "show", "--memory", str(db), "--json").output)
+    assert [r["id"] for r in shown["rows"]] == [first["saved_id"]]

@@ -241,6 +241,13 @@ class Memory:
         with self._connect() as conn:
             return int(conn.execute("SELECT COUNT(*) FROM scenes").fetchone()[0])
 
+    def identical(self, row: MemoryRow) -> MemoryRow | None:
+        """A stored row with the same scene, features, guidance, θ and verdict as ``row``, if any."""
+        for stored in self.rows(guidance=row.guidance, accepted=row.accepted):
+            if (stored.scene, stored.features, tuple(stored.theta)) == (row.scene, row.features, tuple(row.theta)):
+                return stored
+        return None
+
     def nearest(self, features: SceneFeatures, guidance: Sequence[Directive],
                 max_distance: float = math.inf) -> tuple[MemoryRow, float] | None:
         """The accepted row with the same guidance whose features are nearest (ties: the newest), with its

@@ -210,8 +210,10 @@ class RulesRefiner:
             record = toolbox.trials[-1]
             if record.verdict.acceptable:
                 if toolbox.memory is not None:
-                    saved_id = toolbox.save_scene(guidance, list(theta))["id"]
-                    stop = f"accepted on trial {trial}; saved as memory row {saved_id}"
+                    reply = toolbox.save_scene(guidance, list(theta))
+                    saved_id = reply["id"]
+                    where = "already in memory as row" if reply["existing"] else "saved as memory row"
+                    stop = f"accepted on trial {trial}; {where} {saved_id}"
                 else:
                     stop = f"accepted on trial {trial}; no memory to save into"
                 break

@@ -251,10 +251,14 @@ class ToolBox:
         row = MemoryRow(scene=self.scene, features=self.features.to_json(), guidance=directives,
                         theta=tuple(costs), metrics=metrics, accepted=record.verdict.acceptable,
                         source=self.source)
-        row_id = self.memory.add(row)
+        # Refining a scene the memory already holds (warm start at distance 0, accepted at once) must not add
+        # the same row again on every run.
+        existing = self.memory.identical(row)
+        row_id = existing.id if existing is not None else self.memory.add(row)
         if record.verdict.acceptable:
             self.saved.append(row_id)
-        return {"saved": True, "id": row_id, "accepted": record.verdict.acceptable, "scene": self.scene}
+        return {"saved": True, "id": row_id, "accepted": record.verdict.acceptable, "scene": self.scene,
+                "existing": existing is not None}
 
     # ---- the agent's entry point -------------------------------------------------------------------------------
 
