@@ -75,6 +75,25 @@ def test_plan_from_a_topology_alone_rebuilds_the_scene(service):
     assert any(j == 1 for _, j in reply.grid.blocked)
 
 
+def test_plan_and_refine_take_a_built_in_scenario_by_name(service):
+    # What the docs' first curl example sends: {"scenario": "paper-s1"}.
+    response = httpx.post(f"{service.url}/v1/plan", json={"scenario": "paper-s1"}, timeout=10)
+    assert response.status_code == 200, response.text
+    reply = PlanReply.model_validate_json(response.content)
+    local = plan_scenario(load_scenario("paper-s1"))
+    assert np.array_equal(reply.reference_samples(), local.reference.samples)
+    refined = httpx.post(f"{service.url}/v1/refine", json={"scenario": "refine-case"}, timeout=30)
+    assert refined.status_code == 200, refined.text
+
+
+@pytest.mark.parametrize("name", ["unicorn", "/etc/passwd", "src/afsp/scenario/data/paper-s1.yaml"])
+def test_a_scenario_name_that_is_not_built_in_is_refused(service, name):
+    response = httpx.post(f"{service.url}/v1/plan", json={"scenario": name}, timeout=10)
+    assert response.status_code == 422
+    message = response.json()["error"]["message"]
+    assert "built-in scenario name" in message and "paper-s1" in message
+
+
 def test_refine_equals_in_process_refinement(client):
     scenario = load_scenario("refine-case")
     local = refine_theta(scenario, None, "rules", None, 5)

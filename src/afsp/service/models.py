@@ -68,6 +68,22 @@ def _check_label(value: str, field: str) -> str:
     return value
 
 
+def _builtin_or_object(value: Any) -> Any:
+    """``"paper-s1"`` for the built-in scenario of that name, so a first request need not spell out a whole
+    scenario. Only built-in names: a string is never read as a path on the service's machine."""
+    if not isinstance(value, str):
+        return value
+    from afsp.scenario import builtin_names, load_scenario
+
+    if value not in builtin_names():
+        raise ValueError(f"expected a scenario object or a built-in scenario name ({', '.join(builtin_names())}), "
+                         f"got {value[:40]!r}")
+    return load_scenario(value)
+
+
+SCENARIO_HELP = "the planner's scene: a Scenario object or the name of a built-in scenario such as paper-s1"
+
+
 def _check_scenario(scenario: Scenario) -> Scenario:
     _check_label(scenario.name, "scenario.name")
     if len(scenario.description) > 500:
@@ -137,7 +153,7 @@ class PlanBody(_Body):
     scene, sent by the vehicle) or ``request`` (the topology, from which the service rebuilds the scene)."""
 
     version: Literal[1] = API_VERSION
-    scenario: Scenario | None = None
+    scenario: Scenario | None = Field(None, description=SCENARIO_HELP)
     request: DecideBody | None = None
     directives: list[Directive] | None = Field(
         None, max_length=10, description="the directives (default: the scenario's guide); none: vanilla A*")
@@ -146,6 +162,8 @@ class PlanBody(_Body):
     heuristic: Literal["default", "none"] = "default"
     speed: float | None = Field(None, gt=0.0, le=60.0, description="reference speed [m/s] (default: the "
                                                                      "scenario's target speed)")
+
+    _scenario_name = field_validator("scenario", mode="before")(_builtin_or_object)
 
     @model_validator(mode="after")
     def _one_scene(self) -> PlanBody:
@@ -173,13 +191,15 @@ class SlowBody(_Body):
 
     version: Literal[1] = API_VERSION
     request: DecideBody | None = None
-    scenario: Scenario | None = None
+    scenario: Scenario | None = Field(None, description=SCENARIO_HELP)
     guide: list[Directive] | None = Field(None, min_length=0, max_length=10,
                                           description="fixed directives: no decision maker is asked")
     theta: Theta | None = Field(None, description="fixed θ: no refinement")
     refine: bool = True
     max_retries: int = Field(5, ge=0, le=MAX_RETRIES)
     vanilla: bool = False
+
+    _scenario_name = field_validator("scenario", mode="before")(_builtin_or_object)
 
     @model_validator(mode="after")
     def _inputs(self) -> SlowBody:
@@ -196,8 +216,10 @@ class NearestBody(_Body):
     """Which accepted memory row a scene would warm-start from."""
 
     version: Literal[1] = API_VERSION
-    scenario: Scenario
+    scenario: Scenario = Field(description=SCENARIO_HELP)
     guidance: list[Directive] = Field(min_length=1, max_length=10)
+
+    _scenario_name = field_validator("scenario", mode="before")(_builtin_or_object)
 
     @field_validator("scenario")
     @classmethod

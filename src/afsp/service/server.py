@@ -3,7 +3,6 @@ or in a child process (the load test, so the load generator does not share the s
 
 from __future__ import annotations
 
-import logging
 import os
 import socket
 import subprocess
@@ -16,8 +15,6 @@ import uvicorn
 
 from afsp.service.app import create_app
 from afsp.service.config import TOKEN_ENV, ServiceConfig
-
-log = logging.getLogger(__name__)
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -45,8 +42,9 @@ def serve(config: ServiceConfig) -> None:
     config.check()
     sock = bind(config.host, config.port)
     host, port = sock.getsockname()[:2]
-    log.warning("afsp service on http://%s:%d/v1 (auth %s, memory %s, decider %s)", host, port,
-                "on" if config.token else "off", config.memory or "none", config.decider)
+    # The start-up line is what the user waits for, not a warning: stderr, whatever the log level.
+    print(f"afsp service on http://{host}:{port}/v1 (auth {'on' if config.token else 'off'}, memory "
+          f"{config.memory or 'none'}, decider {config.decider})", file=sys.stderr, flush=True)
     uvicorn.Server(_uvicorn_config(config)).run(sockets=[sock])
 
 
