@@ -76,9 +76,9 @@ def run(
     trace = run_closed_loop(loaded, config)
     record = run_record(trace)
     if gif is not None:
-        from afsp.experiments.video import write_gif
+        from afsp.experiments.video import write_run_gif
 
-        write_gif(trace.frames, gif)
+        write_run_gif(trace, gif)
         record["gif"] = str(gif)
     if timeline is not None:
         from afsp.experiments.timeline import save_timeline

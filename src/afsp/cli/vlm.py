@@ -65,6 +65,7 @@ def render(
     """Render the ego's front-camera frame of a scenario (with the oracle's camera model)."""
     from afsp.perception.camera import Camera
     from afsp.perception.detector import NoiseModel, OracleDetector, ego_from_scenario, objects_from_scenario
+    from afsp.perception.render import camera_inside
     from afsp.perception.vlm.renderer import make_renderer
     from afsp.scenario import load_scenario
 
@@ -77,6 +78,12 @@ def render(
         drawer = make_renderer(renderer, camera)
     except _library_errors() as exc:
         _one_line(exc)
+    inside = camera_inside(objects, ego, camera)
+    if inside is not None:
+        rear = inside.x - 0.5 * inside.length
+        typer.echo(f"warning: the camera at x = {ego.x:g} m is inside {inside.category} #{inside.object_id} (x "
+                   f"{rear:g} to {inside.x + 0.5 * inside.length:g} m), so the frame shows it from the inside; "
+                   f"try --x {rear - 0.5 * loaded.ego.length - 1.0:g}", err=True)
     try:
         image = drawer.render(objects, ego, loaded.road)
     finally:
@@ -94,6 +101,7 @@ def render(
     image.save(out)
     if json_out:
         print_json({"out": str(out), "renderer": getattr(drawer, "display", None), "ego": [ego.x, ego.y, ego.psi],
+                    "camera_inside": None if inside is None else inside.object_id,
                     "topology": graph.model_dump(mode="json"), "text": graph.to_text()})
         return
     typer.echo(f"wrote {out} ({width}x{height}, {getattr(drawer, 'display', '?')}, {len(graph.nodes)} visible)")

@@ -9,7 +9,7 @@ import numpy as np
 
 from afsp.experiments.metrics import run_record
 from afsp.experiments.plots import save_trajectory_figure
-from afsp.experiments.video import write_gif
+from afsp.experiments.video import write_run_gif
 from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import load_scenario
 
@@ -27,6 +27,6 @@ def run_demo(out: Path, scenario_name: str = "paper-s1", seed: int = 0, config: 
             run["reference_xy"] = np.asarray(trace.plan.reference.samples[::2, :2]).tolist()
         runs.append(run)
         if method == "afsp":
-            gif = write_gif(trace.frames, out / "afsp.gif")
+            gif = write_run_gif(trace, out / "afsp.gif")
     figure = save_trajectory_figure(out / "trajectories.png", scenario, runs)
     return {"records": records, "files": {"figure": str(figure), "gif": str(gif)}}

@@ -188,16 +188,26 @@ def summarise(rows: list[SceneResult], name_a: str, name_b: str) -> dict:
 
 
 def _histogram(path: Path, series: dict[str, list[float]], xlabel: str, bins: int | np.ndarray) -> None:
-    fig = Figure(figsize=(6.4, 4.0), dpi=100)
+    """Every series over the same bins, side by side within each bin: overlaid, one series hid another
+    (A and B of equal deciders coincide exactly), and separately binned they could not be compared."""
+    fig = Figure(figsize=(6.4, 4.0), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    for label, values in series.items():
-        if values:
-            ax.hist(values, bins=bins, alpha=0.6, label=label)
+    shown = {label: np.asarray(values, dtype=float) for label, values in series.items() if len(values)}
+    if isinstance(bins, int) and shown:
+        every = np.concatenate(list(shown.values()))
+        low, high = float(every.min()), float(every.max())
+        if low > 0 and high / low > 50:  # latencies span decades: log-spaced bins on a log axis
+            bins = np.geomspace(low, high * (1 + 1e-9), bins + 1)
+            ax.set_xscale("log")
+        else:
+            bins = np.linspace(low, high if high > low else low + 1.0, bins + 1)
+    if shown:
+        ax.hist(list(shown.values()), bins=bins, label=list(shown), color=["#1f77b4", "#ff7f0e"][:len(shown)]
+                if len(shown) <= 2 else None, edgecolor="black", linewidth=0.3)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("count")
     ax.legend()
-    fig.tight_layout()
     fig.savefig(path)
 
 

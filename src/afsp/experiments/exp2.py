@@ -126,17 +126,23 @@ def run_exp2(scenario: Scenario | str = "exp2", theta: SemanticCosts = DEFAULT_C
 
 def exp2_figure(result: Exp2Result, path: Path, road_lanes: int) -> Path:
     """One panel per shift: the four paths over the shifted grid and the fixed obstacles."""
-    from afsp.experiments.plots import COLORS, PlanDrawing, plan_axes, plt
+    from afsp.experiments.plots import COLORS, PlanDrawing, _plan_axes_height, plan_axes, plan_legend, plt
 
-    fig, axes = plt.subplots(len(result.plans), 1, figsize=(11, 2.9 * len(result.plans)), squeeze=False)
+    grids = [plans[0][1] for plans in result.plans.values()]
+    width = 11.0
+    height = sum(_plan_axes_height(g, width - 0.8, road_lanes) + 0.45 for g in grids) + 0.9
+    fig, axes = plt.subplots(len(result.plans), 1, figsize=(width, height), squeeze=False, sharex=True,
+                             layout="constrained")
+    note = ""
     for ax, (shift_name, plans) in zip(axes[:, 0], result.plans.items(), strict=True):
         grid = plans[0][1]
         drawings = [PlanDrawing(planner, plan, reference, color)
                     for color, (planner, _, plan, reference) in zip(COLORS, plans, strict=False)]
-        plan_axes(ax, grid, drawings, title=f"{shift_name}: map shift {SHIFTS[shift_name]} m (dx, dy)",
-                  road_lanes=road_lanes)
-        ax.legend(loc="upper right", fontsize=7, ncol=4)
-    fig.tight_layout()
+        note = plan_axes(ax, grid, drawings, title=f"{shift_name}: map shift {SHIFTS[shift_name]} m (dx, dy)",
+                         road_lanes=road_lanes)
+    for ax in axes[:-1, 0]:
+        ax.set_xlabel("")
+    plan_legend(fig, axes[0, 0], note)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -16,8 +16,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from afsp.runtime import RunTrace  # noqa: E402
 
-_METHOD_STYLE = {"mpc": ("MPC", "#7f7f7f"), "astar": ("A*", "#1f77b4"), "afsp": ("AFSP", "#d62728")}
-
 
 def save_timeline(path: Path, trace: RunTrace) -> Path:
     """z_t and the age of the cloud reference the MPC used, per control step, with the slow layer's requests
@@ -59,25 +57,42 @@ def save_timeline(path: Path, trace: RunTrace) -> Path:
 def save_latency_sweep_plot(path: Path, rows: Sequence[dict]) -> Path:
     """FTime, MLat and collisions against the slow-layer latency, one line per stack (mean over scenarios,
     error bars: std over runs). ``rows``: the sweep's per-(latency, method) summary rows."""
+    from matplotlib.ticker import MaxNLocator
+
+    from afsp.experiments.plots import METHOD_COLORS, METHOD_NAMES, METHOD_STYLES
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
-    for method, (label, colour) in _METHOD_STYLE.items():
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.9), layout="constrained")
+    methods = [m for m in ("mpc", "astar", "afsp") if any(r["method"] == m for r in rows)]
+    latencies = sorted({r["latency_s"] for r in rows})
+    # A*-MPC and AFSP often agree to the millimetre: each stack is shifted a little along L, with its own
+    # marker and line style, so that no series hides another.
+    dodge = 0.012 * (max(latencies) - min(latencies) or 1.0)
+    most = 0
+    for n, method in enumerate(methods):
         group = sorted((r for r in rows if r["method"] == method), key=lambda r: r["latency_s"])
-        if not group:
-            continue
-        xs = [r["latency_s"] for r in group]
+        xs = np.array([r["latency_s"] for r in group]) + (n - (len(methods) - 1) / 2) * dodge
+        style = {"color": METHOD_COLORS[method], "marker": METHOD_STYLES[method]["marker"], "markersize": 5,
+                 "linestyle": ("-", "--", ":")[n % 3], "linewidth": 1.4}
+        label = METHOD_NAMES[method] + (" (no slow layer)" if method == "mpc" else "")
         for ax, key in zip(axes[:2], ("ftime", "mlat"), strict=True):
             ys = [np.nan if r[key] is None else r[key] for r in group]
             errs = [0.0 if r[f"{key}_std"] is None else r[f"{key}_std"] for r in group]
-            ax.errorbar(xs, ys, yerr=errs, marker="o", capsize=3, color=colour, label=label)
-        axes[2].plot(xs, [r["collisions"] for r in group], marker="o", color=colour, label=label)
-    for ax, title in zip(axes, ("FTime [s] (successful runs)", "MLat [m]", "collisions (runs)"), strict=True):
+            ax.errorbar(xs, ys, yerr=errs, capsize=3, label=label if key == "ftime" else None, **style)
+        collisions = [r["collisions"] for r in group]
+        most = max([most, *collisions])
+        axes[2].plot(xs, collisions, **style)
+    for ax, (title, unit) in zip(axes, (("FTime (successful runs)", "FTime [s]"), ("MLat", "MLat [m]"),
+                                        ("collisions", "runs with a collision")), strict=True):
         ax.set_xlabel("slow-layer latency L [s]")
-        ax.set_title(title)
+        ax.set_ylabel(unit)
+        ax.set_title(title, fontsize=10)
+        ax.set_xticks(latencies)
         ax.grid(alpha=0.3)
-    axes[0].legend()
-    fig.tight_layout()
+    axes[2].yaxis.set_major_locator(MaxNLocator(integer=True))
+    axes[2].set_ylim(-0.2, max(1, most) + 0.5)  # counts: never the -0.04 ... 0.04 of an all-zero autoscale
+    fig.legend(loc="outside lower center", ncol=len(methods), frameon=False)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -109,3 +109,23 @@ def jpeg_bytes(image: Image.Image, quality: int = 90) -> bytes:
     buffer = io.BytesIO()
     image.save(buffer, format="JPEG", quality=quality)
     return buffer.getvalue()
+
+
+def camera_inside(objects: Sequence[ObjectState], ego: VehicleState,
+                  camera: Camera | None = None) -> ObjectState | None:
+    """The object whose footprint holds the camera, if any. Every renderer then draws that object from the
+    inside (sky and one flat colour) and nothing of the road: a frame worth a warning, not a dataset image."""
+    camera = camera or Camera()
+    c, s = np.cos(ego.psi), np.sin(ego.psi)
+    cx, cy = ego.x + c * camera.mount_x - s * camera.mount_y, ego.y + s * camera.mount_x + c * camera.mount_y
+    for obj in objects:
+        dx, dy = cx - obj.x, cy - obj.y
+        if obj.radius is not None:
+            if np.hypot(dx, dy) <= obj.radius:
+                return obj
+            continue
+        ch, sh = np.cos(obj.heading), np.sin(obj.heading)
+        along, across = ch * dx + sh * dy, -sh * dx + ch * dy
+        if abs(along) <= 0.5 * obj.length and abs(across) <= 0.5 * obj.width:
+            return obj
+    return None

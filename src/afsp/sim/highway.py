@@ -50,11 +50,11 @@ from afsp.scenario.model import Obstacle, Scenario  # noqa: E402
 from afsp.scenario.state import Control, ObjectState, VehicleState  # noqa: E402
 from afsp.sim.bicycle import check_control, no_reverse_accel, saturate  # noqa: E402
 from afsp.sim.protocol import CONTROL_PERIOD, Overlay, SimState  # noqa: E402
-from afsp.sim.view import ViewConfig  # noqa: E402
+from afsp.sim.view import EGO_RGB, VEHICLE_RGB, ViewConfig, marker_polygon, prop_style  # noqa: E402
 
 logger = logging.getLogger(__name__)
 
-_EGO_COLOR = (50, 200, 0)
+_EGO_COLOR = EGO_RGB
 _CRASHED_COLOR = (255, 100, 100)
 
 
@@ -175,6 +175,8 @@ class HighwaySimulator:
         length, width = (spec.length, spec.width) if spec.is_box else (2 * spec.radius, 2 * spec.radius)
         if spec.kind is ObjectKind.VEHICLE or spec.speed != 0.0:
             body: RoadObject = Vehicle(self._road, position, heading, float(spec.speed))
+            # highway-env paints every other vehicle and every obstacle the same yellow.
+            body.color = VEHICLE_RGB if spec.kind is ObjectKind.VEHICLE else prop_style(spec.category).rgb
         else:
             body = HighwayObstacle(self._road, position, heading)
         return _sized(body, length, width)  # type: ignore[arg-type]
@@ -253,6 +255,14 @@ class HighwaySimulator:
         RoadGraphics.display_road_objects(self._road, surface, offscreen=True)
         RoadGraphics.display_traffic(self._road, surface,
                                      simulation_frequency=self.config.simulation_frequency, offscreen=True)
+        for placed in self._placed:
+            if placed.spec.kind is not ObjectKind.VEHICLE:  # a prop: its family's marker over its footprint
+                style = prop_style(placed.spec.category)
+                u, v = surface.vec2pix(placed.body.position)
+                corners = marker_polygon(style.shape, u, v, max(6.0, 1.5 * placed.spec.radius * view.scaling)
+                                         if placed.spec.radius else 6.0)
+                pygame.draw.polygon(surface, style.rgb, corners)
+                pygame.draw.polygon(surface, (0, 0, 0), corners, 1)
         for overlay in overlays:
             pixels = [surface.vec2pix(p) for p in _mirror_points(overlay.points)]
             if len(pixels) == 1:

@@ -19,19 +19,19 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw
 
+from afsp.scenario.categories import ObjectKind, category_kind, is_category
 from afsp.scenario.model import Scenario
 from afsp.scenario.state import Control, ObjectState, VehicleState
 from afsp.sim.bicycle import bicycle_step, check_control, crashed_command, no_reverse_accel, saturate
 from afsp.sim.protocol import CONTROL_PERIOD, Overlay, SimState
-from afsp.sim.view import ViewConfig
+from afsp.sim.view import EGO_RGB, VEHICLE_RGB, ViewConfig, marker_polygon, prop_style
 
 logger = logging.getLogger(__name__)
 
 _ROAD = (100, 100, 100)
 _OFFROAD = (60, 110, 60)
 _LINE = (255, 255, 255)
-_OBJECT = (200, 200, 0)
-_EGO = (50, 200, 0)
+_EGO = EGO_RGB
 _CRASHED = (255, 100, 100)
 
 
@@ -174,10 +174,14 @@ class KinematicSimulator:
             draw.line(pix(np.array([[x_lo, y_line], [x_hi, y_line]])), fill=_LINE, width=1)
         for b in self._bodies:
             if b.radius is None:
-                draw.polygon(pix(box_corners(b.x, b.y, b.heading, b.length, b.width)), fill=_OBJECT)
-            else:
-                draw.ellipse(_bounds(pix(np.array([[b.x - b.radius, b.y + b.radius],
-                                                   [b.x + b.radius, b.y - b.radius]]))), fill=_OBJECT)
+                fill = VEHICLE_RGB if is_category(b.category) and category_kind(b.category) is ObjectKind.VEHICLE \
+                    else prop_style(b.category).rgb
+                draw.polygon(pix(box_corners(b.x, b.y, b.heading, b.length, b.width)), fill=fill)
+            else:  # a prop: its family's marker, at least 6 px, so that it reads at this scale
+                style = prop_style(b.category)
+                (u, v), = pix(np.array([[b.x, b.y]]))
+                draw.polygon(marker_polygon(style.shape, u, v, max(6.0, 1.5 * b.radius * view.scaling)),
+                             fill=style.rgb, outline=(0, 0, 0))
         ego = self._scenario.ego
         draw.polygon(pix(box_corners(self._ego.x, self._ego.y, self._ego.psi, ego.length, ego.width)),
                      fill=_CRASHED if self._collided else _EGO)
