@@ -64,6 +64,13 @@ def test_exp1_rules_against_rules_is_fully_consistent(tmp_path):
         assert (tmp_path / name).stat().st_size > 0, name
 
 
+def test_exp1_says_how_its_scenes_are_made_up(tmp_path):
+    result = invoke("exp1", "--samples", "1,1", "--scenes", "2")
+    assert result.exit_code == 0, result.output
+    # paper-s1/s2/s3 share one world: exp2, paper-s1 and refine-case are the three built-in worlds
+    assert "scenes: 5 (3 built-in worlds + 2 random)" in result.output
+
+
 class AlwaysKeep:
     name = "scripted"
     model = DEFAULT_MODEL

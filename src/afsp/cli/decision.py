@@ -199,7 +199,10 @@ def exp1(
         print_json({**summary, "files": [str(f) for f in files]})
         return
     score, lat_a, lat_b = summary["score"], summary["latency_a_s"], summary["latency_b_s"]
-    typer.echo(f"scenes: {summary['scenes']}  A={summary['a']}  B={summary['b']}  samples {samples}")
+    randoms = sum(row["name"].startswith("random-") for row in record_out["scenes"])
+    # Built-in scenarios that share a world (paper-s1/s2/s3) count once, so K random scenes give K + 3.
+    typer.echo(f"scenes: {summary['scenes']} ({summary['scenes'] - randoms} built-in worlds + {randoms} random)  "
+               f"A={summary['a']}  B={summary['b']}  samples {samples}")
     if summary["scenes"]:
         typer.echo(f"consistency score: mean {score['mean']:.3f}, median {score['median']:.3f}")
         typer.echo(f"latency A: median {lat_a['median'] * 1e3:.2f} ms, p90 {lat_a['p90'] * 1e3:.2f} ms; "

@@ -68,7 +68,7 @@ def save_latency_sweep_plot(path: Path, rows: Sequence[dict]) -> Path:
     latencies = sorted({r["latency_s"] for r in rows})
     # A*-MPC and AFSP often agree to the millimetre: each stack is shifted a little along L, with its own
     # marker and line style, so that no series hides another.
-    dodge = 0.012 * (max(latencies) - min(latencies) or 1.0)
+    dodge = 0.02 * (max(latencies) - min(latencies) or 1.0)
     most = 0
     for n, method in enumerate(methods):
         group = sorted((r for r in rows if r["method"] == method), key=lambda r: r["latency_s"])
