@@ -109,7 +109,8 @@ def _root(
     version: bool = typer.Option(False, "--version", is_eager=True, callback=_print_version,
                                  help="Print the version and exit."),
 ) -> None:
-    """Agentic Fast-Slow Planning: topology perception, LLM directives, Semantic-Guided A* and LTV-MPC."""
+    """Options of ``afsp`` itself, given before the command (the app's help text is set above)."""
+
 
 console = Console(stderr=True)
 F = TypeVar("F", bound=Callable[..., Any])
