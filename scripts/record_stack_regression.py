@@ -2,7 +2,9 @@
 
 Run once, on the commit *before* a refactor that must not change behaviour, and commit the output with that
 commit's id in it; never regenerate it from the code under test (the test would then compare the code with
-itself). Usage::
+itself). The fixture in the repository was recorded by this script's first version at 423aeea (before
+``afsp.stacks``, with ``RunConfig(method=...)``); this version records the same runs through today's API with the
+options that restore that commit's baselines (``--mpc-side commit --astar-heuristic potential``). Usage::
 
     python scripts/record_stack_regression.py tests/fixtures/stack_regression.json
 """
@@ -14,9 +16,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+from afsp.control import MPCConfig
 from afsp.experiments.metrics import run_record
 from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import load_scenario
+from afsp.stacks import StackConfig
 
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3")
 METHODS = ("mpc", "astar", "afsp")
@@ -35,8 +39,9 @@ def main(out: Path) -> None:
             scenario = load_scenario(name)
             for method in METHODS:
                 for seed in SEEDS:
-                    record = run_record(run_closed_loop(scenario, RunConfig(method=method, seed=seed,
-                                                                            simulator=simulator)))
+                    config = RunConfig(stack=StackConfig(method, astar_heuristic="potential"), seed=seed,
+                                       simulator=simulator, mpc=MPCConfig(side_rule="commit"))
+                    record = run_record(run_closed_loop(scenario, config))
                     for key in WALL_CLOCK_FIELDS:
                         record.pop(key, None)
                     runs.append(record)

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from afsp.cli.app import app, ensure_out_dir, print_json, user_errors
@@ -19,6 +18,8 @@ from afsp.cli.options import (
     runtime_config,
     stack_config,
 )
+from afsp.cli.paths import check_out_dir
+from afsp.cli.progress import progress
 from afsp.experiments.exp3 import (
     SCENARIOS,
     Exp3Result,
@@ -105,6 +106,7 @@ def exp3(
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run MPC, A*-MPC and AFSP on the paper's three scenarios; print the paper's table and write the plots."""
+    check_out_dir(out)  # now, not after a sweep of minutes
     config = RunConfig(stack=stack_config("afsp", theta=theta, guide=guide, decider=decider, base_url=base_url,
                                           model=model, cassette=cassette, refine=refine,
                                           astar_heuristic=astar_heuristic),
@@ -116,10 +118,7 @@ def exp3(
     total = len(names) * len(stacks) * repeats * (len(latencies) if latencies else 1)
     if latencies:  # a stack without slow work runs once, not at every latency
         total -= sum(not has_slow_work(m) for m in stacks) * len(names) * repeats * (len(latencies) - 1)
-    with Progress(TextColumn("exp3"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console,
-                  transient=json_out) as bar:
-        task = bar.add_task("runs", total=total)
-        tick = lambda done, _total: bar.update(task, completed=done)  # noqa: E731
+    with progress("exp3", total, "runs", transient=json_out, console=console) as tick:
         if latencies:
             sweep = run_latency_sweep(latencies, names, stacks, repeats, config, workers or None, progress=tick)
         else:
@@ -145,7 +144,7 @@ def exp3(
 def demo(
     out: Path = typer.Option(Path("afsp-demo"), "--out", help="Directory for the figure and the AFSP GIF."),
     scenario: str = typer.Option("paper-s1", "--scenario", "-s", help="Scenario to drive."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the runs."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the runs."),
     mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the three run records as JSON."),
@@ -153,6 +152,7 @@ def demo(
     """MPC, A*-MPC and AFSP on paper-s1 with the embedded defaults: records side by side, a figure and a GIF."""
     from afsp.experiments.demo import run_demo
 
+    check_out_dir(out)
     config = RunConfig(stack=stack_config(astar_heuristic=astar_heuristic), mpc=mpc_config(mpc_side))
     result = run_demo(ensure_out_dir(out), scenario, seed, config)
     if json_out:

@@ -8,6 +8,7 @@ import typer
 
 from afsp.cli.app import app, print_json, user_errors
 from afsp.cli.options import ASTAR_HEURISTIC_HELP, MPC_SIDE_HELP, mpc_config, runtime_config, stack_config
+from afsp.cli.paths import FIGURE_SUFFIXES, check_out_dir, check_out_file
 from afsp.experiments.metrics import run_record
 from afsp.runtime import RunConfig, check_components, run_closed_loop
 from afsp.scenario import load_scenario
@@ -20,7 +21,7 @@ def run(
     method: str = typer.Option("afsp", "--method", "-m", help="mpc (lane keeping), astar (vanilla A* reference), "
                                "afsp (Semantic-Guided A* with directives) or module:ClassName (your own stack, "
                                "see afsp.stacks)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the perception noise and the initial-state jitter."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the perception noise and the initial-state jitter."),
     sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default), kinematic, carla "
                               "(CARLA_HOST/CARLA_PORT, needs the [carla] extra) or module:ClassName (your own)."),
     guide: str | None = typer.Option(None, "--guide", help="Fixed directives for afsp, e.g. right,keep,left."),
@@ -64,6 +65,9 @@ def run(
     json_out: bool = typer.Option(False, "--json", help="Print the run record as JSON."),
 ) -> None:
     """Drive a scenario with one stack and print its run record (FTime, TLen, AvgLD, SVar, MLat, ...)."""
+    check_out_dir(out)
+    check_out_file(gif, "--gif", (".gif",))
+    check_out_file(timeline, "--timeline", FIGURE_SUFFIXES)
     loaded = load_scenario(scenario)
     stack = stack_config(method, theta=theta, guide=guide, decider=decider, base_url=base_url, model=model,
                          cassette=cassette, refine=refine, detector=detector, astar_heuristic=astar_heuristic)
@@ -81,9 +85,9 @@ def run(
     trace = run_closed_loop(loaded, config, stack=remote)
     record = run_record(trace)
     if gif is not None:
-        from afsp.experiments.video import write_gif
+        from afsp.experiments.video import write_run_gif
 
-        write_gif(trace.frames, gif)
+        write_run_gif(trace, gif)
         record["gif"] = str(gif)
     if timeline is not None:
         from afsp.experiments.timeline import save_timeline
@@ -97,13 +101,13 @@ def run(
     if json_out:
         print_json(record)
         return
-    typer.echo(f"{record['scenario']} {record['method']} seed {seed}: "
-               f"{'success' if record['success'] else 'FAILED'}, collisions {record['collisions']}")
+    typer.echo(f"{record['scenario']} {record['method']} seed {seed}: {_outcome(record, max_time)}, "
+               f"collisions {record['collisions']}")
     for key in ("ftime", "tlen", "avg_ld", "svar", "mlat", "min_clearance", "mpc_ms_median", "mpc_ms_p99",
                 "missed_deadlines", "steps", "z_mean", "cloud_first_used_s", "reference_age_max_s", "uplink_bytes",
                 "jpeg_bytes_per_decision", "invalid_llm_answers", "fallbacks"):
         value = record[key]
-        typer.echo(f"  {key:<24} {value:.3f}" if isinstance(value, float) else f"  {key:<24} {value}")
+        typer.echo(f"  {key:<24} {_number(key, value)}")
     if record["directives"] is not None:
         typer.echo(f"  directives       {','.join(record['directives']) or '(none)'} from {record['decider']}")
     if record["faults"]:
@@ -111,3 +115,18 @@ def run(
     for path in (gif, timeline):
         if path is not None:
             typer.echo(f"wrote {path}")
+
+
+def _outcome(record: dict, max_time: float) -> str:
+    if record["success"]:
+        return "success"
+    if record["collisions"]:
+        return "FAILED (collision)"
+    return f"FAILED (goal not reached within --max-time {max_time:g} s)"
+
+
+def _number(key: str, value: object) -> str:
+    if isinstance(value, float):
+        # Byte counts are means of whole bytes: 21257, not 21257.000.
+        return f"{value:.0f}" if "bytes" in key else f"{value:.3f}"
+    return str(value)

@@ -9,7 +9,7 @@ import numpy as np
 
 from afsp.experiments.metrics import run_record
 from afsp.experiments.plots import save_trajectory_figure
-from afsp.experiments.video import write_gif
+from afsp.experiments.video import write_run_gif
 from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import load_scenario
 from afsp.stacks import BUILTIN_STACKS
@@ -32,7 +32,7 @@ def run_demo(out: Path, scenario_name: str = "paper-s1", seed: int = 0, config: 
             run["reference_xy"] = np.column_stack([reference.x, reference.y])[::2].tolist()
         runs.append(run)
         if filmed:
-            gif = write_gif(trace.frames, out / f"{name}.gif")
+            gif = write_run_gif(trace, out / f"{name}.gif")
     figure = save_trajectory_figure(out / "trajectories.png", scenario, runs)
     files = {"figure": str(figure)}
     if gif is not None:
