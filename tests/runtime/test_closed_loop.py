@@ -106,3 +106,36 @@ def test_the_plan_verification_outcome_of_each_decision_is_counted():
     fixed = run_record(run_closed_loop(load_scenario("paper-s1"), RunConfig(
         stack=StackConfig("afsp", guide=(Directive.RIGHT,)), seed=0, simulator="kinematic", max_time=2.0)))
     assert fixed["plan_verification"] == {}
+
+
+def _failed_trace(speeds: np.ndarray, collided: bool = False) -> RunTrace:
+    trace = _straight_trace(offset=0.0, speed=4.0, steps=len(speeds))
+    trace.states[:, 3] = speeds
+    trace.reached_goal, trace.goal_time, trace.collided = False, None, collided
+    return trace
+
+
+def test_a_failed_run_names_why_it_failed():
+    moving = np.full(80, 2.0)
+    assert run_record(_failed_trace(moving))["failure"] == "timeout"
+    # standing still (below 0.3 m/s) through the last 3 s of the run is a stall; 2.9 s of it is not
+    stopped = np.concatenate([np.full(49, 2.0), np.full(31, 0.1)])
+    assert run_record(_failed_trace(stopped))["failure"] == "stall"
+    almost = np.concatenate([np.full(51, 2.0), np.full(29, 0.1)])
+    assert run_record(_failed_trace(almost))["failure"] == "timeout"
+    assert run_record(_failed_trace(stopped, collided=True))["failure"] == "collision"
+    assert run_record(_straight_trace(offset=0.0, speed=4.0))["failure"] is None
+
+
+def test_the_exp3_summary_counts_failures_by_reason():
+    from afsp.experiments.exp3 import summarize
+
+    base = {"scenario": "paper-s1", "method": "mpc", "collisions": 0, "ftime": None, "tlen": 60.0, "avg_ld": 1.0,
+            "svar": 0.5, "mlat": 3.0}
+    records = [{**base, "success": False, "failure": "stall"}, {**base, "success": False, "failure": "stall"},
+               {**base, "success": False, "failure": "timeout"}, {**base, "success": True, "failure": None,
+                                                                   "ftime": 20.0}]
+    (row,) = summarize(records)
+    assert row["success"] == 1 and row["runs"] == 4
+    assert row["failures"] == {"collision": 0, "stall": 2, "timeout": 1}
+    assert row["ftime"] == 20.0  # FTime over the successful run only

@@ -23,6 +23,8 @@ LEGACY_STACK = {"astar_heuristic": "potential"}
 LEGACY_MPC = {"side_rule": "commit"}
 """The options that restore the behaviour of the fixture's commit, where the defaults have since changed to the
 paper's definitions of the baselines (``--astar-heuristic potential --mpc-side commit``)."""
+ADDED_FIELDS = {"failure", "final_x"}
+"""Run-record fields added after the fixture's commit: new information, compared by their own tests."""
 RELATIVE = 1e-9
 """Floats may differ in their last bits only (an operation reordered), not in any digit a metric shows."""
 
@@ -55,7 +57,7 @@ def test_run_record_matches_the_pre_refactor_fixture(expected):
     config = RunConfig(stack=StackConfig(expected["method"], **LEGACY_STACK), mpc=MPCConfig(**LEGACY_MPC),
                        seed=expected["seed"], simulator=expected["simulator"])
     record = run_record(run_closed_loop(load_scenario(expected["scenario"]), config))
-    for key in FIXTURE["wall_clock_fields"]:
+    for key in (*FIXTURE["wall_clock_fields"], *ADDED_FIELDS):
         record.pop(key, None)
     found = differences(expected, record)
     assert not found, f"{len(found)} field(s) differ from commit {FIXTURE['commit'][:7]}:\n" + "\n".join(found[:20])

@@ -42,15 +42,19 @@ def _fmt(mean: float | None, std: float | None) -> str:
 def print_exp3(result: Exp3Result) -> None:
     out = Console(width=140)
     table = Table(title=f"Experiment 3 ({len(result.records)} runs; paper's value in brackets)")
-    for column in ("scenario", "method", "success", "coll.", "FTime s", "TLen m", "AvgLD m", "SVar m/s", "MLat m"):
+    for column in ("scenario", "method", "success", "failures", "FTime s", "TLen m", "AvgLD m", "SVar m/s",
+                   "MLat m"):
         table.add_column(column)
     for row in result.summary:
         paper = row.get("paper") or {}
         cells = [f"{_fmt(row[k], row[f'{k}_std'])} [{paper[k]:.2f}]" if k in paper else _fmt(row[k], row[f"{k}_std"])
                  for k in ("ftime", "tlen", "avg_ld", "svar", "mlat")]
-        table.add_row(row["scenario"], stack_label(row["method"]), f"{row['success']}/{row['runs']}",
-                      str(row["collisions"]), *cells)
+        failures = ", ".join(f"{kind} {n}" for kind, n in row["failures"].items() if n) or "-"
+        table.add_row(row["scenario"], stack_label(row["method"]), f"{row['success']}/{row['runs']}", failures,
+                      *cells)
     out.print(table)
+    out.print("Means over all runs; FTime over successful runs only. Failures: collision, stall (ended standing "
+              "still), timeout (still moving at --max-time).")
     for name, change in result.relative.items():
         ours = "-" if change["ours_pct"] is None else f"{change['ours_pct']:+.1f} %"
         paper = "-" if change["paper_pct"] is None else f"{change['paper_pct']:+.1f} %"

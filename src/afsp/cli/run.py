@@ -120,9 +120,11 @@ def run(
 def _outcome(record: dict, max_time: float) -> str:
     if record["success"]:
         return "success"
-    if record["collisions"]:
+    if record["failure"] == "collision":
         return "FAILED (collision)"
-    return f"FAILED (goal not reached within --max-time {max_time:g} s)"
+    if record["failure"] == "stall":
+        return f"FAILED (stall: the ego stood still at x = {record['final_x']:.1f} m until --max-time {max_time:g} s)"
+    return f"FAILED (timeout: goal not reached within --max-time {max_time:g} s)"
 
 
 def _number(key: str, value: object) -> str:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from afsp.experiments.metrics import METRIC_KEYS, run_record
+from afsp.experiments.metrics import FAILURES, METRIC_KEYS, run_record
 from afsp.runtime import LatencyModel, RunConfig, check_components, run_closed_loop
 from afsp.scenario import Scenario, load_scenario
 from afsp.stacks import BUILTIN_STACKS, has_slow_work
@@ -113,7 +113,8 @@ def summarize(records: Sequence[dict]) -> list[dict]:
             if not group:
                 continue
             row = {"scenario": scenario, "method": method, "runs": len(group),
-                   "success": sum(r["success"] for r in group), "collisions": sum(r["collisions"] for r in group)}
+                   "success": sum(r["success"] for r in group), "collisions": sum(r["collisions"] for r in group),
+                   "failures": {kind: sum(r.get("failure") == kind for r in group) for kind in FAILURES}}
             for key in METRIC_KEYS:
                 mean, std = _mean_std([r[key] for r in group])
                 row[key], row[f"{key}_std"] = mean, std
@@ -311,7 +312,7 @@ def write_outputs(result: Exp3Result, out: Path) -> dict[str, str]:
             handle.write(json.dumps({k: v for k, v in record.items() if k not in ("trajectory", "reference_xy")})
                          + "\n")
     files["runs_jsonl"] = str(jsonl)
-    columns = ["scenario", "method", "seed", "success", "collisions", *METRIC_KEYS, "min_clearance",
+    columns = ["scenario", "method", "seed", "success", "failure", "collisions", *METRIC_KEYS, "min_clearance",
                "mpc_ms_median", "mpc_ms_p99", "missed_deadlines", "mpc_fallbacks", "steps", "wall_s", "latency",
                "z_mean", "cloud_first_used_s", "reference_age_max_s", "uplink_bytes", "jpeg_bytes_per_decision",
                "invalid_llm_answers", "fallbacks", "refine_trials"]

@@ -31,6 +31,24 @@ def _percentile(values: np.ndarray, q: float) -> float | None:
     return float(np.percentile(values, q)) if len(values) else None
 
 
+FAILURES = ("collision", "stall", "timeout")
+
+
+def failure_reason(trace: RunTrace) -> str | None:
+    """Why a run did not reach the goal: ``collision``; ``stall`` when the ego ended standing still (below the
+    switching rule's stall speed for its stall time, 0.3 m/s for 3 s by default); else ``timeout`` (still moving
+    when the time ran out). None for a successful run."""
+    if trace.reached_goal:
+        return None
+    if trace.collided:
+        return "collision"
+    switching = trace.config.runtime.switching
+    if not len(trace.t) or trace.t[-1] < switching.stall_s:
+        return "timeout"
+    recent = trace.t >= trace.t[-1] - switching.stall_s
+    return "stall" if np.all(trace.states[recent, 3] < switching.stall_speed) else "timeout"
+
+
 def run_record(trace: RunTrace) -> dict:
     """The JSON run record of one closed-loop run (DESIGN §9)."""
     scenario, config = trace.scenario, trace.config
@@ -64,9 +82,11 @@ def run_record(trace: RunTrace) -> dict:
         "latency": runtime.latency.name,
         "slow_delay_s": runtime.latency.fixed_s,
         "success": bool(trace.reached_goal),
+        "failure": failure_reason(trace),
         "collisions": int(trace.collided),
         "ftime": trace.goal_time,
         "tlen": tlen,
+        "final_x": float(x[-1]),
         "avg_ld": float(lateral.mean()),
         "mlat": float(lateral.max()),
         "svar": float(v.std()),
