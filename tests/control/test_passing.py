@@ -28,6 +28,8 @@ SPEED = 4.2
 PARAMS = VehicleParams()
 ROAD = (-1.5, 7.5)
 LANE_Y = 3.0
+RULE = "commit"
+"""These tests pin down the look-ahead rule (``--mpc-side commit``); the default rule has its own below."""
 
 
 def stopped_car(x: float, y: float, obstacle_id: int | None = None) -> list[ObstacleCircle]:
@@ -37,7 +39,7 @@ def stopped_car(x: float, y: float, obstacle_id: int | None = None) -> list[Obst
 def drive(obstacles, steps=200, road=ROAD, lane_y=LANE_Y, y0=LANE_Y, config=None):
     """Closed loop; returns the (steps, 4) states [x, y, psi, v] and the committed side of every obstacle."""
     # No real-time limit: these tests check what the controller does, which a loaded machine must not change.
-    mpc = LTVMPC(PARAMS, config or MPCConfig(time_limit=5.0))
+    mpc = LTVMPC(PARAMS, config or MPCConfig(time_limit=5.0, side_rule=RULE))
     state, prev = VehicleState(0.0, y0, 0.0, SPEED), None
     states, sides = [], []
     for _ in range(steps):
@@ -123,7 +125,7 @@ def test_stops_without_collision_when_all_lanes_are_blocked():
 def test_road_edges_bound_the_body_even_against_the_reference():
     # the reference lies beyond the left edge: the body stops at the edge (minus the margin)
     states, _, _ = drive([], steps=80, lane_y=9.0)
-    cfg = MPCConfig()
+    cfg = MPCConfig(side_rule=RULE)
     y_max = ROAD[1] - PARAMS.width / 2 - cfg.road_margin
     assert states[:, 1].max() <= y_max + 0.05
     assert abs(states[-1, 1] - y_max) < 0.05
@@ -132,7 +134,7 @@ def test_road_edges_bound_the_body_even_against_the_reference():
 
 
 def test_road_given_in_the_config_is_the_default():
-    mpc = LTVMPC(PARAMS, MPCConfig(road=ROAD))
+    mpc = LTVMPC(PARAMS, MPCConfig(road=ROAD, side_rule=RULE))
     state = VehicleState(0.0, 6.0, 0.0, SPEED)
     ref = lane_keeping_reference(state, 9.0, SPEED)
     sol = mpc.solve(state, ref, [], None)
@@ -141,7 +143,7 @@ def test_road_given_in_the_config_is_the_default():
 
 @pytest.mark.parametrize("road", [(3.0, 1.0), (0.0, float("nan")), (1.0,), "edge"])
 def test_malformed_road_is_rejected_with_the_field_name(road):
-    mpc = LTVMPC()
+    mpc = LTVMPC(PARAMS, MPCConfig(side_rule=RULE))
     state = VehicleState(0.0, 0.0, 0.0, SPEED)
     with pytest.raises(ValueError, match="road"):
         mpc.solve(state, lane_keeping_reference(state, 0.0, SPEED), [], None, road=road)
@@ -158,10 +160,10 @@ def _side_after(mpc, ego_y, car):
 def test_side_is_chosen_by_room_and_kept_by_memory():
     centred = stopped_car(20.0, LANE_Y)
     # equal room on both sides: the ego's own side decides
-    assert _side_after(LTVMPC(), LANE_Y - 0.3, centred) == {-1}
-    assert _side_after(LTVMPC(), LANE_Y + 0.3, centred) == {1}
+    assert _side_after(LTVMPC(PARAMS, MPCConfig(side_rule=RULE)), LANE_Y - 0.3, centred) == {-1}
+    assert _side_after(LTVMPC(PARAMS, MPCConfig(side_rule=RULE)), LANE_Y + 0.3, centred) == {1}
     # once committed to the left, a small drift to the right does not flip it
-    mpc = LTVMPC()
+    mpc = LTVMPC(PARAMS, MPCConfig(side_rule=RULE))
     assert _side_after(mpc, LANE_Y + 0.3, centred) == {1}
     assert _side_after(mpc, LANE_Y - 0.3, centred) == {1}
     # perception noise moves the car's discs a little: they are matched by position
@@ -170,7 +172,7 @@ def test_side_is_chosen_by_room_and_kept_by_memory():
     # unless the remembered side gets blocked: a car appears in lane 2 beside it
     assert _side_after(mpc, LANE_Y - 0.3, jittered + stopped_car(20.0, 6.0)) == {-1}
     # with ids the memory follows the id, even across a jump larger than the matching distance
-    mpc = LTVMPC()
+    mpc = LTVMPC(PARAMS, MPCConfig(side_rule=RULE))
     assert _side_after(mpc, LANE_Y + 0.3, stopped_car(20.0, LANE_Y, obstacle_id=7)) == {1}
     assert _side_after(mpc, LANE_Y - 0.3, stopped_car(22.0, LANE_Y, obstacle_id=7)) == {1}
     # reset forgets
@@ -179,12 +181,12 @@ def test_side_is_chosen_by_room_and_kept_by_memory():
 
 
 def test_obstacles_off_the_path_or_moving_keep_the_ordinary_normal():
-    mpc = LTVMPC()
+    mpc = LTVMPC(PARAMS, MPCConfig(side_rule=RULE))
     # a stopped car in the lane beyond the next, well clear of the ego's corridor (a car in the very next lane
     # is 3 m away, less than r_o + r_e + d0 = 3.09 m, so it does count: the ego keeps its distance from it)
     side_lane = stopped_car(20.0, LANE_Y - 4.0)
     assert _side_after(mpc, LANE_Y, side_lane) == {0}
     behind = stopped_car(-10.0, LANE_Y)  # already passed
-    assert _side_after(LTVMPC(), LANE_Y, behind) == {0}
+    assert _side_after(LTVMPC(PARAMS, MPCConfig(side_rule=RULE)), LANE_Y, behind) == {0}
     moving = circles_for_box(20.0, LANE_Y, 0.0, 4.5, 1.8, inflate=1.1, speed=2.0)
-    assert _side_after(LTVMPC(), LANE_Y, moving) == {FOLLOW}
+    assert _side_after(LTVMPC(PARAMS, MPCConfig(side_rule=RULE)), LANE_Y, moving) == {FOLLOW}

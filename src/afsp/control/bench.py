@@ -120,7 +120,7 @@ def _blocked_lane_sequence(solves: int, horizon: int, slots: int, rng: np.random
 
 
 def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: int = 0,
-              time_limit: float | None = None) -> dict:
+              time_limit: float | None = None, side_rule: str = "reference") -> dict:
     """Time ``solves`` MPC calls closed-loop against the bicycle at 10 Hz; restart the drive when it ends.
 
     Returns {median_ms, p99_ms, mean_ms, max_ms, total_median_ms, total_p99_ms, solves, horizon, obstacles,
@@ -131,14 +131,14 @@ def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: in
     and the obstacles' discs) for ``solves`` calls of a second sequence where a stopped car sits on the
     lane-keeping reference (see :func:`_blocked_lane_sequence`). ``time_limit`` [s] replaces the MPC's real-time
     limit on a solve (a test of what the controller does, not of how fast, sets it high: on a loaded machine
-    the real-time limit turns slow solves into fallbacks).
+    the real-time limit turns slow solves into fallbacks); ``side_rule`` is the MPC's ``--mpc-side``.
     """
     if solves < 1 or horizon < 2 or obstacles < 0:
         raise ValueError("bench_mpc: expected solves >= 1, horizon >= 2, obstacles >= 0")
     rng = np.random.default_rng(seed)
     params = VehicleParams()
     slots = max(10, 3 * min(obstacles, 3) + max(obstacles - 3, 0))
-    config = MPCConfig(horizon=horizon, max_obstacles=slots,
+    config = MPCConfig(horizon=horizon, max_obstacles=slots, side_rule=side_rule,
                        **({"time_limit": time_limit} if time_limit is not None else {}))
     mpc = LTVMPC(params, config)
     speed = 4.2

@@ -176,8 +176,14 @@ class MPCConfig:
     """Free lateral room differences below this [m] count as a tie (then the ego's own side wins, then
     the left)."""
     side_switch_margin: float = 0.1
-    """``side_rule = "reference"``: the side chosen at the last solve is kept unless the other side's plan is
-    cheaper by more than this fraction of its cost (hysteresis against flip-flopping between near-equal sides)."""
+    """``side_rule = "reference"``: when a side is decided again, the one chosen before wins unless the other
+    side's plan is cheaper by more than this fraction of its cost (against flip-flopping between near-equal
+    sides)."""
+    side_recheck_solves: int = 5
+    """``side_rule = "reference"``: a kept side is compared with the other one again every this many solves."""
+    side_reopen_slack: float = 0.1
+    """``side_rule = "reference"``: a remembered side whose plan needs more obstacle slack than this [m] is not
+    passable within the horizon; it is forgotten and decided again."""
     side_rule: str = "reference"
     """How a slow obstacle in the corridor gets its passing side (:mod:`afsp.control.passing`): ``reference``
     (the reference's side, else the cheaper of two solves; the paper's baselines), ``local`` (plain local
@@ -204,6 +210,9 @@ class MPCConfig:
             raise ValueError("MPCConfig.pass_speed_max/side_match_distance/side_room_tie: expected values >= 0")
         if self.side_memory_solves < 1:
             raise ValueError("MPCConfig.side_memory_solves: expected an integer >= 1")
+        if self.side_recheck_solves < 1 or not self.side_reopen_slack >= 0 or not self.side_switch_margin >= 0:
+            raise ValueError("MPCConfig.side_recheck_solves/side_reopen_slack/side_switch_margin: expected a count "
+                             ">= 1 and values >= 0")
         if self.side_rule not in SIDE_RULES:
             raise ValueError(f"--mpc-side: expected one of {', '.join(SIDE_RULES)}, got {self.side_rule!r}")
 
@@ -635,11 +644,17 @@ class LTVMPC:
                     return objective - margin * abs(objective) if trial[1] == preferred else objective
 
                 (status, status_val, iters, x, _), side, sides = min(usable or trials, key=cost)
-                if usable:
+                if usable and all(self._slack(t[0][3], undecided) > self.config.side_reopen_slack for t in usable):
+                    # Neither side can be passed within the horizon: stay behind (and decide again later).
+                    sides = np.where(undecided, FOLLOW, sides)
+                    status, status_val, iters, x, _ = self._passes(state, st, href, obs, sides, road_now, u_prev,
+                                                                   passes)
+                elif usable:
                     self._sides.remember(obs, ids, undecided, side, self.solves)
                 self.last_sides = sides
             else:
                 status, status_val, iters, x, _ = self._passes(state, st, href, obs, sides, road_now, u_prev, passes)
+                self._reopen_blocked_sides(x, obs, ids, status_val)
             solve_ms = (time.perf_counter() - t_qp) * 1e3
         except Exception as exc:  # noqa: BLE001 - the control loop must never see a solver exception
             self.failures += 1
@@ -676,6 +691,22 @@ class LTVMPC:
         )
 
     # -- internals
+    def _reopen_blocked_sides(self, x: np.ndarray | None, obs: np.ndarray, ids: list[int | None],
+                              status_val: object) -> None:
+        """``side_rule = "reference"``: forget a remembered side the plan cannot keep without slack."""
+        kept = self._sides.kept
+        if self.config.side_rule != "reference" or not kept.any() or x is None or status_val not in _ACCEPTED:
+            return
+        slack = x[self._is : self._ir].reshape(self._h, self._m)[:, : len(kept)]
+        blocked = kept & (slack.max(axis=0) > self.config.side_reopen_slack)
+        if blocked.any():
+            self._sides.forget(obs, ids, blocked, self.solves)
+
+    def _slack(self, x: np.ndarray, which: np.ndarray) -> float:
+        """The largest obstacle slack [m] a solution needs for the obstacles ``which``."""
+        slack = x[self._is : self._ir].reshape(self._h, self._m)[:, : len(which)]
+        return float(slack[:, which].max()) if which.any() else 0.0
+
     def _passes(self, state: VehicleState, st: np.ndarray, href: np.ndarray, obs: np.ndarray, sides: np.ndarray,
                 road: tuple[float, float] | None, u_prev: Control | None, passes: int) -> tuple:
         """Linearise and solve ``passes`` times: (status, status value, iterations, solution or None,

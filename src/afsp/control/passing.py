@@ -6,10 +6,13 @@ The rules are described with the obstacle constraints in :mod:`afsp.control.mpc`
 - ``reference`` (default; the paper's baselines): a slow obstacle in the ego's corridor is passed on the side
   the reference passes it on; where the reference gives none (it runs through the obstacle, as pure MPC's
   lane keeping does through a stopped car), the side is :data:`UNDECIDED` and the MPC decides from its own
-  horizon and cost: at every solve it solves the QP once per side and keeps the cheaper, where the side it
-  chose before (``preferred``) is kept unless the other is cheaper by more than ``side_switch_margin``
-  (hysteresis; :meth:`PassingSides.remember`). Nothing beyond the horizon's reach is looked at and no free
-  room is measured.
+  horizon and cost when the obstacle enters the horizon's reach: it solves the QP once per side and keeps the
+  cheaper (:meth:`PassingSides.remember`). The side is then kept, and checked again every
+  ``side_recheck_solves`` solves (a standstill behind an impassable side needs no slack, so only a new
+  comparison finds it) or at once when the plan on it needs more obstacle slack than ``side_reopen_slack``
+  (:meth:`PassingSides.forget`); in every new decision the side chosen before keeps a head start of
+  ``side_switch_margin`` (hysteresis). Nothing beyond the horizon's reach is looked at and no free room is
+  measured.
 - ``local``: plain local avoidance: the ordinary normal from the obstacle's predicted position to the ego,
   a side committed only where the reference passes on one.
 - ``commit``: the look-ahead rule: clusters of obstacles, free room to the road edges and the next obstacles,
@@ -61,7 +64,11 @@ class PassingSides:
         self.config, self.params, self.disc_radius, self.horizon = config, params, disc_radius, horizon
         self.memory: list[SideMemory] = []
         self.preferred = np.zeros(0, dtype=int)
-        """Per obstacle of the last :meth:`choose`: the side remembered for an :data:`UNDECIDED` one (0: none)."""
+        """Per obstacle of the last :meth:`choose`: the side chosen before for an :data:`UNDECIDED` one (0: none)."""
+        self.kept = np.zeros(0, dtype=bool)
+        """Per obstacle of the last :meth:`choose`: its side is a remembered one."""
+        self.reopened: dict[int | None, int] = {}
+        """Sides forgotten by :meth:`forget`, by obstacle id: the preferred side of their next decision."""
 
     def reset(self) -> None:
         self.memory = []
@@ -90,6 +97,7 @@ class PassingSides:
         n = obs.shape[0]
         sides = np.zeros(n, dtype=int)
         self.preferred = np.zeros(n, dtype=int)
+        self.kept = np.zeros(n, dtype=bool)
         half_len = 0.5 * prm.length
         # forget sides of obstacles not seen for a while or left behind
         self.memory = [
@@ -151,7 +159,8 @@ class PassingSides:
             side = 0
             kept = int(np.sign(sum(remembered))) if remembered else 0
             passable = feasible if rule == "commit" else [1, -1]  # free room is the commit rule's alone
-            if kept and kept in passable and rule != "reference":
+            recheck = rule == "reference" and now % cfg.side_recheck_solves == 0
+            if kept and kept in passable and not recheck:
                 side = kept  # hysteresis: keep the side while it stays passable
             elif ref_here >= hi_c and 1 in passable:
                 side = 1  # the reference itself passes on that side
@@ -176,7 +185,7 @@ class PassingSides:
                 if not slow[i]:
                     continue
                 if side == UNDECIDED:
-                    sides[i], self.preferred[i] = UNDECIDED, kept
+                    sides[i], self.preferred[i] = UNDECIDED, kept or self.reopened.get(ids[i], 0)
                     continue
                 # no side: the commit rule found none passable (follow); plain local avoidance never commits
                 sides[i] = side if side != 0 else (FOLLOW if in_corridor[i] and rule == "commit" else 0)
@@ -184,6 +193,7 @@ class PassingSides:
                     if entry is not None and entry in self.memory:
                         self.memory.remove(entry)
                     continue
+                self.kept[i] = bool(kept) and side == kept
                 self._store(entry, obs[i], ids[i], side, now)
         return sides
 
@@ -193,6 +203,16 @@ class PassingSides:
             self.memory.append(entry)
         entry.x, entry.y, entry.vx, entry.vy = (float(v) for v in row[[0, 1, 3, 4]])
         entry.side, entry.seen = side, now
+
+    def forget(self, obs: np.ndarray, ids: list[int | None], which: np.ndarray, now: int) -> None:
+        """Drop the remembered sides of the obstacles ``which`` (the next solve decides them again), keeping
+        each as the preferred side of that decision."""
+        self.reopened = {}
+        for i in np.flatnonzero(which):
+            entry = self._recall(float(obs[i, 0]), float(obs[i, 1]), ids[i], now)
+            if entry is not None and entry in self.memory:
+                self.memory.remove(entry)
+                self.reopened[ids[i]] = entry.side
 
     def remember(self, obs: np.ndarray, ids: list[int | None], undecided: np.ndarray, side: int, now: int) -> None:
         """Keep ``side``, the one the MPC chose, for the obstacles it solved :data:`UNDECIDED` ones with."""
