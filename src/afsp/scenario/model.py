@@ -2,6 +2,10 @@
 
 All positions are in the world frame of DESIGN §2: x forward along the road, y to the left, lane j centred at
 ``y = j * lane_width`` with lane 0 the rightmost. Units are SI (m, m/s, rad).
+
+Every number must be finite and inside the range of :mod:`afsp.scenario.limits` (a file with NaN, infinity or
+a road of 10⁹ m is refused before anything runs). The cross-field checks (lanes, goal ahead and on the road,
+obstacles on the road, grid rows) are reported together, one ``; ``-separated line.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from afsp.scenario import limits as L
 from afsp.scenario.categories import ObjectKind, category_kind, is_category
 
 SCHEMA_VERSION = 1
@@ -32,19 +37,22 @@ class Directive(StrEnum):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # allow_inf_nan=False: YAML's .nan/.inf and 1e999 are refused where they are, naming the key.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
-PositiveFloat = Annotated[float, Field(gt=0)]
-NonNegativeFloat = Annotated[float, Field(ge=0)]
+Size = Annotated[float, Field(gt=0, le=L.MAX_SIZE_M)]
+Position = Annotated[float, Field(ge=-L.MAX_ROAD_LENGTH_M, le=L.MAX_ROAD_LENGTH_M)]
+Heading = Annotated[float, Field(ge=-L.MAX_HEADING_RAD, le=L.MAX_HEADING_RAD)]
+Lane = Annotated[int, Field(ge=0, lt=L.MAX_LANES)]
 
 
 class Road(_Strict):
     """A straight multi-lane road starting at x = 0."""
 
-    length: PositiveFloat = Field(description="road length [m]")
-    lanes: Annotated[int, Field(ge=1, le=12)] = Field(description="number of lanes")
-    lane_width: PositiveFloat = Field(3.0, description="lane width [m]")
+    length: float = Field(gt=0, le=L.MAX_ROAD_LENGTH_M, description="road length [m]")
+    lanes: int = Field(ge=1, le=L.MAX_LANES, description="number of lanes")
+    lane_width: float = Field(3.0, ge=L.MIN_LANE_WIDTH_M, le=L.MAX_LANE_WIDTH_M, description="lane width [m]")
 
     def lane_center(self, lane: int) -> float:
         """Lateral position of a lane centre [m]."""
@@ -64,36 +72,37 @@ class Road(_Strict):
 class Ego(_Strict):
     """The ego vehicle's start. Default size matches highway-env's vehicle (5.0 m x 2.0 m)."""
 
-    lane: Annotated[int, Field(ge=0)]
-    x: float = 0.0
-    y: float | None = Field(None, description="lateral position [m]; defaults to the lane centre")
-    heading: float = Field(0.0, description="heading [rad], counter-clockwise from +x")
-    speed: NonNegativeFloat = Field(0.0, description="initial speed [m/s]")
-    length: PositiveFloat = Field(5.0, description="vehicle length [m]")
-    width: PositiveFloat = Field(2.0, description="vehicle width [m]")
+    lane: Lane
+    x: Position = 0.0
+    y: Position | None = Field(None, description="lateral position [m]; defaults to the lane centre")
+    heading: Heading = Field(0.0, description="heading [rad], counter-clockwise from +x")
+    speed: float = Field(0.0, ge=0, le=L.MAX_SPEED_MPS, description="initial speed [m/s]")
+    length: Size = Field(5.0, description="vehicle length [m]")
+    width: Size = Field(2.0, description="vehicle width [m]")
 
 
 class Goal(_Strict):
-    lane: Annotated[int, Field(ge=0)]
-    x: float
+    lane: Lane
+    x: Position
 
 
 class GridSpec(_Strict):
-    cell_length: PositiveFloat = Field(3.0, description="cell length along x [m]; the cell width is the lane width")
+    cell_length: float = Field(3.0, ge=L.MIN_CELL_LENGTH_M, le=L.MAX_CELL_LENGTH_M,
+                               description="cell length along x [m]; the cell width is the lane width")
 
 
 class Obstacle(_Strict):
     """An obstacle placed by ``lane`` or ``y`` and shaped as a box (``length``/``width``) or a circle (``radius``)."""
 
-    category: str
-    x: float
-    lane: Annotated[int, Field(ge=0)] | None = None
-    y: float | None = None
-    length: PositiveFloat | None = None
-    width: PositiveFloat | None = None
-    radius: PositiveFloat | None = None
-    heading: float = Field(0.0, description="heading [rad]")
-    speed: float = Field(0.0, description="speed along the heading [m/s]")
+    category: str = Field(max_length=64)
+    x: Position
+    lane: Lane | None = None
+    y: Position | None = None
+    length: Size | None = None
+    width: Size | None = None
+    radius: Size | None = None
+    heading: Heading = Field(0.0, description="heading [rad]")
+    speed: float = Field(0.0, ge=-L.MAX_SPEED_MPS, le=L.MAX_SPEED_MPS, description="speed along the heading [m/s]")
 
     @field_validator("category")
     @classmethod
@@ -142,25 +151,27 @@ class Perturbation(_Strict):
     relative to the obstacles, which stay where they are in the world.
     """
 
-    map_shift: tuple[float, float] = (0.0, 0.0)
-    radius_scale: PositiveFloat = 1.0
-    static_inflation: NonNegativeFloat = Field(
-        0.0, description="extra radius added to small static objects by the planner [m] (the paper's enlarged radius)")
+    map_shift: tuple[Annotated[float, Field(ge=-L.MAX_MAP_SHIFT_M, le=L.MAX_MAP_SHIFT_M)],
+                     Annotated[float, Field(ge=-L.MAX_MAP_SHIFT_M, le=L.MAX_MAP_SHIFT_M)]] = (0.0, 0.0)
+    radius_scale: float = Field(1.0, gt=0, le=L.MAX_RADIUS_SCALE)
+    static_inflation: float = Field(
+        0.0, ge=0, le=L.MAX_INFLATION_M,
+        description="extra radius added to small static objects by the planner [m] (the paper's enlarged radius)")
 
 
 class Scenario(_Strict):
     """A complete scenario file (DESIGN §8)."""
 
     version: Literal[1] = SCHEMA_VERSION
-    name: str
-    description: str = ""
+    name: str = Field(min_length=1, max_length=L.MAX_NAME_CHARS)
+    description: str = Field("", max_length=L.MAX_DESCRIPTION_CHARS)
     road: Road
     ego: Ego
     goal: Goal
-    target_speed: PositiveFloat = Field(description="cruise speed [m/s]")
+    target_speed: float = Field(gt=0, le=L.MAX_SPEED_MPS, description="cruise speed [m/s]")
     grid: GridSpec = GridSpec()
     guide: tuple[Directive, ...] | None = None
-    obstacles: tuple[Obstacle, ...] = ()
+    obstacles: tuple[Obstacle, ...] = Field((), max_length=L.MAX_OBSTACLES)
     perturbation: Perturbation = Perturbation()
 
     @field_validator("guide", mode="before")
@@ -174,29 +185,44 @@ class Scenario(_Strict):
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
-        lanes = self.road.lanes
+        problems = self.cross_field_problems()
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+    def cross_field_problems(self) -> list[str]:
+        """Every check that needs more than one field, each as ``key: expected …, got …`` (all, not the first)."""
+        road, lanes, problems = self.road, self.road.lanes, []
         if self.ego.lane >= lanes:
-            raise ValueError(f"ego.lane: expected a lane index 0..{lanes - 1}, got {self.ego.lane}")
+            problems.append(f"ego.lane: expected a lane index 0..{lanes - 1}, got {self.ego.lane}")
         if self.goal.lane >= lanes:
-            raise ValueError(f"goal.lane: expected a lane index 0..{lanes - 1}, got {self.goal.lane}")
+            problems.append(f"goal.lane: expected a lane index 0..{lanes - 1}, got {self.goal.lane}")
         if self.goal.x <= self.ego.x:
-            raise ValueError(f"goal.x: expected a goal ahead of the start (> ego.x = {self.ego.x}), got {self.goal.x}")
-        if self.goal.x > self.road.length:
-            raise ValueError(f"goal.x: expected a goal on the road (<= road.length = {self.road.length}), "
-                             f"got {self.goal.x}")
-        if self.guide is not None and not 1 <= len(self.guide) <= 10:
-            raise ValueError("guide: expected 1 to 10 directives")
+            problems.append(f"goal.x: expected a goal ahead of the start (> ego.x = {self.ego.x:g}), "
+                            f"got {self.goal.x:g}")
+        elif self.goal.x > road.length:
+            problems.append(f"goal.x: expected a goal on the road (<= road.length = {road.length:g}), "
+                            f"got {self.goal.x:g}")
+        else:
+            rows = (self.goal.x - self.ego.x) / self.grid.cell_length
+            if rows > L.MAX_ROWS:
+                problems.append(f"grid.cell_length: expected at most {L.MAX_ROWS} planner rows between ego.x and "
+                                f"goal.x, got {rows:.0f} ({self.goal.x - self.ego.x:g} m at "
+                                f"{self.grid.cell_length:g} m cells)")
+        if self.guide is not None and not 1 <= len(self.guide) <= L.MAX_DIRECTIVES:
+            problems.append(f"guide: expected 1 to {L.MAX_DIRECTIVES} directives, got {len(self.guide)}")
         for index, obstacle in enumerate(self.obstacles):
             if obstacle.lane is not None and obstacle.lane >= lanes:
-                raise ValueError(f"obstacles[{index}].lane: expected a lane index 0..{lanes - 1}, got {obstacle.lane}")
-            y = obstacle.y_world(self.road.lane_width)
-            if not self.road.y_min <= y <= self.road.y_max:
-                raise ValueError(f"obstacles[{index}].y: expected a position on the road "
-                                 f"({self.road.y_min:g}..{self.road.y_max:g} m), got {y:g}")
-            if not 0.0 <= obstacle.x <= self.road.length:
-                raise ValueError(f"obstacles[{index}].x: expected a position on the road (0..{self.road.length:g} m), "
-                                 f"got {obstacle.x:g}")
-        return self
+                problems.append(f"obstacles[{index}].lane: expected a lane index 0..{lanes - 1}, got {obstacle.lane}")
+                continue
+            y = obstacle.y_world(road.lane_width)
+            if not road.y_min <= y <= road.y_max:
+                problems.append(f"obstacles[{index}].y: expected a position on the road "
+                                f"({road.y_min:g}..{road.y_max:g} m), got {y:g}")
+            if not 0.0 <= obstacle.x <= road.length:
+                problems.append(f"obstacles[{index}].x: expected a position on the road (0..{road.length:g} m), "
+                                f"got {obstacle.x:g}")
+        return problems
 
     @property
     def ego_y(self) -> float:

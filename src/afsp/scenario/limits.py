@@ -1,0 +1,56 @@
+"""The documented ranges of every scene size and number (scenario files, the service's requests, the CLI).
+
+One table, so a file that ``afsp plan`` refuses is refused by ``afsp run`` and by ``/v1/plan`` too, with the
+same words. The bounds are far beyond any road the stack is meant for and tight enough that no accepted input
+runs for minutes or fills memory: the planner's grid has at most ``MAX_ROWS x MAX_LANES`` cells and a scene at
+most ``MAX_OBSTACLES`` objects.
+"""
+
+from __future__ import annotations
+
+import math
+
+MAX_LANES = 12
+"""Lanes of a road."""
+MAX_ROAD_LENGTH_M = 10_000.0
+"""Length of a road [m]; positions along it (ego, goal, obstacles) lie in [-MAX_ROAD_LENGTH_M, MAX_ROAD_LENGTH_M]."""
+MIN_LANE_WIDTH_M, MAX_LANE_WIDTH_M = 1.0, 10.0
+"""Lane width [m]."""
+MIN_CELL_LENGTH_M, MAX_CELL_LENGTH_M = 0.5, 50.0
+"""Planner cell length along the road [m]."""
+MAX_ROWS = 2000
+"""Planner grid rows between the start and the goal ((goal.x - ego.x) / cell_length): 6 km at 3 m cells."""
+MAX_OBSTACLES = 200
+"""Obstacles of one scenario, nodes of one topology graph."""
+MAX_SPEED_MPS = 60.0
+"""Any speed [m/s] (216 km/h); obstacle speeds lie in [-MAX_SPEED_MPS, MAX_SPEED_MPS]."""
+MAX_SIZE_M = 50.0
+"""Length, width or radius of a vehicle or an obstacle [m]."""
+MAX_HEADING_RAD = 2.0 * math.pi
+"""Headings [rad] lie in [-2π, 2π]."""
+MAX_MAP_SHIFT_M = 50.0
+"""Each component of the planner-side map shift [m]."""
+MAX_RADIUS_SCALE = 10.0
+"""Planner-side radius scale."""
+MAX_INFLATION_M = 10.0
+"""Planner-side inflation of small static objects [m]."""
+MAX_NAME_CHARS = 128
+"""Characters of a scenario name (the service allows 64, identifiers only)."""
+MAX_DESCRIPTION_CHARS = 2000
+"""Characters of a scenario description."""
+MAX_DIRECTIVES = 10
+"""Directives of a guide."""
+MAX_TOPOLOGY_DISTANCE_M = MAX_ROAD_LENGTH_M
+"""Distance of a topology node from the ego [m]."""
+
+# ---- scenario files ----------------------------------------------------------------------------------------------
+
+MAX_FILE_BYTES = 1024 * 1024
+"""Size of a scenario file [bytes]; 200 obstacles take about 20 KB of YAML."""
+MAX_YAML_DEPTH = 20
+"""Nesting of mappings and lists in a scenario file (a scenario needs 3)."""
+MAX_YAML_ALIASES = 100
+"""Aliases (``*name``) in a scenario file."""
+MAX_YAML_NODES = 50_000
+"""Scalars, mappings and lists of a scenario file once every alias is expanded (an "alias bomb" of 1 KB
+expands to billions)."""
