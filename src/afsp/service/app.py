@@ -14,13 +14,18 @@
 | GET | /v1/openapi.json | → the OpenAPI schema (kept in the repository as ``service/openapi.json``) |
 
 The gate in front of every request (:class:`Gate`, in this order): the bearer token when one is configured
-(401), the concurrency bound (503 at once with ``Retry-After``, never an unbounded queue), the body size limit
-(413, also for bodies without a Content-Length). Errors are ``{"error": {"code", "message"}}`` with a one-line
-message that names the field; no stack trace ever leaves the process (it is logged, with the request id).
+(401); the per-client bound (429 at once: at most ``max_per_client`` requests of one address open, sending their
+body or in flight); the body size limit (413, also for bodies without a Content-Length) and the body timeout
+(408: the whole body within ``body_timeout_s`` of the headers); only then, with the body in hand, the
+concurrency bound (503 at once with ``Retry-After``, never an unbounded queue). The work itself runs in the
+compute pool (:mod:`afsp.service.pool`), off the event loop, within a per-request budget (503 ``over_budget``).
+Errors are ``{"error": {"code", "message"}}`` with a one-line message that names the field; no stack trace
+ever leaves the process (it is logged, with the request id).
 """
 
 from __future__ import annotations
 
+import asyncio
 import hmac
 import json
 import logging
@@ -32,7 +37,6 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import Depends, FastAPI, Query, Request
-from fastapi.concurrency import run_in_threadpool
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
 from fastapi.security import HTTPBearer
@@ -59,6 +63,7 @@ from afsp.service.models import (
     SlowBody,
     SlowReply,
 )
+from afsp.service.pool import ComputePool, OverBudget
 
 log = logging.getLogger(__name__)
 
@@ -72,10 +77,19 @@ Receive = Callable[[], Awaitable[dict]]
 Send = Callable[[dict], Awaitable[None]]
 
 
+CLOSE = {"connection": "close"}
+"""Headers of a rejection sent before the body was read: the rest of the body must not be taken for the next
+request on the connection."""
+
+
 class GateRejection(Exception):
     def __init__(self, status: int, code: str, message: str, headers: dict[str, str] | None = None) -> None:
         super().__init__(message)
         self.status, self.code, self.message, self.headers = status, code, message, headers or {}
+
+
+def _too_large(limit: int) -> GateRejection:
+    return GateRejection(413, "too_large", f"too_large: request body over the limit of {limit} bytes", CLOSE)
 
 
 def error_json(code: str, message: str) -> dict:
@@ -83,12 +97,14 @@ def error_json(code: str, message: str) -> dict:
 
 
 class Gate:
-    """ASGI middleware: auth, concurrency bound, body limit, request id, HTTP metrics (module docstring)."""
+    """ASGI middleware: auth, per-client bound, body limit and timeout, concurrency bound, request id, HTTP
+    metrics (module docstring)."""
 
     def __init__(self, app: Callable, config: ServiceConfig, metrics: HttpMetrics, routes: frozenset[str]) -> None:
         self.app, self.config, self.metrics, self.routes = app, config, metrics, routes
         self._token = config.token.encode() if config.token else None
         self._in_flight = 0
+        self._per_client: dict[str, int] = {}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -111,10 +127,21 @@ class Gate:
             await send(message)
 
         scope.setdefault("state", {})["request_id"] = rid
+        client = (scope.get("client") or ("unknown", 0))[0]
         rejected: str | None = None
-        admitted = False
+        counted = admitted = False
         try:
             self._authorise(path, headers)
+            open_requests = self._per_client.get(client, 0)
+            if open_requests >= self.config.max_per_client:
+                raise GateRejection(429, "too_many", f"too_many: {open_requests} requests from this address are "
+                                    f"open (limit {self.config.max_per_client}); retry after a short wait",
+                                    {"retry-after": "1"})
+            self._per_client[client] = open_requests + 1
+            counted = True
+            # The body first: a client that is slow to send it holds no in-flight slot (one that never sends it
+            # is cut off by the body timeout), so slow uploads cannot lock the others out.
+            body_receive = await self._bounded_body(scope, receive, headers)
             if self._in_flight >= self.config.max_concurrency:
                 raise GateRejection(503, "saturated", f"saturated: {self._in_flight} requests in flight (limit "
                                     f"{self.config.max_concurrency}); retry after a short wait",
@@ -122,7 +149,6 @@ class Gate:
             self._in_flight += 1
             admitted = True
             self.metrics.enter()
-            body_receive = await self._bounded_body(scope, receive, headers)
             await self.app(scope, body_receive, send_tagged)
         except GateRejection as rejection:
             rejected = rejection.code
@@ -136,6 +162,12 @@ class Gate:
             if admitted:
                 self._in_flight -= 1
                 self.metrics.leave()
+            if counted:
+                remaining = self._per_client[client] - 1
+                if remaining:
+                    self._per_client[client] = remaining
+                else:  # no entry per address ever seen: the table stays as small as the open requests
+                    del self._per_client[client]
             self.metrics.record(route, status_box["status"], 1e3 * (time.perf_counter() - started), rejected)
 
     def _authorise(self, path: str, headers: dict[str, str]) -> None:
@@ -149,30 +181,22 @@ class Gate:
                                 "<token>' with the service's token", {"www-authenticate": "Bearer"})
 
     async def _bounded_body(self, scope: Scope, receive: Receive, headers: dict[str, str]) -> Receive:
-        """Read the whole body (at most the limit) up front and replay it to the app."""
+        """Read the whole body (at most the limit, within the body timeout) up front and replay it to the app."""
         limit = self.config.max_body_bytes
         declared = headers.get("content-length")
-        too_large = GateRejection(413, "too_large", f"too_large: request body over the limit of {limit} bytes")
         if declared is not None:
             if not declared.isdigit():
-                raise GateRejection(400, "invalid", "invalid: Content-Length is not a number")
+                raise GateRejection(400, "invalid", "invalid: Content-Length is not a number", CLOSE)
             if int(declared) > limit:
-                raise too_large
+                raise _too_large(limit)
         if scope.get("method") in ("GET", "HEAD"):
             return receive
-        chunks, size = [], 0
-        while True:
-            message = await receive()
-            if message["type"] == "http.disconnect":
-                break
-            chunk = message.get("body", b"")
-            size += len(chunk)
-            if size > limit:
-                raise too_large
-            chunks.append(chunk)
-            if not message.get("more_body", False):
-                break
-        body = b"".join(chunks)
+        timeout = self.config.body_timeout_s
+        try:
+            body = await asyncio.wait_for(self._read_body(receive, limit), timeout)
+        except TimeoutError:
+            raise GateRejection(408, "body_timeout", f"body_timeout: the request body did not arrive within "
+                                f"{timeout:g} s", CLOSE) from None
         replayed = False
 
         async def replay() -> dict:
@@ -183,6 +207,22 @@ class Gate:
             return await receive()
 
         return replay
+
+    @staticmethod
+    async def _read_body(receive: Receive, limit: int) -> bytes:
+        chunks, size = [], 0
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                break
+            chunk = message.get("body", b"")
+            size += len(chunk)
+            if size > limit:
+                raise _too_large(limit)
+            chunks.append(chunk)
+            if not message.get("more_body", False):
+                break
+        return b"".join(chunks)
 
     @staticmethod
     async def _reject(send: Send, rejection: GateRejection) -> None:
@@ -213,9 +253,12 @@ def _validation_message(exc: RequestValidationError) -> tuple[str, list[dict]]:
 
 
 ERRORS = {401: {"model": ErrorReply, "description": "missing or wrong bearer token"},
+          408: {"model": ErrorReply, "description": "the body did not arrive within the body timeout"},
           413: {"model": ErrorReply, "description": "body over the size limit"},
           422: {"model": ErrorReply, "description": "invalid body; the message names the field"},
-          503: {"model": ErrorReply, "description": "saturated: too many requests in flight; retry"}}
+          429: {"model": ErrorReply, "description": "too many requests of this client open at once; retry"},
+          503: {"model": ErrorReply, "description": "saturated (too many requests in flight) or over_budget "
+                                                    "(the work took longer than the compute budget); retry"}}
 
 
 def create_app(config: ServiceConfig | None = None, engine: Engine | None = None) -> FastAPI:
@@ -225,20 +268,20 @@ def create_app(config: ServiceConfig | None = None, engine: Engine | None = None
         memory = SharedMemory.open_shared(config.memory) if config.memory is not None else None
         engine = Engine(config.decider, config.decider_options, config.refiner, memory)
     metrics = HttpMetrics()
+    pool = ComputePool(config.compute_workers, config.compute_budget_s)
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI):
-        import anyio.to_thread
-
-        # Sync endpoints run in worker threads; as many as the gate admits, so none waits for a thread.
-        anyio.to_thread.current_default_thread_limiter().total_tokens = config.max_concurrency
-        yield
+        try:
+            yield
+        finally:
+            pool.close()
 
     app = FastAPI(title="AFSP cloud service", version=str(1), lifespan=lifespan,
                   description="The slow layer of Agentic Fast-Slow Planning over HTTP: decision, planning, "
                               "refinement and a memory shared by every vehicle.",
                   openapi_url=f"{API_PREFIX}/openapi.json", docs_url=None, redoc_url=None)
-    app.state.engine, app.state.metrics, app.state.config = engine, metrics, config
+    app.state.engine, app.state.metrics, app.state.config, app.state.pool = engine, metrics, config, pool
     bearer = HTTPBearer(auto_error=False, description="required when the service has a token")
     secured = [Depends(bearer)]  # documents the scheme; the Gate enforces it before the body is read
 
@@ -258,6 +301,12 @@ def create_app(config: ServiceConfig | None = None, engine: Engine | None = None
     async def _memory(request: Request, exc: MemoryStoreError) -> JSONResponse:
         log.error("memory error (request %s): %s", request.scope.get("state", {}).get("request_id"), exc)
         return JSONResponse(error_json("memory", "memory: the shared memory is unavailable"), status_code=503)
+
+    @app.exception_handler(OverBudget)
+    async def _over_budget(request: Request, exc: OverBudget) -> JSONResponse:
+        log.warning("request %s over the compute budget of %g s", request.scope.get("state", {}).get("request_id"),
+                    exc.budget_s)
+        return JSONResponse(error_json("over_budget", str(exc)), status_code=503, headers={"retry-after": "1"})
 
     @app.exception_handler(ValueError)
     async def _value(_request: Request, exc: ValueError) -> JSONResponse:
@@ -280,25 +329,22 @@ def create_app(config: ServiceConfig | None = None, engine: Engine | None = None
     @app.post(f"{API_PREFIX}/decide", response_model=DecisionResult, dependencies=secured, responses=ERRORS)
     async def decide(body: DecideBody) -> DecisionResult:
         """A DrivePlan for a topology graph with its road, ego and goal context."""
-        if engine.decider_name == "rules":
-            # The offline decider takes a fraction of a millisecond: a worker thread would cost more than it.
-            return engine.decide(body.decision_request())
-        return await run_in_threadpool(engine.decide, body.decision_request())
+        return await pool.run(engine.decide, body.decision_request())
 
     @app.post(f"{API_PREFIX}/plan", response_model=PlanReply, dependencies=secured, responses=ERRORS)
-    def plan(body: PlanBody) -> PlanReply:
+    async def plan(body: PlanBody) -> PlanReply:
         """Semantic-Guided A* (or vanilla A*) and the reference trajectory for one scene."""
-        return engine.plan_body(body)
+        return await pool.run(engine.plan_body, body)
 
     @app.post(f"{API_PREFIX}/refine", response_model=RefineReply, dependencies=secured, responses=ERRORS)
-    def refine(body: RefineBody) -> RefineReply:
+    async def refine(body: RefineBody) -> RefineReply:
         """Refine θ on one scene with the shared memory, then plan with the final θ."""
-        return engine.refine_body(body)
+        return await pool.run(engine.refine_body, body)
 
     @app.post(f"{API_PREFIX}/slow", response_model=SlowReply, dependencies=secured, responses=ERRORS)
-    def slow(body: SlowBody) -> SlowReply:
+    async def slow(body: SlowBody) -> SlowReply:
         """One slow job: decide, refine, plan; the reference goes down."""
-        return engine.slow(body)
+        return await pool.run(engine.slow, body)
 
     @app.get(f"{API_PREFIX}/memory", response_model=MemoryRowsReply, dependencies=secured, responses=ERRORS)
     def memory_rows(guidance: str | None = Query(None, max_length=100, description="e.g. right,keep,left"),
@@ -311,10 +357,10 @@ def create_app(config: ServiceConfig | None = None, engine: Engine | None = None
 
     @app.post(f"{API_PREFIX}/memory/nearest", response_model=NearestReply, dependencies=secured,
               responses=ERRORS)
-    def memory_nearest(body: NearestBody) -> NearestReply:
+    async def memory_nearest(body: NearestBody) -> NearestReply:
         """The accepted row a scene with this guidance would warm-start from."""
         _memory_or_404(engine)
-        return engine.nearest(body.scenario, body.guidance)
+        return await pool.run(engine.nearest, body.scenario, body.guidance)
 
     @app.get(f"{API_PREFIX}/memory/export", response_class=PlainTextResponse, dependencies=secured,
              responses={**ERRORS, 200: {"content": {"application/x-ndjson": {}}}})

@@ -9,6 +9,7 @@ is kept out of ``repr`` and out of every log line.
 from __future__ import annotations
 
 import ipaddress
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +22,18 @@ DEFAULT_MAX_BODY_BYTES = 256 * 1024
 """Largest request body [bytes]; a topology of 200 objects is about 20 KB of JSON."""
 DEFAULT_MAX_CONCURRENCY = 64
 """Requests served at once; one more is answered 503 at once instead of queueing without bound."""
+DEFAULT_MAX_PER_CLIENT = 32
+"""Requests one client address may have open at once (sending its body or in flight); more: 429 at once. Half
+the global bound, so one address can never take every slot."""
+DEFAULT_BODY_TIMEOUT_S = 10.0
+"""Time a client has to send its whole body once the headers are in [s]; later: 408 and the connection closes.
+A vehicle's largest body (a topology of 200 objects, ~20 KB) takes milliseconds even on a slow link."""
+DEFAULT_COMPUTE_WORKERS = 4
+"""Threads that run decisions, plans and refinements; requests beyond them wait (inside their budget)."""
+DEFAULT_COMPUTE_BUDGET_S = 20.0
+"""Wall time one request may take from admission to its answer, waiting for a worker included [s]; over it:
+503 ``over_budget``. The size limits of :mod:`afsp.service.models` keep honest requests far below it (a
+2000-row plan takes well under a second)."""
 
 
 def is_loopback(host: str) -> bool:
@@ -62,6 +75,10 @@ class ServiceConfig:
     refiner: str = "rules"
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     max_concurrency: int = DEFAULT_MAX_CONCURRENCY
+    max_per_client: int = DEFAULT_MAX_PER_CLIENT
+    body_timeout_s: float = DEFAULT_BODY_TIMEOUT_S
+    compute_workers: int = DEFAULT_COMPUTE_WORKERS
+    compute_budget_s: float = DEFAULT_COMPUTE_BUDGET_S
     access_log: bool = False
 
     def check(self) -> ServiceConfig:
@@ -80,6 +97,13 @@ class ServiceConfig:
             raise ValueError(f"--max-body: expected at least 1024 bytes, got {self.max_body_bytes}")
         if self.max_concurrency < 1:
             raise ValueError(f"--max-concurrency: expected at least 1, got {self.max_concurrency}")
+        if self.max_per_client < 1:
+            raise ValueError(f"--max-per-client: expected at least 1, got {self.max_per_client}")
+        for option, value in (("--body-timeout", self.body_timeout_s), ("--compute-budget", self.compute_budget_s)):
+            if not (math.isfinite(value) and 0.0 < value <= 3600.0):
+                raise ValueError(f"{option}: expected seconds in (0, 3600], got {value:g}")
+        if not 1 <= self.compute_workers <= 256:
+            raise ValueError(f"--compute-workers: expected 1..256, got {self.compute_workers}")
         if self.refiner not in ("rules", "llm"):
             raise ValueError(f"--refiner: expected rules or llm, got {self.refiner!r}")
         return self

@@ -8,8 +8,10 @@ refinement outcomes) or where the network needs more than the library does:
 * :class:`DecideBody` is a :class:`DecisionRequest` whose ``topology`` may also be the paper's text form;
 * every body refuses non-finite numbers (JSON has none, but Python's parser accepts ``NaN``/``Infinity``),
   free-text labels that could carry prompt text into an LLM (scene names are identifiers, at most 64
-  characters), and sizes that would turn one request into minutes of planning (:data:`MAX_ROWS` grid rows,
-  :data:`MAX_OBJECTS` objects).
+  characters), and sizes that would turn one request into minutes of work: every number and size has the range
+  of :mod:`afsp.scenario.limits` (lanes, lane width, goal distance — :data:`MAX_ROWS` grid rows on every
+  path, a scene sent or one rebuilt from a topology —, speeds, sizes, :data:`MAX_OBJECTS` objects, strings and
+  lists), the same ranges a scenario file has.
 
 Where the planner's scene comes from (:func:`afsp.service.engine.planner_scenario`): either the vehicle sends it
 (``scenario``: its map with the ego and the observed objects where it saw them — the same
@@ -32,12 +34,17 @@ from afsp.perception import TopologyGraph, parse_topology
 from afsp.planning import LaneGrid, PlannerParams, PlanResult, ReferenceTrajectory, ScenarioPlan, build_grid
 from afsp.planning.semantic_astar import Category, Move, Realization, SemanticCosts
 from afsp.scenario import Directive, Scenario
+from afsp.scenario import limits as L
+from afsp.scenario.model import GridSpec
 
 API_VERSION = 1
-MAX_OBJECTS = 200
+MAX_OBJECTS = L.MAX_OBSTACLES
 """Most topology nodes or scenario obstacles one request may carry."""
-MAX_ROWS = 2000
+MAX_ROWS = L.MAX_ROWS
 """Most grid rows a planning request may ask for (6 km of road at 3 m cells)."""
+MAX_GOAL_DISTANCE_M = MAX_ROWS * GridSpec().cell_length
+"""Farthest goal of a topology request [m]: a scene rebuilt from it is planned on the default cells, so this is
+:data:`MAX_ROWS` rows too."""
 MAX_RETRIES = 10
 """Most re-plans a refinement request may ask for."""
 LABEL = re.compile(r"^[A-Za-z0-9_.:\-]{0,64}$")
@@ -69,15 +76,11 @@ def _check_label(value: str, field: str) -> str:
 
 
 def _check_scenario(scenario: Scenario) -> Scenario:
+    # Sizes, numbers and grid rows are the scenario model's own checks (afsp.scenario.limits); the service adds
+    # what keeps text out of an LLM's prompt.
     _check_label(scenario.name, "scenario.name")
     if len(scenario.description) > 500:
         raise ValueError("scenario.description: expected at most 500 characters")
-    if len(scenario.obstacles) > MAX_OBJECTS:
-        raise ValueError(f"scenario.obstacles: expected at most {MAX_OBJECTS}, got {len(scenario.obstacles)}")
-    rows = (scenario.goal.x - scenario.ego.x) / scenario.grid.cell_length
-    if rows > MAX_ROWS:
-        raise ValueError(f"scenario: expected at most {MAX_ROWS} grid rows between ego.x and goal.x, got "
-                         f"{rows:.0f} (goal {scenario.goal.x:g} m, cell {scenario.grid.cell_length:g} m)")
     # The description is free text that no planner needs; dropping it keeps it out of any LLM prompt.
     return scenario.with_changes(description="") if scenario.description else scenario
 
@@ -102,6 +105,24 @@ class DecideBody(DecisionRequest):
 
     topology: TopologyGraph | str = Field(  # type: ignore[assignment]
         description="the topology graph: its JSON form, or its text form as one string")
+    # The library's request leaves sizes open (its callers build it from a checked scenario); a request from
+    # the network is bounded here: the rules decider's work grows with lanes and objects, the rebuilt scene's
+    # grid with the goal distance.
+    ego_lane: int = Field(ge=0, lt=L.MAX_LANES)
+    lanes: int = Field(ge=1, le=L.MAX_LANES)
+    lane_width: float = Field(ge=L.MIN_LANE_WIDTH_M, le=L.MAX_LANE_WIDTH_M, description="[m]")
+    goal_lane: int = Field(ge=0, lt=L.MAX_LANES)
+    goal_distance: float = Field(gt=0.0, le=MAX_GOAL_DISTANCE_M,
+                                 description="goal distance ahead of the ego along the road [m]")
+    target_speed: float = Field(gt=0.0, le=L.MAX_SPEED_MPS, description="[m/s]")
+    ego_offset: float = Field(0.0, ge=-L.MAX_LANE_WIDTH_M, le=L.MAX_LANE_WIDTH_M,
+                              description="ego lateral offset from its lane centre [m], positive left")
+    ego_heading: float = Field(0.0, ge=-L.MAX_HEADING_RAD, le=L.MAX_HEADING_RAD,
+                               description="ego heading relative to the road [rad]")
+    ego_length: float = Field(5.0, gt=0.0, le=L.MAX_SIZE_M, description="[m]")
+    ego_width: float = Field(2.0, gt=0.0, le=L.MAX_SIZE_M, description="[m]")
+    sample: int = Field(0, ge=0, le=1_000_000, description="index of a repeated sample of the same scene")
+    scene: str = Field("", max_length=64, description="a label for logs and records (an identifier)")
 
     @model_validator(mode="before")
     @classmethod
@@ -117,6 +138,9 @@ class DecideBody(DecisionRequest):
         graph = parse_topology(value) if isinstance(value, str) else value
         if len(graph.nodes) > MAX_OBJECTS:
             raise ValueError(f"expected at most {MAX_OBJECTS} objects, got {len(graph.nodes)}")
+        far = [n.distance for n in graph.nodes if n.distance > L.MAX_TOPOLOGY_DISTANCE_M]
+        if far:
+            raise ValueError(f"distance: expected at most {L.MAX_TOPOLOGY_DISTANCE_M:g} m, got {far[0]:g}")
         return graph
 
     @field_validator("scene")
