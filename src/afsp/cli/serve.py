@@ -10,6 +10,13 @@ import typer
 from afsp.cli.app import UsageError, app, configure_logging, print_json, user_errors
 from afsp.cli.bench import bench_app
 from afsp.cli.options import decider_options
+from afsp.service.config import (
+    DEFAULT_BODY_TIMEOUT_S,
+    DEFAULT_COMPUTE_BUDGET_S,
+    DEFAULT_COMPUTE_WORKERS,
+    DEFAULT_MAX_CONCURRENCY,
+    DEFAULT_MAX_PER_CLIENT,
+)
 
 
 @app.command()
@@ -30,8 +37,16 @@ def serve(
     token_file: Path | None = typer.Option(None, "--token-file", help="File whose first line is the bearer "
                                            "token (default: $AFSP_SERVICE_TOKEN; none: no authentication)."),
     max_body: int = typer.Option(256 * 1024, "--max-body", help="Largest request body [bytes]."),
-    max_concurrency: int = typer.Option(64, "--max-concurrency", help="Requests served at once; more are "
-                                        "answered 503."),
+    max_concurrency: int = typer.Option(DEFAULT_MAX_CONCURRENCY, "--max-concurrency", help="Requests served "
+                                        "at once (counted once their body is in); more are answered 503."),
+    max_per_client: int = typer.Option(DEFAULT_MAX_PER_CLIENT, "--max-per-client", help="Requests one client "
+                                       "address may have open (sending or in flight); more are answered 429."),
+    body_timeout: float = typer.Option(DEFAULT_BODY_TIMEOUT_S, "--body-timeout", help="Seconds a client has to "
+                                       "send its whole body; later: 408."),
+    compute_workers: int = typer.Option(DEFAULT_COMPUTE_WORKERS, "--compute-workers", help="Threads that run "
+                                        "decisions, plans and refinements."),
+    compute_budget: float = typer.Option(DEFAULT_COMPUTE_BUDGET_S, "--compute-budget", help="Seconds one "
+                                         "request may take, waiting for a worker included; later: 503."),
     access_log: bool = typer.Option(False, "--access-log", help="Log every request line (never the token)."),
     openapi: bool = typer.Option(False, "--openapi", help="Print the OpenAPI schema as JSON and exit."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log at INFO level."),
@@ -53,7 +68,9 @@ def serve(
         store = Memory.open(memory or default_memory_path()).path  # refuses a foreign or corrupt file now
     config = ServiceConfig(host=host, port=port, token=read_token(token_file), memory=store, decider=decider,
                            decider_options=options, refiner=refiner, max_body_bytes=max_body,
-                           max_concurrency=max_concurrency, access_log=access_log).check()
+                           max_concurrency=max_concurrency, max_per_client=max_per_client,
+                           body_timeout_s=body_timeout, compute_workers=compute_workers,
+                           compute_budget_s=compute_budget, access_log=access_log).check()
     run_service(config)
 
 
@@ -83,7 +100,8 @@ def bench_serve_command(
         result["server"] = "external"
     else:
         with tempfile.TemporaryDirectory(prefix="afsp-bench-") as tmp, \
-                ServiceProcess(memory=Path(tmp) / "memory.sqlite", max_concurrency=max(64, clients)) as service:
+                ServiceProcess(memory=Path(tmp) / "memory.sqlite", max_concurrency=max(64, clients),
+                               max_per_client=max(DEFAULT_MAX_PER_CLIENT, clients)) as service:
             result = run_load(service.url, clients, requests, rate_hz=rate, timeout_s=timeout)
         result["server"] = "child process (afsp serve on 127.0.0.1, rules decider)"
     if json_out:

@@ -3,25 +3,29 @@
 ``create_app(ServiceConfig(...))`` builds the FastAPI application; :class:`ServiceThread` and
 :class:`ServiceProcess` run it on 127.0.0.1 for tests and the load test; :mod:`afsp.runtime.cloud` is the
 vehicle-side client.
+
+The names below are imported on first use: ``afsp.service.config`` (the CLI's defaults) must be importable
+without FastAPI and uvicorn, which only the ``serve`` extra installs.
 """
 
-from afsp.service.app import API_PREFIX, create_app, openapi_schema
-from afsp.service.config import TOKEN_ENV, ServiceConfig, is_loopback, read_token
-from afsp.service.engine import Engine, SharedMemory, scenario_from_request
-from afsp.service.models import (
-    API_VERSION,
-    DecideBody,
-    PlanBody,
-    PlanReply,
-    RefineBody,
-    RefineReply,
-    SlowBody,
-    SlowReply,
-)
-from afsp.service.server import ServiceProcess, ServiceThread, serve
+from __future__ import annotations
 
-__all__ = [
-    "API_PREFIX", "API_VERSION", "DecideBody", "Engine", "PlanBody", "PlanReply", "RefineBody", "RefineReply",
-    "ServiceConfig", "ServiceProcess", "ServiceThread", "SharedMemory", "SlowBody", "SlowReply", "TOKEN_ENV",
-    "create_app", "is_loopback", "openapi_schema", "read_token", "scenario_from_request", "serve",
-]
+import importlib
+from typing import Any
+
+_WHERE = {
+    "API_PREFIX": "app", "create_app": "app", "openapi_schema": "app",
+    "TOKEN_ENV": "config", "ServiceConfig": "config", "is_loopback": "config", "read_token": "config",
+    "Engine": "engine", "SharedMemory": "engine", "scenario_from_request": "engine",
+    "API_VERSION": "models", "DecideBody": "models", "PlanBody": "models", "PlanReply": "models",
+    "RefineBody": "models", "RefineReply": "models", "SlowBody": "models", "SlowReply": "models",
+    "ServiceProcess": "server", "ServiceThread": "server", "serve": "server",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _WHERE:
+        raise AttributeError(f"module 'afsp.service' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"afsp.service.{_WHERE[name]}"), name)

@@ -243,6 +243,9 @@ def _validation_message(exc: RequestValidationError) -> tuple[str, list[dict]]:
         message = str(error.get("msg", "invalid value")).removeprefix("Value error, ")
         if error.get("type") == "json_invalid":
             loc, message = ["body"], f"not valid JSON ({error.get('ctx', {}).get('error', 'decode error')})"
+        elif "got " not in message and isinstance(error.get("input"), int | float | str | bool):
+            shown = repr(error["input"])
+            message += f", got {shown if len(shown) <= 40 else shown[:40] + '…'}"
         details.append({"loc": ".".join(loc) or "(body)", "msg": message.splitlines()[0][:300]})
     if not details:
         return "invalid: the request body is not valid", []
@@ -295,6 +298,11 @@ def create_app(config: ServiceConfig | None = None, engine: Engine | None = None
     @app.exception_handler(StarletteHTTPException)
     async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
         code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
+        if exc.status_code == 400 and "parsing the body" in str(exc.detail):
+            # FastAPI's answer to a body its JSON parser gave up on (numbers of thousands of digits, nesting
+            # deeper than the parser's limit) rather than one it found malformed.
+            return JSONResponse(error_json("invalid", "invalid: the body is not usable JSON (a number too long or "
+                                           "nesting too deep)"), status_code=422)
         return JSONResponse(error_json(code, f"{code}: {exc.detail}"), status_code=exc.status_code)
 
     @app.exception_handler(MemoryStoreError)

@@ -8,9 +8,11 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import IO
 
 import uvicorn
 
@@ -35,9 +37,27 @@ def bind(host: str, port: int) -> socket.socket:
     return sock
 
 
+KEEP_ALIVE_S = 5
+"""An idle keep-alive connection is closed after this long [s]."""
+GRACEFUL_SHUTDOWN_S = 5
+"""On shutdown, requests still open after this long [s] are cut off: a stuck client cannot hold the exit."""
+MAX_HEADER_BYTES = 64 * 1024
+"""Largest request head (request line and headers) the h11 parser buffers [bytes]."""
+
+
 def _uvicorn_config(config: ServiceConfig, app: object | None = None) -> uvicorn.Config:
-    return uvicorn.Config(app or create_app(config), log_level="warning", access_log=config.access_log,
-                          timeout_keep_alive=30, backlog=1024, lifespan="on")
+    # log_config=None: uvicorn's records go through the afsp/root logging set up by the CLI (stderr, one format)
+    # instead of uvicorn's own stdout handlers.
+    settings = uvicorn.Config(app or create_app(config), log_level="warning", log_config=None,
+                              access_log=config.access_log, timeout_keep_alive=KEEP_ALIVE_S,
+                              timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
+                              h11_max_incomplete_event_size=MAX_HEADER_BYTES, backlog=1024, lifespan="on")
+    # No limit_concurrency: uvicorn would count connections still sending their body and answer 503 to
+    # everyone once slow senders fill it — the lock-out the gate's per-client bound and body timeout prevent.
+    if config.access_log:
+        # uvicorn logs request lines at INFO; the service's warning level would drop every one of them.
+        logging.getLogger("uvicorn.access").setLevel(logging.INFO)
+    return settings
 
 
 def serve(config: ServiceConfig) -> None:
@@ -93,7 +113,8 @@ class ServiceProcess:
     """``afsp serve`` in a child process on ``127.0.0.1`` and a free port; use as a context manager."""
 
     def __init__(self, memory: Path | None = None, token: str | None = None, decider: str = "rules",
-                 max_concurrency: int | None = None) -> None:
+                 max_concurrency: int | None = None, max_per_client: int | None = None,
+                 extra_args: list[str] | None = None) -> None:
         probe = bind("127.0.0.1", 0)
         self.port = int(probe.getsockname()[1])
         probe.close()
@@ -102,12 +123,16 @@ class ServiceProcess:
         args += ["--memory", str(memory)] if memory is not None else ["--no-memory"]
         if max_concurrency is not None:
             args += ["--max-concurrency", str(max_concurrency)]
+        if max_per_client is not None:
+            args += ["--max-per-client", str(max_per_client)]
+        args += extra_args or []
         env = dict(os.environ)
         env.pop(TOKEN_ENV, None)
         if token:
             env[TOKEN_ENV] = token  # the environment, not argv: argv is visible to every user
         self._args, self._env = args, env
         self._proc: subprocess.Popen | None = None
+        self._log: IO[bytes] | None = None
 
     @property
     def url(self) -> str:
@@ -116,12 +141,14 @@ class ServiceProcess:
     def start(self, timeout_s: float = 30.0) -> ServiceProcess:
         import httpx
 
-        self._proc = subprocess.Popen(self._args, env=self._env, stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.PIPE)
+        # A file, not a pipe: nobody reads the child's log while it runs, and a full pipe would stop it.
+        self._log = tempfile.TemporaryFile()
+        self._proc = subprocess.Popen(self._args, env=self._env, stdout=subprocess.DEVNULL, stderr=self._log)
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self._proc.poll() is not None:
-                err = self._proc.stderr.read().decode(errors="replace").strip() if self._proc.stderr else ""
+                self._log.seek(0)
+                err = self._log.read().decode(errors="replace").strip()
                 raise RuntimeError(f"the service exited at start: {err.splitlines()[-1] if err else '?'}")
             try:
                 if httpx.get(f"{self.url}/v1/health", timeout=1.0).status_code == 200:
@@ -132,6 +159,14 @@ class ServiceProcess:
         self.stop()
         raise RuntimeError(f"the service did not answer on {self.url} within {timeout_s:g} s")
 
+    def log_text(self) -> str:
+        """What the service has logged so far (its stderr)."""
+        if self._log is None:
+            return ""
+        self._log.flush()
+        self._log.seek(0)
+        return self._log.read().decode(errors="replace")
+
     def stop(self) -> None:
         if self._proc is not None and self._proc.poll() is None:
             self._proc.terminate()
@@ -140,8 +175,9 @@ class ServiceProcess:
             except subprocess.TimeoutExpired:
                 self._proc.kill()
                 self._proc.wait()
-        if self._proc is not None and self._proc.stderr is not None:
-            self._proc.stderr.close()
+        if self._log is not None:
+            self._log.close()
+            self._log = None
 
     def __enter__(self) -> ServiceProcess:
         return self.start()
