@@ -26,6 +26,7 @@ import numpy as np
 
 from afsp.experiments.metrics import METRIC_KEYS, run_record
 from afsp.runtime import LatencyModel, RunConfig, check_components, run_closed_loop
+from afsp.safe_names import file_stem
 from afsp.scenario import Scenario, load_scenario
 
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3")
@@ -317,7 +318,7 @@ def write_outputs(result: Exp3Result, out: Path) -> dict[str, str]:
         runs = [r for r in result.records if r["scenario"] == scenario and "trajectory" in r]
         if runs:
             world = result.scenarios.get(scenario) or load_scenario(scenario)
-            path = save_trajectory_figure(out / f"trajectories-{scenario}.png", world, runs)
+            path = save_trajectory_figure(out / f"trajectories-{file_stem(scenario)}.png", world, runs)
             files[f"trajectories_{scenario}"] = str(path)
     files.update(save_bar_plots(out, result.summary))
     result.files = files

@@ -7,7 +7,12 @@ up the nearest *accepted* row with the same guidance.
 File. Default path ``$AFSP_MEMORY``, else ``~/.cache/afsp/memory.sqlite``. The database carries
 ``PRAGMA application_id = 0x41465350`` ("AFSP") and a ``meta`` table with ``schema = afsp-refine-memory`` and
 ``version = 1``; a file that is not SQLite, or an SQLite database of something else, is refused with a one-line
-error and never touched unless the caller asks for ``reset=True`` (``--reset-memory``).
+error and never touched unless the caller asks for ``reset=True`` (``--reset-memory``). So is a damaged one:
+every open runs SQLite's ``PRAGMA integrity_check`` first (milliseconds for a memory of thousands of rows).
+
+Creation is atomic: a new memory is built and initialised under a temporary name in the same folder and then
+hard-linked into place, which fails if another process got there first (that one's file is then used). No
+process ever sees a half-initialised file, however many open a fresh path at once.
 
 Concurrency. WAL journal, a busy timeout, and every write in its own ``BEGIN IMMEDIATE`` transaction: several
 processes may write at once and every row lands.
@@ -15,12 +20,14 @@ processes may write at once and every row lands.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
 import os
 import sqlite3
 import time
+import uuid
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -136,12 +143,36 @@ class Memory:
                 Path(str(path) + suffix).unlink(missing_ok=True)
             log.info("memory reset", extra={"path": str(path)})
         memory = cls(path)
-        if path.exists() and path.stat().st_size > 0:
+        if not path.exists():
+            memory._create()
+        if path.stat().st_size > 0:
             memory._check_existing()
-        else:
-            path.parent.mkdir(parents=True, exist_ok=True)
         memory._initialise()
         return memory
+
+    def _create(self) -> None:
+        """Create the file atomically (module docstring); a file another process created meanwhile is kept."""
+        folder = self.path.parent
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise MemoryStoreError(f"memory {self.path}: cannot create its folder: {exc.strerror}") from None
+        staging = folder / f".{self.path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.new"
+        try:
+            Memory(staging)._initialise()
+            try:
+                os.link(staging, self.path)
+            except FileExistsError:
+                pass  # another process created it first: use theirs
+            except OSError:
+                # No hard links here (some network or FUSE file systems): an empty file is initialised in place.
+                with contextlib.suppress(FileExistsError):
+                    self.path.touch(exist_ok=False)
+        except OSError as exc:
+            raise MemoryStoreError(f"memory {self.path}: cannot create: {exc.strerror}") from None
+        finally:
+            for suffix in ("", "-wal", "-shm", "-journal"):
+                Path(str(staging) + suffix).unlink(missing_ok=True)
 
     def _refuse(self, why: str) -> MemoryStoreError:
         return MemoryStoreError(f"memory {self.path}: {why}; pass --reset-memory (reset=True) to replace it")
@@ -161,10 +192,13 @@ class Memory:
                 app_id = conn.execute("PRAGMA application_id").fetchone()[0]
                 tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
                 meta = dict(conn.execute("SELECT key, value FROM meta").fetchall()) if "meta" in tables else {}
+                damage = conn.execute("PRAGMA integrity_check(1)").fetchone()[0]
             finally:
                 conn.close()
         except sqlite3.DatabaseError as exc:
             raise self._refuse(f"unreadable SQLite database ({exc})") from None
+        if damage != "ok":
+            raise self._refuse(f"damaged SQLite database (integrity check: {str(damage).splitlines()[0][:120]})")
         if app_id != APPLICATION_ID or meta.get("schema") != SCHEMA_NAME:
             raise self._refuse(f"an SQLite database that is not an AFSP memory (tables: "
                                f"{', '.join(sorted(tables)) or 'none'})")
@@ -176,10 +210,10 @@ class Memory:
     def _initialise(self) -> None:
         with self._connect() as conn:
             conn.execute("PRAGMA journal_mode = WAL")
-            conn.execute(f"PRAGMA application_id = {APPLICATION_ID}")
-            conn.executescript(_DDL)
-            conn.execute("INSERT OR IGNORE INTO meta VALUES ('schema', ?)", (SCHEMA_NAME,))
-            conn.execute("INSERT OR IGNORE INTO meta VALUES ('version', ?)", (str(SCHEMA_VERSION),))
+            # One transaction: a reader sees no tables or all of them with their meta rows, never a part.
+            conn.executescript(f"BEGIN IMMEDIATE; PRAGMA application_id = {APPLICATION_ID}; {_DDL}"
+                               f"INSERT OR IGNORE INTO meta VALUES ('schema', '{SCHEMA_NAME}');"
+                               f"INSERT OR IGNORE INTO meta VALUES ('version', '{SCHEMA_VERSION}'); COMMIT;")
 
     @contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:

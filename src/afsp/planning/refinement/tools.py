@@ -13,7 +13,6 @@ returns a JSON-able dict — bad arguments give ``{"error": "..."}``, never an e
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import math
@@ -29,6 +28,7 @@ from afsp.planning.refinement.feedback import TrialFeedback, build_feedback
 from afsp.planning.refinement.memory import Memory, MemoryRow
 from afsp.planning.scenario_plan import ScenarioPlan, plan_scenario
 from afsp.planning.semantic_astar import DEFAULT_COSTS, SemanticCosts
+from afsp.safe_names import SAFE_STEM, short_hash, slug
 from afsp.scenario.model import Directive, Scenario
 
 log = logging.getLogger(__name__)
@@ -131,11 +131,12 @@ class ArtifactStore:
         self._kept: dict[str, dict] = {}
 
     def put(self, prefix: str, data: dict, key: object = None) -> str:
-        """Store ``data``; the id is ``prefix`` plus a hash of ``key`` (default: of ``data``), so the same trial
-        gets the same id on every run."""
+        """Store ``data``; the id is a safe slug of ``prefix`` plus a hash of ``prefix`` and ``key`` (default:
+        of ``data``), so the same trial gets the same id on every run. ``prefix`` carries the scenario's name,
+        which is user text: it never becomes a path (``../../x`` is slugged to ``x``)."""
         text = json.dumps(data, sort_keys=True)
-        digest = hashlib.sha1(json.dumps(key if key is not None else data, sort_keys=True).encode()).hexdigest()
-        artifact = f"{prefix}-{digest[:12]}"
+        identity = json.dumps([prefix, key if key is not None else data], sort_keys=True)
+        artifact = f"{slug(prefix) or 'trial'}-{short_hash(identity, 12)}"
         if self.directory is None:
             self._kept[artifact] = data
         else:
@@ -144,6 +145,8 @@ class ArtifactStore:
         return artifact
 
     def get(self, artifact: str) -> dict:
+        if not SAFE_STEM.fullmatch(artifact):
+            raise KeyError(f"artifact {artifact[:60]!r}: not an artifact id")
         if self.directory is None:
             if artifact not in self._kept:
                 raise KeyError(f"artifact {artifact!r}: not stored")
