@@ -78,6 +78,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from afsp.control.osqp_guard import checked_update, solver_output_to_stderr
 from afsp.control.passing import FOLLOW, PassingSides
 from afsp.control.vehicle import VehicleParams, bicycle_step, steer_for_curvature
 from afsp.scenario.state import Control, VehicleState
@@ -615,7 +616,8 @@ class LTVMPC:
             for _ in range(passes):
                 zbar = self._rollout(state, ubar)
                 self._update_qp(st, zbar, ubar, href, obs, sides, road_now, u_prev)
-                res = self._solver.solve(raise_error=False)
+                with solver_output_to_stderr():
+                    res = self._solver.solve(raise_error=False)
                 status, status_val, iters = res.info.status, res.info.status_val, res.info.iter
                 x = None if res.x is None else res.x + self._xbar
                 if status_val not in _ACCEPTED:
@@ -859,7 +861,7 @@ class LTVMPC:
         p_xbar = self._P_work @ xbar + self._P_work.T @ xbar
         p_xbar[self._p_diag_col] -= px[self._p_diag_pos] * xbar[self._p_diag_col]
         a_xbar = self._A_work @ xbar
-        self._solver.update(q=q + p_xbar, l=lo - a_xbar, u=up - a_xbar, Px=px, Ax=ax)
+        checked_update(self._solver, q=q + p_xbar, l=lo - a_xbar, u=up - a_xbar, Px=px, Ax=ax)
         self._solver.warm_start(x=np.zeros(self._nvar))
 
     def _project_inputs(self, raw: np.ndarray, u_prev: Control | None) -> np.ndarray:
