@@ -61,6 +61,9 @@ def serve(
         return
     configure_logging(verbose)
     options = decider_options(decider, base_url, model, cassette, choices=("rules", "openai", "replay"))
+    if decider != "rules":
+        # A model's waits end with the request's budget, so a slow model cannot hold a worker past it.
+        options.setdefault("budget_s", compute_budget)
     store = None
     if not no_memory:
         from afsp.planning.refinement import Memory, default_memory_path

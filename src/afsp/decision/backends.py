@@ -44,6 +44,11 @@ class BackendError(RuntimeError):
     """The model could not be asked or did not answer (timeout, connection, HTTP error after retries)."""
 
 
+class MalformedReply(BackendError):
+    """The server answered, but not with a chat completion (a body that is not JSON, an HTML error page from a
+    proxy, JSON of another shape): garbage, to be counted as an invalid answer."""
+
+
 class CassetteMiss(ValueError):
     """A replay cassette has no answer for this prompt."""
 
@@ -62,7 +67,10 @@ class ChatBackend(Protocol):
     name: str
     model: str
 
-    def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0) -> ChatReply: ...
+    def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0,
+                 timeout_s: float | None = None) -> ChatReply:
+        """``timeout_s``: the most this one call may wait in all (retries included); None: the backend's own."""
+        ...
 
 
 def resolve_base_url(base_url: str | None) -> str | None:
@@ -164,10 +172,16 @@ class OpenAIChat:
     def _key(self) -> str | None:
         return self._client.key
 
-    def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0) -> ChatReply:
+    def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0,
+                 timeout_s: float | None = None) -> ChatReply:
         import openai
 
         client = self._client.get()
+        limit = self.config.timeout_s
+        if timeout_s is not None:
+            # A caller's deadline: one try that ends in time (the SDK's retries would each wait the full timeout).
+            limit = max(min(limit, timeout_s), 1e-3)
+            client = client.with_options(timeout=limit, max_retries=0)
         use_json = (json_mode or self.config.json_mode) and self._json_supported
         kwargs: dict[str, Any] = {"model": self.model, "messages": messages,
                                   "temperature": self.config.temperature,
@@ -186,16 +200,25 @@ class OpenAIChat:
                 kwargs.pop("response_format")
                 response = client.chat.completions.create(**kwargs)
         except openai.APITimeoutError:
-            raise BackendError(f"model {self.model}: no answer within {self.config.timeout_s:g} s "
-                               f"(after {self.config.max_retries} retries)") from None
+            why = ("the caller's deadline, no retries" if timeout_s is not None else
+                   f"after {self.config.max_retries} retries")
+            raise BackendError(f"model {self.model}: no answer within {limit:.3g} s ({why})") from None
         except openai.APIConnectionError as exc:
             raise BackendError(f"model {self.model}: connection failed: {_scrub(exc, self._key)}") from None
         except openai.APIStatusError as exc:
             raise BackendError(f"model {self.model}: HTTP {exc.status_code}: "
                                f"{_scrub(exc.message, self._key)}") from None
+        except openai.APIResponseValidationError as exc:
+            raise MalformedReply(f"model {self.model}: not a chat completion: {_scrub(exc, self._key)}") from None
         except openai.OpenAIError as exc:
             raise BackendError(f"model {self.model}: {type(exc).__name__}: "
                                f"{_scrub(exc, self._key)}") from None
+        except ValueError as exc:  # the SDK decodes a 200 body that is not JSON with json.loads
+            raise MalformedReply(f"model {self.model}: the answer is not JSON ({_scrub(exc, self._key)})") from None
+        if isinstance(response, str | bytes) or not hasattr(response, "choices"):
+            # A 200 whose content type is not JSON: the SDK hands back the body as it came.
+            body = response if isinstance(response, str | bytes) else type(response).__name__
+            raise MalformedReply(f"model {self.model}: not a chat completion: {_scrub(str(body)[:80], self._key)}")
         latency = time.perf_counter() - started
         text = ""
         choices = getattr(response, "choices", None) or []
@@ -254,7 +277,8 @@ class ReplayChat:
                 raise ValueError(f"cassette {self.path} line {number}: expected a JSON object "
                                  "with a 'key'") from None
 
-    def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0) -> ChatReply:
+    def complete(self, messages: list[Message], *, json_mode: bool = False, sample: int = 0,
+                 timeout_s: float | None = None) -> ChatReply:
         key = cassette_key(self.model, messages, json_mode, sample)
         entry = self.entries.get(key)
         if entry is not None:
@@ -268,7 +292,8 @@ class ReplayChat:
                 raise BackendError(message)
             raise CassetteMiss(message)
         assert self.inner is not None
-        reply = self.inner.complete(messages, json_mode=json_mode, sample=sample)
+        reply = self.inner.complete(messages, json_mode=json_mode, sample=sample,
+                                    **({"timeout_s": timeout_s} if timeout_s is not None else {}))
         entry = {"version": CASSETTE_VERSION, "key": key, "model": self.model, "sample": sample,
                  "json_mode": bool(json_mode), "answer": reply.text, "usage": reply.usage.model_dump(),
                  "latency_s": round(reply.latency_s, 6)}

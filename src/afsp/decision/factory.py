@@ -7,7 +7,8 @@ optionally recording an ``openai`` backend). Options, all optional:
 * ``rules``: ``rules_config`` (:class:`RulesConfig`);
 * ``openai`` and ``replay``: ``model``, ``base_url``, ``api_key_env``, ``timeout_s``, ``max_retries``,
   ``temperature``, ``max_tokens``, ``answer_format`` (``text`` | ``json``; ``json`` also asks for JSON mode),
-  ``prompt_version``, ``n_examples``, ``verify`` (bool), ``repair`` (bool);
+  ``prompt_version``, ``n_examples``, ``verify`` (bool), ``repair`` (bool), ``budget_s`` (real time one decision
+  may wait in all, e.g. a runtime's job timeout);
 * ``replay``: ``cassette`` (path, required), ``record`` (bool: wrap an ``openai`` backend and append its
   answers), ``on_miss`` (``error`` | ``fallback``).
 
@@ -28,7 +29,7 @@ from afsp.decision.rules import RulesDecisionMaker
 DECIDERS = ("rules", "openai", "replay")
 _COMMON = {"speeds"}
 _LLM = {"model", "base_url", "api_key_env", "timeout_s", "max_retries", "temperature", "max_tokens",
-        "answer_format", "prompt_version", "n_examples", "verify", "repair"}
+        "answer_format", "prompt_version", "n_examples", "verify", "repair", "budget_s"}
 _ALLOWED = {"rules": _COMMON | {"rules_config"}, "openai": _COMMON | _LLM,
             "replay": _COMMON | _LLM | {"cassette", "record", "on_miss"}}
 
@@ -54,7 +55,8 @@ def make_decision_maker(name: str, **options: Any) -> DecisionMaker:
     prompts = PromptBuilder(options.get("prompt_version", PROMPT_VERSION), answer_format,
                             int(options.get("n_examples", 3)))
     llm_options = dict(prompts=prompts, speeds=speeds, verify=bool(options.get("verify", True)),
-                       repair=bool(options.get("repair", True)), fallback=RulesDecisionMaker(speeds=speeds))
+                       repair=bool(options.get("repair", True)), fallback=RulesDecisionMaker(speeds=speeds),
+                       budget_s=options.get("budget_s"))
     if name == "openai":
         return LLMDecisionMaker(OpenAIChat(config), name="openai", **llm_options)
     cassette = options.get("cassette")

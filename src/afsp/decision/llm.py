@@ -9,6 +9,11 @@ Flow of :meth:`LLMDecisionMaker.decide`:
 4. otherwise — backend failure (timeout, HTTP error after the SDK's retries), two invalid answers or a
    rejected plan — fall back to the rule-based maker; ``fallback_used`` and the reason are recorded.
 
+A reply that is not a chat completion at all (an HTTP 200 whose body is not JSON, a proxy's HTML page) is
+garbage like a malformed answer: counted as invalid, then the rules. With ``budget_s`` every wait of one
+decision — the first request, the repair — ends within that many seconds of real time in all (a runtime passes
+its job timeout), whatever the backend's own timeout and retries; past it the rules answer.
+
 It never raises for a model or network fault. The one exception it lets through is
 :class:`~afsp.decision.backends.CassetteMiss` (a replay cassette without this prompt), a user error.
 """
@@ -16,9 +21,10 @@ It never raises for a model or network fault. The one exception it lets through 
 from __future__ import annotations
 
 import logging
+import math
 import time
 
-from afsp.decision.backends import BackendError, ChatBackend, ChatReply
+from afsp.decision.backends import BackendError, ChatBackend, ChatReply, MalformedReply
 from afsp.decision.plan import DrivePlan, PlanParseError, StyleSpeeds, parse_answer
 from afsp.decision.prompts import PromptBuilder
 from afsp.decision.request import (
@@ -41,7 +47,9 @@ class LLMDecisionMaker:
     def __init__(self, chat: ChatBackend, *, prompts: PromptBuilder | None = None,
                  fallback: DecisionMaker | None = None, speeds: StyleSpeeds | None = None,
                  verify: bool = True, repair: bool = True, verify_config: VerifyConfig | None = None,
-                 name: str | None = None) -> None:
+                 name: str | None = None, budget_s: float | None = None) -> None:
+        if budget_s is not None and not (math.isfinite(budget_s) and budget_s > 0):
+            raise ValueError(f"budget: expected a positive number of seconds, got {budget_s!r}")
         self.chat = chat
         self.prompts = prompts or PromptBuilder()
         self.speeds = speeds or StyleSpeeds()
@@ -50,6 +58,7 @@ class LLMDecisionMaker:
         self.repair = repair
         self.verify_config = verify_config or VerifyConfig()
         self.name = name or chat.name
+        self.budget_s = budget_s
 
     def decide(self, request: DecisionRequest) -> DecisionResult:
         started = time.perf_counter()
@@ -61,11 +70,26 @@ class LLMDecisionMaker:
         prompt = self.prompts.build(request)
         answer: str | None = None
         plan: DrivePlan | None = None
+        deadline = started + self.budget_s if self.budget_s is not None else None
+        malformed = 0
 
         def ask(messages: list[dict[str, str]]) -> ChatReply | None:
-            nonlocal model_latency, usage, backend_errors
+            nonlocal model_latency, usage, backend_errors, malformed
+            limit: dict[str, float] = {}
+            if deadline is not None:
+                remaining = deadline - time.perf_counter()
+                if remaining <= 0.0:
+                    backend_errors += 1
+                    errors.append(f"timeout: the decision's budget of {self.budget_s:g} s is spent")
+                    return None
+                limit["timeout_s"] = remaining
             try:
-                reply = self.chat.complete(messages, json_mode=json_mode, sample=request.sample)
+                reply = self.chat.complete(messages, json_mode=json_mode, sample=request.sample, **limit)
+            except MalformedReply as exc:
+                malformed += 1
+                errors.append(str(exc))
+                log.warning("decision backend answered garbage: %s", exc)
+                return None
             except BackendError as exc:
                 backend_errors += 1
                 errors.append(str(exc))
@@ -108,6 +132,7 @@ class LLMDecisionMaker:
         elif plan is None:
             fallback_reason = ("backend error" if reply is None and backend_errors else
                                "no valid answer after repair" if repairs else "invalid answer")
+        invalid += malformed
 
         model = getattr(self.chat, "model", None)
         common = dict(backend=self.name, model=model, prompt_version=prompt.version, invalid_answers=invalid,

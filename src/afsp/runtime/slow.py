@@ -149,7 +149,10 @@ class PipelineContext:
         if self._maker is None:
             from afsp.decision import make_decision_maker
 
-            self._maker = make_decision_maker(self.decider, **self.decider_options)
+            options = dict(self.decider_options)
+            if self.decider != "rules" and math.isfinite(self.job_timeout_s):
+                options.setdefault("budget_s", self.job_timeout_s)  # a model's real waits end with the job
+            self._maker = make_decision_maker(self.decider, **options)
         return self._maker
 
     def detector(self, job: int):
