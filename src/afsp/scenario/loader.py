@@ -139,7 +139,8 @@ def read_yaml(text: str, source: str) -> object:
         problem = getattr(exc, "problem", None)
         raise ScenarioError(f"{source}: not valid YAML{where}{': ' + problem if problem else ''}") from None
     except ValueError as exc:  # e.g. an integer of thousands of digits (Python refuses to convert it)
-        raise ScenarioError(f"{source}: not a usable YAML value ({str(exc).splitlines()[0][:120]})") from None
+        why = "a number of more than 4300 digits" if "digits" in str(exc) else str(exc).splitlines()[0][:120]
+        raise ScenarioError(f"{source}: not a usable YAML value ({why})") from None
 
 
 # ---- validation with every error -----------------------------------------------------------------------------------
