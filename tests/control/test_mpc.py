@@ -11,6 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import afsp.control.mpc as mpc_module
 from afsp.control import (
     LTVMPC,
     MPCConfig,
@@ -293,13 +294,13 @@ def test_sparsity_pattern_is_fixed_across_solves(monkeypatch):
     mpc = LTVMPC()
     nnz_p, nnz_a = mpc.pattern_nnz
     calls = []
-    real_update = mpc._solver.update
+    real_update = mpc_module.checked_update  # every data update of the workspace goes through it
 
-    def spy(**kwargs):
+    def spy(solver, **kwargs):
         calls.append({k: (None if v is None else np.asarray(v).size) for k, v in kwargs.items()})
-        return real_update(**kwargs)
+        return real_update(solver, **kwargs)
 
-    monkeypatch.setattr(mpc._solver, "update", spy)
+    monkeypatch.setattr(mpc_module, "checked_update", spy)
     monkeypatch.setattr(mpc._solver, "setup", lambda *a, **k: pytest.fail("setup called again"))
     ref = lane_change_reference(0.0, 3.0, 5.0, 20.0, SPEED)
     scenes = [[], [ObstacleCircle(8.0, 0.0, 1.0)], [ObstacleCircle(6.0 + i, 4.0, 0.5) for i in range(10)],

@@ -166,7 +166,7 @@ def _describe(error: dict) -> str:
         return f"{_location(loc)}: unknown key"
     if error["type"] == "missing":
         return f"{_location(loc)}: missing required key"
-    if not loc or message.startswith(f"{_location(loc)}."):  # cross-field checks name their keys already
+    if not loc:  # the scenario's cross-field checks name their keys already
         return message
     got = error.get("input")
     # A validator that quotes the input already says what it got.
