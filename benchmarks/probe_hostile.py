@@ -72,7 +72,7 @@ def loader_probes(folder: Path) -> dict:
     bomb = "a0: &a0 [" + ", ".join(["lol"] * 9) + "]\n" + "".join(
         f"a{n}: &a{n} [" + ", ".join([f"*a{n - 1}"] * 9) + "]\n" for n in range(1, 9))
     base = builtin_yaml("paper-s1")
-    cases = {"alias bomb (%d bytes)" % len(bomb): bomb, "nesting 5000": "a: " + "[" * 5000 + "]" * 5000,
+    cases = {f"alias bomb ({len(bomb)} bytes)": bomb, "nesting 5000": "a: " + "[" * 5000 + "]" * 5000,
              "ego.heading NaN": base.replace("ego: {lane: 1, x: 0.0", "ego: {lane: 1, heading: .nan, x: 0.0"),
              "road.length 1e9": base.replace("length: 110.0", "length: 1e9"),
              "cell_length 0.001": base.replace("cell_length: 3.0", "cell_length: 0.001"),
