@@ -236,7 +236,8 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
     state = sim.reset(world, config.seed)
     params = VehicleParams(length=world.ego.length, width=world.ego.width)
     stack = stack if stack is not None else make_stack(config.stack)
-    stack.setup(RunSetup(world=world, seed=config.seed, move_threshold_m=runtime.triggers.move_threshold_m))
+    stack.setup(RunSetup(world=world, seed=config.seed, move_threshold_m=runtime.triggers.move_threshold_m,
+                         job_timeout_s=runtime.triggers.job_timeout_s))
     slow: SlowLayer | None = None
     if stack.slow:
         runner = JobRunner(stack, runtime.latency, runtime.triggers.job_timeout_s, world.target_speed)

@@ -18,6 +18,7 @@ no arguments). :class:`BaseStack` supplies the defaults: subclass it and write `
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -35,6 +36,8 @@ class RunSetup:
     seed: int
     move_threshold_m: float = 1.0
     """An object that moved more than this [m] from its predicted place counts as moved (planner view)."""
+    job_timeout_s: float = math.inf
+    """How long the runtime waits for one slow job [s]: the budget of a stack's real waits (a model call)."""
 
 
 @runtime_checkable

@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import math
 import tempfile
 import threading
 from collections.abc import Sequence
@@ -147,7 +148,10 @@ class AFSPStack(ObservingStack):
         if self.asks_decider:
             from afsp.decision import make_decision_maker
 
-            decide = make_decision_maker(self.decider, **dict(self.decider_options)).decide
+            options = dict(self.decider_options)
+            if self.decider != "rules" and math.isfinite(run.job_timeout_s):
+                options.setdefault("budget_s", run.job_timeout_s)  # a model's real waits end with the job
+            decide = make_decision_maker(self.decider, **options).decide
         policy = self.theta_policy()
         if isinstance(policy, RefinedTheta) and self.refine.memory is None:
             self._temp = tempfile.TemporaryDirectory(prefix="afsp-memory-")
