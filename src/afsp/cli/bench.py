@@ -7,6 +7,7 @@ from rich.console import Console
 from rich.table import Table
 
 from afsp.cli.app import app, print_json, user_errors
+from afsp.cli.options import MPC_SIDE_HELP
 
 bench_app = typer.Typer(help="Benchmarks (medians and ratios measured in one run).", no_args_is_help=True)
 app.add_typer(bench_app, name="bench")
@@ -48,13 +49,14 @@ def bench_mpc_command(
     solves: int = typer.Option(500, "--solves", min=10, help="MPC solves to time."),
     horizon: int = typer.Option(15, "--horizon", min=2, help="Prediction horizon H."),
     obstacles: int = typer.Option(7, "--obstacles", min=0, help="Obstacles around the lane change."),
+    mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the obstacle layout."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
 ) -> None:
     """OSQP solve time of the LTV-MPC along a closed-loop lane change with obstacles nearby."""
     from afsp.control import bench_mpc
 
-    result = bench_mpc(solves=solves, horizon=horizon, obstacles=obstacles, seed=seed)
+    result = bench_mpc(solves=solves, horizon=horizon, obstacles=obstacles, seed=seed, side_rule=mpc_side)
     if json_out:
         print_json(result)
         return
