@@ -3,7 +3,6 @@ count axes in whole numbers, shared histogram bins, GIF frames that say what the
 the front camera sits inside an obstacle."""
 
 import json
-from dataclasses import replace
 
 import imageio.v3 as iio
 import matplotlib
@@ -114,8 +113,8 @@ def test_a_run_gif_says_which_stack_and_when(tmp_path):
     from afsp.experiments.video import HEADER_PX, write_run_gif
     from afsp.runtime import RunConfig, run_closed_loop
 
-    trace = run_closed_loop(load_scenario("paper-s1"), replace(RunConfig(), method="mpc", simulator="kinematic",
-                                                                max_time=1.0, record_frames=True))
+    trace = run_closed_loop(load_scenario("paper-s1"), RunConfig().with_stack("mpc", simulator="kinematic",
+                                                                              max_time=1.0, record_frames=True))
     path = write_run_gif(trace, tmp_path / "run.gif")
     frames = iio.imread(path, index=None)
     assert frames.shape[1] == trace.frames[0].shape[0] + HEADER_PX

@@ -104,7 +104,7 @@ def test_a_slow_layer_slower_than_the_job_timeout_counts_as_a_timeout():
 def test_uplink_bandwidth_and_rtt_delay_the_reference():
     latency = LatencyModel.zero().with_network(uplink_kbps=1.0, rtt_ms=200.0)
     record = run_record(run_closed_loop(load_scenario("paper-s1"), _config(latency=latency, max_time=10.0)))
-    expected = record["uplink_bytes"] * 8 / 1000.0 + 0.2
+    expected = record["slow_jobs"][0]["uplink_bytes"] * 8 / 1000.0 + 0.2  # the first job's own topology text
     assert record["slow_jobs"][0]["stages"]["uplink"] == pytest.approx(expected)
     assert record["cloud_first_used_s"] == pytest.approx(np.ceil(expected * 10 - 1e-9) / 10)
 

@@ -107,7 +107,8 @@ def refine(
         artifacts = store.path.parent / "trials"
     llm = None
     if refiner == "llm":
-        from afsp.planning.refinement.agent import DEFAULT_MODEL, LLMConfig
+        from afsp.decision.backends import DEFAULT_MODEL
+        from afsp.planning.refinement.agent import LLMConfig
 
         llm = LLMConfig(model=model or DEFAULT_MODEL, base_url=base_url, time_budget_s=time_budget,
                         timeout_s=request_timeout)

@@ -34,10 +34,14 @@ from afsp.decision.scene import LaneModel
 from afsp.perception.detector import NoiseModel, OracleDetector, ego_from_scenario, objects_from_scenario
 from afsp.perception.render import jpeg_bytes, render_frame
 from afsp.scenario.generate import random_scenario
-from afsp.scenario.loader import builtin_names, load_scenario
+from afsp.scenario.loader import load_scenario
 from afsp.scenario.model import Scenario
 
 log = logging.getLogger(__name__)
+
+EXP1_WORLDS = ("exp2", "paper-s1", "paper-s2", "paper-s3", "refine-case")
+"""The built-in scenarios Experiment 1 takes its hand-made scenes from (fixed, so that adding a scenario to the
+library does not change the experiment)."""
 
 EXP1_VERSION = 1
 
@@ -120,7 +124,7 @@ def collect_scenes(config: Exp1Config) -> list[Scene]:
         return True
 
     if config.builtins:
-        for index, name in enumerate(builtin_names()):
+        for index, name in enumerate(EXP1_WORLDS):
             add(name, load_scenario(name), config.seed + index)
     found, seed = 0, config.seed
     while found < config.scenes and seed < config.seed + 20 * max(config.scenes, 1):

@@ -41,10 +41,9 @@ def write_run_gif(trace, path: Path, fps: float = 5.0) -> Path:
     every = config.frame_every
     times = [float(trace.t[min(k * every, len(trace.t) - 1)] - trace.t[0]) for k in range(len(frames) - 1)]
     times.append(float(trace.t[-1] - trace.t[0]))
-    # The loop records the last frame after its last step: there is no reference or prediction left to draw.
-    notes: list[str | None] = [None] * (len(frames) - 1) + ["end of run: no reference or prediction to draw"]
+    # The loop records the last frame after its last step, with that step's reference and prediction.
     end = "goal reached" if trace.reached_goal else ("collision" if trace.collided else "time limit")
-    notes[-1] = f"{end}; {notes[-1]}"
+    notes: list[str | None] = [None] * (len(frames) - 1) + [f"{end}; end of run"]
     props = [o.category for o in trace.scenario.obstacles if o.kind is not ObjectKind.VEHICLE]
     title = f"{METHOD_NAMES.get(trace.stack, trace.stack)} on {trace.scenario.name}, seed {config.seed}"
     return write_gif(frames, path, fps, title=title, times=times, notes=notes, categories=props)

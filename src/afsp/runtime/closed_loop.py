@@ -251,6 +251,7 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
     rows_t, rows_state, rows_control, rows_mpc, rows_step, rows_clear, rows_z, rows_age = [], [], [], [], [], [], [], []
     frames: list[np.ndarray] = []
     previous: Control | None = None
+    overlays: list[Overlay] = []
     lane = current_lane(world, state.ego.y)
     goal_time = None
     local_fallbacks = 0
@@ -298,9 +299,11 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
             rows_mpc.append(solution.solve_ms)
             rows_control.append((control.accel, control.steer))
             rows_z.append(z)
-            if config.record_frames and step % config.frame_every == 0:
-                frames.append(sim.render([Overlay(np.column_stack([reference.x, reference.y]), (40, 110, 255), 2),
-                                          Overlay(solution.predicted[:, :2], (230, 40, 40), 3)]))
+            if config.record_frames:
+                overlays = [Overlay(np.column_stack([reference.x, reference.y]), (40, 110, 255), 2),
+                            Overlay(solution.predicted[:, :2], (230, 40, 40), 3)]
+                if step % config.frame_every == 0:
+                    frames.append(sim.render(overlays))
             previous = control
             state = sim.step(control)
             clock.wait_next(step)
@@ -308,8 +311,8 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
         if slow is not None:
             slow.close()
         stack.close()
-    if config.record_frames:
-        frames.append(sim.render())
+    if config.record_frames:  # the last frame keeps the last step's reference and prediction
+        frames.append(sim.render(overlays))
     collided = state.collided
     if simulator is None:
         sim.close()

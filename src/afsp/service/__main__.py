@@ -4,6 +4,7 @@
 without going through the command line; people use ``afsp serve``."""
 
 import json
+import logging
 import os
 import sys
 
@@ -14,6 +15,8 @@ CONFIG_ENV = "AFSP_SERVICE_CONFIG"
 
 
 def main() -> int:
+    # The same stderr logging as ``afsp serve``: uvicorn's records (the access log) go through it.
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     fields = json.loads(os.environ.get(CONFIG_ENV, "{}"))
     if "memory" in fields and fields["memory"] is not None:
         from pathlib import Path
