@@ -69,6 +69,9 @@ def test_footprint_distance_and_segment_overlap():
     assert box.overlaps_segment(-10.0, 10.0, 1.9, margin=1.0)
     assert not box.overlaps_segment(-10.0, 10.0, 2.0, margin=1.0)  # touching is not overlapping
     assert not box.overlaps_segment(3.5, 10.0, 0.0, margin=1.0)
+    # The segment starts (ends) exactly on the grown box's front (back) face at x = +-3: touching, not overlapping.
+    assert not box.overlaps_segment(3.0, 10.0, 0.0, margin=1.0) and not box.overlaps_segment(-10.0, -3.0, 0.0, 1.0)
+    assert box.overlaps_segment(2.999, 10.0, 0.0, margin=1.0)
     turned = Footprint(0, "vehicle", 0.0, 0.0, heading=math.pi / 2, half_length=2.0, half_width=1.0)
     assert turned.overlaps_segment(-10.0, 10.0, 1.5, margin=0.0) and not box.overlaps_segment(-10.0, 10.0, 1.5, 0.0)
     circle = Footprint(1, "traffic_cone", 0.0, 0.0, radius=0.5)
@@ -91,6 +94,61 @@ def obstacle_sets(draw):
     return obstacles, shift
 
 
+def _box_signed_distance(f: Footprint, px: float, py: float, margin: float) -> float:
+    """max(|lx| - hx, |ly| - hy) of the grown box: negative strictly inside, 0 on the boundary."""
+    c, s = math.cos(f.heading), math.sin(f.heading)
+    lx, ly = c * (px - f.x) + s * (py - f.y), -s * (px - f.x) + c * (py - f.y)
+    return max(abs(lx) - (f.half_length + margin), abs(ly) - (f.half_width + margin))
+
+
+def _segment_inside_depth(f: Footprint, x0: float, x1: float, y: float, margin: float) -> float:
+    """How deep [m] the segment [x0, x1] x {y} reaches into the grown shape (> 0: overlap, < 0: apart).
+
+    An independent reference for ``overlaps_segment``: for a circle the distance from its centre to the segment
+    (perpendicular foot or nearer end); for a box the minimum of the signed box distance along the segment, which
+    is convex and piecewise linear in the segment parameter, so it is attained at an end or where two of its four
+    linear pieces cross.
+    """
+    if f.radius is not None:
+        ends = [math.hypot(x0 - f.x, y - f.y), math.hypot(x1 - f.x, y - f.y)]
+        if x0 <= f.x <= x1:
+            ends.append(abs(y - f.y))
+        return f.radius + margin - min(ends)
+    c, s = math.cos(f.heading), math.sin(f.heading)
+    hx, hy = f.half_length + margin, f.half_width + margin
+    # Each piece a + b t of the signed distance along p(t) = (x0 + t (x1 - x0), y).
+    ax, bx = c * (x0 - f.x) + s * (y - f.y), c * (x1 - x0)
+    ay, by = -s * (x0 - f.x) + c * (y - f.y), -s * (x1 - x0)
+    pieces = [(ax - hx, bx), (-ax - hx, -bx), (ay - hy, by), (-ay - hy, -by)]
+    ts = [0.0, 1.0]
+    for k, (a1, b1) in enumerate(pieces):
+        for a2, b2 in pieces[k + 1:]:
+            if b1 != b2:
+                t = (a2 - a1) / (b1 - b2)
+                if 0.0 < t < 1.0:
+                    ts.append(t)
+    return -min(_box_signed_distance(f, x0 + t * (x1 - x0), y, margin) for t in ts)
+
+
+def _point_distance(f: Footprint, px: float, py: float) -> float:
+    """Distance to the true shape, by a different route than ``Footprint.distance``: 0 inside, else the nearest of
+    the four edges of the box (point-to-segment distances), or centre distance less the radius."""
+    if f.radius is not None:
+        return max(math.hypot(px - f.x, py - f.y) - f.radius, 0.0)
+    if _box_signed_distance(f, px, py, 0.0) <= 0.0:
+        return 0.0
+    c, s = math.cos(f.heading), math.sin(f.heading)
+    corners = [(f.x + c * u - s * v, f.y + s * u + c * v)
+               for u, v in ((f.half_length, f.half_width), (-f.half_length, f.half_width),
+                            (-f.half_length, -f.half_width), (f.half_length, -f.half_width))]
+    best = math.inf
+    for (ax, ay), (bx, by) in zip(corners, corners[1:] + corners[:1], strict=True):
+        ex, ey = bx - ax, by - ay
+        t = min(max(((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey), 0.0), 1.0)
+        best = min(best, math.hypot(px - (ax + t * ex), py - (ay + t * ey)))
+    return best
+
+
 @given(obstacle_sets())
 def test_the_grid_matches_a_cell_by_cell_check_of_every_obstacle(case):
     obstacles, shift = case
@@ -99,9 +157,27 @@ def test_the_grid_matches_a_cell_by_cell_check_of_every_obstacle(case):
     for i in range(grid.rows):
         for j in range(grid.lanes):
             cx, cy = grid.cell_center(i, j)
-            hits = tuple(f.index for f in grid.inflated
-                         if f.overlaps_segment(cx - half, cx + half, cy, grid.ego_half_width))
+            depths = [_segment_inside_depth(f, cx - half, cx + half, cy, grid.ego_half_width) for f in grid.inflated]
+            if any(abs(d) < 1e-9 for d in depths):
+                continue  # touching to within rounding: the exact-touch tests below pin that case
+            hits = tuple(f.index for f, d in zip(grid.inflated, depths, strict=True) if d > 0.0)
             assert bool(grid.blocked[i, j]) == bool(hits)
             assert grid.blocked_by.get((i, j), ()) == hits
-            expected = min((f.distance(cx, cy) for f in grid.obstacles), default=math.inf)
+            expected = min((_point_distance(f, cx, cy) for f in grid.obstacles), default=math.inf)
             assert grid.cell_clearance[i, j] == pytest.approx(expected, abs=1e-9)
+
+
+def test_a_cone_exactly_at_the_touching_distance_blocks_nothing():
+    # Radius 0.5 + ego half-width 1.0 = 1.5 m, and y = 4.5 is exactly 1.5 m from both lane lines y = 3 and y = 6
+    # (all exact in binary): the inflated disc touches them and touching is not overlapping.
+    assert not build_grid(scenario({"category": "traffic_cone", "x": 15.0, "y": 4.5, "radius": 0.5})).blocked.any()
+    # One millimetre nearer lane 1 it overlaps lane 1's line in row 5 (13.5-16.5) only.
+    nearer = build_grid(scenario({"category": "traffic_cone", "x": 15.0, "y": 4.499, "radius": 0.5}))
+    assert set(nearer.blocked_cells()) == {(5, 1)}
+
+
+def test_a_lane_centred_cone_touching_the_next_cells_ends_blocks_only_its_own_row():
+    # Row 6 spans x in [16.5, 19.5]; a cone at x = 18 with radius 0.5 + 1.0 reaches x in (16.5, 19.5) exactly:
+    # it touches the ends of rows 5 and 7 without overlapping them.
+    grid = build_grid(scenario({"category": "traffic_cone", "x": 18.0, "lane": 1, "radius": 0.5}))
+    assert set(grid.blocked_cells()) == {(6, 1)}

@@ -49,6 +49,37 @@ def test_a_short_visit_to_a_lane_still_reaches_its_centre():
     assert np.max(np.abs(ref.samples[:, 3])) <= ref.max_curvature * (1 + 1e-6)
 
 
+@pytest.mark.parametrize(("lanes", "speed"), [
+    ([1] * 10 + [2] * 20, 4.2),              # one change
+    ([1] * 8 + [2] * 2 + [1] * 20, 4.2),      # a short visit, spread apart
+    ([0] * 5 + [1, 2, 3] + [3] * 20, 6.0),    # three changes in a row, overlapping
+    ([1] * 10 + [2] * 20, 10.0),             # fast: a long, gentle step
+])
+def test_the_stored_curvature_and_heading_are_those_of_the_sampled_path(lanes, speed):
+    # The κ column feeds the MPC feed-forward and the speed cap, ψ the heading reference: both must describe the
+    # x, y the MPC is asked to follow. Finite differences of densely sampled x, y are the independent measure.
+    ref = lane_sequence_reference(grid(), lanes, speed=speed, params=ReferenceParams(spacing=0.1))
+    interior = slice(2, -2)
+    measured = numeric_curvature(ref.samples)[interior]
+    assert np.max(np.abs(measured)) > 0.5 * ref.max_curvature  # the path really bends: the check has teeth
+    assert np.max(np.abs(ref.samples[interior, 3] - measured)) <= 0.06 * ref.max_curvature
+    heading = np.arctan2(np.gradient(ref.y), np.gradient(ref.x))[interior]
+    assert np.max(np.abs(ref.samples[interior, 2] - heading)) < 0.01
+
+
+def test_a_two_lane_move_in_one_row_gets_a_longer_transition_within_the_curvature_bound():
+    # D0 = sqrt((10/sqrt(3)) W / kappa_max) keeps one lane width of offset within the bound; a move of two lanes in
+    # one row (which a hand-written lane sequence may contain, the planner never does) doubles the peak y'' at
+    # D0, so the transition must be lengthened before the path is within the bound.
+    speed = 4.2
+    bound = 2.0 / speed**2
+    d0 = np.sqrt(10.0 / np.sqrt(3.0) * 3.0 / bound)
+    ref = lane_sequence_reference(grid(), [1] * 10 + [3] * 20, speed=speed, params=ReferenceParams(spacing=0.1))
+    assert ref.transition_length > 1.1 * d0
+    assert ref.y[-1] == pytest.approx(9.0) and ref.y[0] == pytest.approx(3.0)
+    assert np.max(np.abs(numeric_curvature(ref.samples)[2:-2])) <= bound * 1.02
+
+
 @given(st.lists(st.sampled_from([-1, 0, 0, 0, 1]), min_size=5, max_size=40), st.floats(2.0, 12.0))
 def test_any_lane_sequence_gives_a_bounded_smooth_densely_sampled_path(steps, speed):
     lanes = [1]
