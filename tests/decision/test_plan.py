@@ -88,3 +88,20 @@ def test_formatted_answers_parse_back(plan, answer_format):
     assert parsed.reference_speed == plan.reference_speed
     if answer_format == "json":
         assert parsed.reasoning == plan.reasoning
+
+
+@pytest.mark.parametrize("token", ["don't turn left", "not left", "left or keep", "left please", "maybe right",
+                                   "left lane if free"])
+def test_a_directive_word_with_other_words_beside_it_is_not_that_directive(token):
+    # "don't turn left" holds the word LEFT but means the opposite: only filler words ("change to the left lane")
+    # may stand beside the one directive word, anything else makes the token unreadable.
+    with pytest.raises(PlanParseError, match="is not one of LEFT, KEEP, RIGHT"):
+        parse_answer(f"Drive Plan: [KEEP, {token}]\nDrive Style: Normal", 4.0)
+    with pytest.raises(PlanParseError, match="is not one of LEFT, KEEP, RIGHT"):
+        parse_answer(f'{{"drive_plan": ["KEEP", "{token}"], "drive_style": "Normal"}}', 4.0)
+
+
+@pytest.mark.parametrize(("token", "directive"), [("change to the left lane", L), ("move one lane right", R),
+                                                  ("keep lane", K), ("Turn RIGHT", R)])
+def test_filler_words_beside_one_directive_word_are_read_as_it(token, directive):
+    assert parse_answer(f"Drive Plan: [{token}]\nDrive Style: Normal", 4.0).directives == (directive,)

@@ -154,6 +154,24 @@ def test_a_speed_that_does_not_suit_the_style_is_reset(s1):
     assert "does not suit" in outcome.report.repairs[0].reason
 
 
-def test_verification_is_pure(s1):
-    first = check(s1, (K, L, R, K, L))
-    assert check(s1, (K, L, R, K, L)) == first
+def test_verification_depends_only_on_its_arguments(s1):
+    # Other verifications in between (another road, other plans) must not change the outcome, which stays the one
+    # derived by hand in test_a_change_into_an_occupied_lane_is_repaired_by_dropping_it, nor touch the request.
+    topology = s1.topology.model_copy(deep=True)
+    check(DecisionRequest.from_scenario(mirrored("paper-s1")), (L, L, K, R))
+    check(s1, (K, L, R))
+    outcome = check(s1, (K, L, R, K, L))
+    assert outcome.report.status.value == "repaired" and outcome.plan.directives == (K, R, K, L)
+    assert s1.topology == topology
+
+
+def test_a_move_off_the_top_edge_is_dropped_with_the_reason():
+    # The mirror image of paper-s1 (three lanes, ego in lane 1, passes on the top lane 2): a second LEFT would
+    # move into lane 3, which does not exist. Only the right edge is exercised by paper-s1 itself.
+    request = DecisionRequest.from_scenario(mirrored("paper-s1"))
+    road = request.road()
+    assert (road.ego_lane, road.lanes) == (1, 3)
+    outcome = check(request, (L, L, K, R))
+    assert outcome.report.status.value == "repaired" and outcome.plan.directives == (L, K, R)
+    assert outcome.report.repairs[0].action == "drop" and outcome.report.repairs[0].index == 1
+    assert "lane 3, which does not exist" in outcome.report.repairs[0].reason

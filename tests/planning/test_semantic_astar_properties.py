@@ -125,13 +125,23 @@ def test_a_complete_result_realizes_the_directives_in_order(problem, heuristic):
     assert sum(c is Category.CORRECT for c in result.categories) == len(directives)
 
 
-@given(problems(), st.sampled_from(["default", "none"]))
-def test_the_same_input_gives_the_same_output(problem, heuristic):
+@given(problems())
+def test_a_grid_reused_by_other_requests_still_gives_the_brute_force_minimum(problem):
+    # A grid caches its search tables; requests with other directives, costs, heuristic and parameters made on it
+    # first must not change the answer. The brute-force minimum is the independent expectation, and a repeat of
+    # the same request must give the same path (ties break on insertion order, not on leftover state).
     grid, directives, costs = problem
-    first = plan_path(grid, directives, costs, heuristic=heuristic).to_json()
-    second = plan_path(grid, directives, costs, heuristic=heuristic).to_json()
-    first.pop("time_ms"), second.pop("time_ms")
-    assert first == second
+    plan_path(grid, directives, costs, heuristic="none", params=PlannerParams(w_dev=2.5))
+    plan_path(grid, directives[::-1] + (Directive.LEFT,), SemanticCosts(-0.2, 0.0, 2.0, 3.0), heuristic="none")
+    vanilla_astar(grid, heuristic="none")
+    plan_path(grid, directives, costs, heuristic="default")
+    result = plan_path(grid, directives, costs, heuristic="none")
+    complete_costs = [c for c, _, k in enumerate_costs(grid, directives, costs) if k == len(directives)]
+    assert result.complete == bool(complete_costs)
+    if complete_costs:
+        assert math.isclose(result.cost, min(complete_costs), rel_tol=1e-9, abs_tol=1e-9)
+    again = plan_path(grid, directives, costs, heuristic="none")
+    assert (again.cells, again.moves, again.categories) == (result.cells, result.moves, result.categories)
 
 
 def test_an_infeasible_request_says_why_instead_of_raising():

@@ -114,8 +114,11 @@ def test_rules_skip_tried_thetas_respect_bounds_and_stop_without_a_path():
     assert theta is None and "no collision-free path" in why
 
 
-def test_rules_refiner_is_deterministic():
-    a = RulesRefiner().refine(ToolBox(load_scenario("refine-case"), GUIDE))
-    b = RulesRefiner().refine(ToolBox(load_scenario("refine-case"), GUIDE))
-    strip = lambda o: [{k: v for k, v in t.to_json().items()} for t in o.trials]  # noqa: E731
-    assert strip(a) == strip(b)
+def test_one_refiner_reused_across_scenes_still_follows_the_papers_case_study():
+    # A refiner used on another scene first (paper-s2 walks C_DELAY further down) must carry nothing over: on
+    # refine-case it must again take the paper's steps C_DELAY 1 -> 0.5 -> 0.3, accepting only the last.
+    refiner = RulesRefiner()
+    refiner.refine(ToolBox(load_scenario("paper-s2"), GUIDE))
+    outcome = refiner.refine(ToolBox(load_scenario("refine-case"), GUIDE))
+    assert [t.theta for t in outcome.trials] == [SemanticCosts(-5.0, d, 5.0, 0.8) for d in (1.0, 0.5, 0.3)]
+    assert [t.acceptable for t in outcome.trials] == [False, False, True]
