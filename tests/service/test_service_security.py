@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import threading
@@ -15,6 +16,8 @@ from afsp.decision import DecisionRequest
 from afsp.runtime.cloud import CloudClient, CloudRejected
 from afsp.scenario import load_scenario
 from afsp.service import Engine, ServiceConfig, ServiceThread, create_app
+from afsp.service.app import Gate
+from afsp.service.metrics import HttpMetrics
 
 REQUEST = DecisionRequest.from_scenario(load_scenario("paper-s1")).model_dump(mode="json")
 SCENARIO = load_scenario("paper-s1").model_dump(mode="json")
@@ -51,6 +54,50 @@ def test_token_is_required_when_configured(token_service):
     assert _post(url, REQUEST, authorization=f"Bearer {TOKEN}").status_code == 200
     assert httpx.get(f"{token_service.url}/v1/metrics", timeout=10).status_code == 401
     assert httpx.get(f"{token_service.url}/v1/health", timeout=10).json()["auth"] is True
+
+
+def _gate_status(header: bytes | None) -> tuple[int, bool]:
+    """(status, whether the app behind the gate was reached) for one raw Authorization header value.
+
+    The gate is driven with a raw ASGI scope: HTTP clients refuse or normalise some of these values (a trailing
+    blank), while a hand-written or proxied request can still carry them."""
+    reached = []
+
+    async def app(scope, receive, send):
+        reached.append(True)
+        await send({"type": "http.response.start", "status": 200, "headers": []})
+        await send({"type": "http.response.body", "body": b"{}"})
+
+    async def receive():
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    sent = []
+
+    async def send(message):
+        sent.append(message)
+
+    headers = [(b"authorization", header)] if header is not None else []
+    scope = {"type": "http", "method": "GET", "path": "/v1/metrics", "headers": headers}
+    gate = Gate(app, ServiceConfig(host="127.0.0.1", token=TOKEN), HttpMetrics(), frozenset({"/v1/metrics"}))
+    asyncio.run(gate(scope, receive, send))
+    return sent[0]["status"], bool(reached)
+
+
+@pytest.mark.parametrize("header", [
+    None, b"", b"Bearer", b"Bearer ", b"Bearer   ", (f"Bearer {TOKEN[:-1]}").encode(), f"Bearer {TOKEN[:8]}".encode(),
+    f"Bearer {TOKEN[1:]}".encode(), f"Bearer {TOKEN}x".encode(), f"Bearer {TOKEN.upper()}".encode(),
+    f"Basic {TOKEN}".encode(), f"Token {TOKEN}".encode(), f"{TOKEN} Bearer".encode(), TOKEN.encode(),
+])
+def test_only_the_whole_token_opens_the_service(header):
+    # An empty token, a prefix, a truncation, an extension or another case of the token is not the token, and
+    # neither is the right token under another scheme: each is refused before the app sees the request.
+    assert _gate_status(header) == (401, False)
+
+
+@pytest.mark.parametrize("header", [f"Bearer {TOKEN}", f"bearer {TOKEN}", f"BEARER {TOKEN}", f"Bearer  {TOKEN} "])
+def test_the_scheme_is_case_insensitive_and_blanks_around_the_token_are_ignored(header):
+    # RFC 7235: the auth scheme is case-insensitive; clients and proxies differ in how they pad the credentials.
+    assert _gate_status(header.encode()) == (200, True)
 
 
 def test_client_sends_the_token_and_a_wrong_one_is_a_typed_rejection(token_service):
