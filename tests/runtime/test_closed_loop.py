@@ -63,6 +63,22 @@ def test_metrics_of_a_hand_made_straight_drive():
     assert record["missed_deadlines"] == 0 and record["mpc_ms_median"] == 1.0
 
 
+def test_metrics_of_a_hand_made_weaving_drive():
+    # A trace whose lateral offset and speed vary, so that mean and max, |.| and signed, population and sample
+    # deviation all differ; every expectation below is worked out by hand from the four states.
+    trace = _straight_trace(offset=0.0, speed=4.0, steps=4)
+    trace.states[:, 0] = [0.0, 3.0, 6.0, 9.0]
+    trace.states[:, 1] = 3.0 + np.array([0.0, 4.0, -2.0, 0.0])  # offsets from the start lane's centre y = 3
+    trace.states[:, 3] = [3.0, 5.0, 3.0, 5.0]
+    trace.clearance[:] = [4.0, 1.5, 2.5, 3.0]
+    record = run_record(trace)
+    assert record["tlen"] == pytest.approx(5.0 + math.sqrt(45.0) + math.sqrt(13.0))  # (3, 4), (3, -6), (3, 2)
+    assert record["avg_ld"] == pytest.approx(6.0 / 4)  # (0 + 4 + 2 + 0) / 4
+    assert record["mlat"] == pytest.approx(4.0)
+    assert record["svar"] == pytest.approx(1.0)  # every speed is 1 m/s from the mean 4 m/s
+    assert record["min_clearance"] == 1.5
+
+
 def test_a_slow_step_counts_as_a_missed_deadline():
     trace = _straight_trace(offset=0.0, speed=4.0)
     trace.step_ms[[3, 7]] = 150.0
