@@ -73,18 +73,29 @@ class AlwaysKeep:
 
 
 def test_exp1_against_a_replayed_cassette(tmp_path):
+    # Record a model that always answers [KEEP], then replay it through the CLI. Every decision-worthy scene has
+    # its ego lane blocked, so verification rejects each [KEEP] and the rules decide instead: B's plans must then
+    # be exactly A's (the rules'), every scene scores 1, every B sample is one fallback, and B's latency is at
+    # least the recorded model latency of 1 s (the replay charges it although no time passes).
     cassette = tmp_path / "exp1.jsonl"
     config = Exp1Config(b="replay", samples=(1, 2), scenes=2)
     recorder = LLMDecisionMaker(ReplayChat(cassette, mode="record", inner=AlwaysKeep()), name="replay")
-    expected = run_exp1(config, make_decision_maker("rules"), recorder, collect_scenes(config))["summary"]
+    run_exp1(config, make_decision_maker("rules"), recorder, collect_scenes(config))
+    answers = [json.loads(line)["answer"] for line in cassette.read_text().splitlines()]
+    assert answers and all("Drive Plan: [KEEP]" in a for a in answers)
+    out = tmp_path / "out"
     result = invoke("exp1", "--b", "replay", "--cassette", str(cassette), "--samples", "1,2", "--scenes", "2",
-                    "--json")
+                    "--json", "--out", str(out))
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
-    assert summary["score"] == expected["score"]
-    assert summary["latency_b_s"]["median"] >= 1.0  # recorded latencies
-    # [KEEP] cannot pass the blocked ego lane: verification rejects it and the rules step in, counted.
-    assert summary["fallbacks_b"] == 2 * summary["scenes"]
+    scenes = json.loads((out / "exp1.json").read_text())["scenes"]
+    assert summary["scenes"] == len(scenes) > 0
+    for scene in scenes:
+        assert len(scene["plans_a"]) == 1 and scene["plans_b"] == scene["plans_a"] * 2, scene["name"]
+        assert ["KEEP"] not in scene["plans_b"] and scene["score"] == 1.0
+        assert min(scene["latency_b_s"]) >= 1.0
+    assert summary["score"]["mean"] == 1.0 and summary["fallbacks_b"] == 2 * len(scenes)
+    assert summary["latency_b_s"]["n"] == 2 * len(scenes)
 
 
 def test_decide_with_an_unreachable_llm_falls_back_and_keeps_the_key_out(monkeypatch):
