@@ -1,5 +1,6 @@
 """The asynchronous slow layer in the closed loop: latency, triggers, faults, bandwidth, wall clock."""
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -35,6 +36,32 @@ def _strip(record: dict) -> dict:
     return out
 
 
+def _check_the_job_stream(record: dict, period: float, step: float = 0.1) -> None:
+    """What the slow layer's rules say about a run's jobs, independent of the seed's particular draws.
+
+    One job in flight at a time, numbered in order; a job is usable (and then planned) exactly when it drew no
+    fault; in simulated time it resolves at its observation time plus its latency, the sum of its stages; and once
+    a job resolves after the period has elapsed since its request, the next request goes out at the very next
+    control step."""
+    jobs = record["slow_jobs"]
+    requests = [(j["job"], j["observed_at"]) for j in jobs]
+    requests += [(u["job"], u["requested_at"]) for u in record["slow_jobs_unresolved"]]
+    assert [k for k, _ in requests] == list(range(len(requests)))
+    assert {j["fault"] for j in jobs} >= {None, "garbage"}, "the seed must exercise both kinds of job"
+    for job, (_, next_request) in zip(jobs, requests[1:], strict=False):
+        assert job["ok"] == (job["fault"] is None) and job["counted_fault"] == job["fault"]
+        if job["latency_s"] is None:  # a hung call: given up at the job timeout (12 s by default)
+            assert job["fault"] == "timeout" and job["resolved_at"] == pytest.approx(job["observed_at"] + 12.0)
+            continue
+        assert job["latency_s"] == pytest.approx(sum(job["stages"].values()), abs=1e-5)
+        assert job["resolved_at"] == pytest.approx(job["observed_at"] + job["latency_s"], abs=1e-5)
+        assert ("planning" in job["stages"]) == job["ok"]
+        assert next_request >= job["resolved_at"] - 1e-9  # at most one job in flight
+        if job["resolved_at"] >= job["observed_at"] + period:
+            assert next_request == pytest.approx(math.ceil(job["resolved_at"] / step - 1e-9) * step)
+    assert record["faults"]["garbage"] == sum(j["fault"] == "garbage" for j in jobs) == record["invalid_llm_answers"]
+
+
 def test_simulated_time_runs_with_latency_and_faults_are_deterministic_per_seed():
     scenario = load_scenario("paper-s1")
     runtime = dict(latency=LatencyModel.paper(), faults=FaultPlan.parse("timeout:0.3,garbage:0.3"),
@@ -42,7 +69,7 @@ def test_simulated_time_runs_with_latency_and_faults_are_deterministic_per_seed(
     first = run_record(run_closed_loop(scenario, _config(seed=4, **runtime)))
     again = run_record(run_closed_loop(scenario, _config(seed=4, **runtime)))
     other = run_record(run_closed_loop(scenario, _config(seed=5, **runtime)))
-    assert len(first["slow_jobs"]) > 3
+    _check_the_job_stream(first, period=3.0)
     assert _strip(first) == _strip(again)
     assert [j["latency_s"] for j in first["slow_jobs"]] != [j["latency_s"] for j in other["slow_jobs"]]
 
