@@ -56,8 +56,9 @@ def test_token_is_required_when_configured(token_service):
     assert httpx.get(f"{token_service.url}/v1/health", timeout=10).json()["auth"] is True
 
 
-def _gate_status(header: bytes | None) -> tuple[int, bool]:
-    """(status, whether the app behind the gate was reached) for one raw Authorization header value.
+def _gate(header: bytes | None) -> tuple[int, dict[bytes, bytes], dict, bool]:
+    """(status, response headers, JSON body, whether the app behind the gate was reached) for one raw
+    Authorization header value (None: no header).
 
     The gate is driven with a raw ASGI scope: HTTP clients refuse or normalise some of these values (a trailing
     blank), while a hand-written or proxied request can still carry them."""
@@ -80,7 +81,7 @@ def _gate_status(header: bytes | None) -> tuple[int, bool]:
     scope = {"type": "http", "method": "GET", "path": "/v1/metrics", "headers": headers}
     gate = Gate(app, ServiceConfig(host="127.0.0.1", token=TOKEN), HttpMetrics(), frozenset({"/v1/metrics"}))
     asyncio.run(gate(scope, receive, send))
-    return sent[0]["status"], bool(reached)
+    return sent[0]["status"], dict(sent[0]["headers"]), json.loads(sent[1]["body"]), bool(reached)
 
 
 @pytest.mark.parametrize("header", [
@@ -91,13 +92,20 @@ def _gate_status(header: bytes | None) -> tuple[int, bool]:
 def test_only_the_whole_token_opens_the_service(header):
     # An empty token, a prefix, a truncation, an extension or another case of the token is not the token, and
     # neither is the right token under another scheme: each is refused before the app sees the request.
-    assert _gate_status(header) == (401, False)
+    status, headers, body, reached = _gate(header)
+    assert (status, reached) == (401, False)
+    # RFC 6750: a 401 names the scheme it wants; the body follows the service's error shape, code first.
+    assert headers[b"www-authenticate"].lower() == b"bearer"
+    assert body["error"]["code"] == "unauthorized"
+    assert body["error"]["message"].startswith("unauthorized: ")
+    assert "'Authorization: Bearer <token>'" in body["error"]["message"]
 
 
 @pytest.mark.parametrize("header", [f"Bearer {TOKEN}", f"bearer {TOKEN}", f"BEARER {TOKEN}", f"Bearer  {TOKEN} "])
 def test_the_scheme_is_case_insensitive_and_blanks_around_the_token_are_ignored(header):
     # RFC 7235: the auth scheme is case-insensitive; clients and proxies differ in how they pad the credentials.
-    assert _gate_status(header.encode()) == (200, True)
+    status, _, _, reached = _gate(header.encode())
+    assert (status, reached) == (200, True)
 
 
 def test_client_sends_the_token_and_a_wrong_one_is_a_typed_rejection(token_service):
