@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -181,3 +182,74 @@ def test_a_lane_centred_cone_touching_the_next_cells_ends_blocks_only_its_own_ro
     # it touches the ends of rows 5 and 7 without overlapping them.
     grid = build_grid(scenario({"category": "traffic_cone", "x": 18.0, "lane": 1, "radius": 0.5}))
     assert set(grid.blocked_cells()) == {(6, 1)}
+
+
+@st.composite
+def footprints(draw):
+    x, y = draw(st.floats(-20.0, 20.0)), draw(st.floats(-20.0, 20.0))
+    if draw(st.booleans()):
+        return Footprint(0, "vehicle", x, y, heading=draw(st.floats(-3.2, 3.2)),
+                         half_length=draw(st.floats(0.2, 5.0)), half_width=draw(st.floats(0.2, 2.0)))
+    return Footprint(0, "traffic_cone", x, y, radius=draw(st.floats(0.1, 3.0)))
+
+
+@given(footprints(), st.floats(-30.0, 30.0), st.floats(-30.0, 30.0))
+def test_the_distance_to_a_footprint_anywhere_matches_an_edge_by_edge_computation(f, px, py):
+    # Off the origin and turned, so that a sign slip in the offset or the rotation shows.
+    expected = _point_distance(f, px, py)
+    assert f.distance(px, py) == pytest.approx(expected, abs=1e-9)
+    assert float(f.distance_field(np.array([px]), np.array([py]))[0]) == pytest.approx(expected, abs=1e-9)
+
+
+def test_the_grid_clearance_is_the_distance_to_the_nearest_true_footprint():
+    cone = {"category": "traffic_cone", "x": 12.0, "y": 7.0, "radius": 0.5}
+    car = {"category": "vehicle", "x": 30.0, "lane": 0, "length": 4.0, "width": 2.0}
+    grid = build_grid(scenario(cone, car))
+    # (12, 3): 4 m below the cone centre -> 3.5 m; (26, 0): 2 m behind the car's rear at x = 28 -> 2 m.
+    assert grid.clearance(12.0, 3.0) == pytest.approx(3.5)
+    assert grid.clearance(26.0, 0.0) == pytest.approx(2.0)
+    assert build_grid(scenario()).clearance(5.0, 5.0) == math.inf
+
+
+def test_the_x_extent_of_a_shape_and_of_its_grown_version():
+    box = Footprint(0, "vehicle", 10.0, 2.0, heading=0.0, half_length=2.0, half_width=1.0)
+    assert box.x_extent() == pytest.approx((8.0, 12.0))
+    assert box.x_extent(0.5) == pytest.approx((7.5, 12.5))
+    turned = Footprint(0, "vehicle", 10.0, 2.0, heading=math.pi / 2, half_length=2.0, half_width=1.0)
+    assert turned.x_extent() == pytest.approx((9.0, 11.0))
+    assert Footprint(0, "traffic_cone", 10.0, 2.0, radius=0.5).x_extent(1.0) == pytest.approx((8.5, 11.5))
+
+
+def test_the_planner_inflates_vehicles_by_1_1_and_every_shape_by_the_radius_scale():
+    car = {"category": "vehicle", "x": 20.0, "lane": 1, "length": 4.0, "width": 2.0}
+    barrier = {"category": "barrier", "x": 40.0, "lane": 0, "length": 1.0, "width": 0.5}
+    cone = {"category": "traffic_cone", "x": 50.0, "lane": 2, "radius": 0.4}
+    grid = build_grid(scenario(car, barrier, cone, radius_scale=2.0, static_inflation=0.3))
+    inflated_car, inflated_barrier, inflated_cone = grid.inflated
+    assert (inflated_car.half_length, inflated_car.half_width) == pytest.approx((2.0 * 1.1 * 2.0, 1.0 * 1.1 * 2.0))
+    # A box that is not a vehicle gets the radius scale only; a circle also the static inflation.
+    assert (inflated_barrier.half_length, inflated_barrier.half_width) == pytest.approx((0.5 * 2.0, 0.25 * 2.0))
+    assert inflated_cone.radius == pytest.approx(0.4 * 2.0 + 0.3)
+    # The true footprints stay as they are, and every shape keeps its index and category.
+    assert [(f.half_length, f.half_width) for f in grid.obstacles[:2]] == [(2.0, 1.0), (0.5, 0.25)]
+    assert grid.obstacles[2].radius == 0.4
+    for shapes in (grid.obstacles, grid.inflated):
+        assert [(f.index, f.category) for f in shapes] == [(0, "vehicle"), (1, "barrier"), (2, "traffic_cone")]
+
+
+def test_rows_follow_the_goal_distance_from_a_start_away_from_the_origin():
+    base = BASE | {"ego": {"lane": 1, "x": 10.0, "speed": 4.0}, "goal": {"lane": 1, "x": 40.0}}
+    grid = build_grid(Scenario.model_validate(base))
+    assert (grid.rows, grid.goal) == (11, (10, 1)) and grid.cell_center(0, 1) == (10.0, 3.0)
+    # A goal closer than one cell still leaves one move: rows 0 and 1.
+    near = build_grid(Scenario.model_validate(base | {"goal": {"lane": 1, "x": 11.0}}))
+    assert (near.rows, near.goal) == (2, (1, 1))
+    assert near.blocked.dtype == bool
+
+
+def test_an_obstacle_just_behind_the_start_that_reaches_into_row_0_blocks_the_start_row():
+    # Start at x = 5: row 0 spans x in [3.5, 6.5]; a cone at x = 3 reaches x = 3 + 0.5 + 1.0 = 4.5 in the
+    # planner's view, so it blocks row 0 although its centre is behind the start.
+    base = BASE | {"ego": {"lane": 1, "x": 5.0, "speed": 4.0}, "goal": {"lane": 1, "x": 35.0},
+                   "obstacles": [{"category": "traffic_cone", "x": 3.0, "lane": 1, "radius": 0.5}]}
+    assert set(build_grid(Scenario.model_validate(base)).blocked_cells()) == {(0, 1)}
