@@ -63,6 +63,9 @@ def test_the_stored_curvature_and_heading_are_those_of_the_sampled_path(lanes, s
     measured = numeric_curvature(ref.samples)[interior]
     assert np.max(np.abs(measured)) > 0.5 * ref.max_curvature  # the path really bends: the check has teeth
     assert np.max(np.abs(ref.samples[interior, 3] - measured)) <= 0.06 * ref.max_curvature
+    # Where it bends most the finite differences are accurate to about 0.3 %: a κ off by 1 % shows there.
+    bent = np.abs(measured) > 0.5 * ref.max_curvature
+    assert np.max(np.abs(ref.samples[interior, 3][bent] / measured[bent] - 1.0)) < 0.006
     heading = np.arctan2(np.gradient(ref.y), np.gradient(ref.x))[interior]
     assert np.max(np.abs(ref.samples[interior, 2] - heading)) < 0.01
 
@@ -94,6 +97,55 @@ def test_any_lane_sequence_gives_a_bounded_smooth_densely_sampled_path(steps, sp
     assert np.all(np.abs(np.diff(ref.samples[:, 2])) < 0.1)
     assert np.all(ref.samples[:, 4] <= speed + 1e-9)
     assert ref.y[0] == pytest.approx(3.0) and ref.y[-1] == pytest.approx(3.0 * lanes[-1])
+    # With one lane per row, the placement rules keep every overlap within the single-step bound (two steps in the
+    # same direction D/2 apart peak at a quarter of it), so the transition is never lengthened beyond D0.
+    assert ref.transition_length == pytest.approx(transition_d0(3.0, ref.max_curvature))
+
+
+def transition_d0(lane_width: float, kappa_max: float) -> float:
+    """The module docstring's D0 = sqrt((10/sqrt(3)) W / kappa_max): one step peaks at the bound."""
+    return np.sqrt(10.0 / np.sqrt(3.0) * lane_width / kappa_max)
+
+
+def smoothstep(xi: np.ndarray) -> np.ndarray:
+    t = np.clip(xi, 0.0, 1.0)
+    return 10.0 * t**3 - 15.0 * t**4 + 6.0 * t**5
+
+
+D = transition_d0(3.0, 2.0 / 4.2**2)  # about 12.36 m at 4.2 m/s
+
+
+@pytest.mark.parametrize(("lanes", "steps"), [
+    # A change in the first rows (grid move at x = 1.5) is pushed forward to be centred at D/2.
+    ([1] + [2] * 29, [(D / 2, 3.0)]),
+    # Two changes in the same direction one row apart (x = 28.5, 31.5) are kept D/2 apart.
+    ([1] * 10 + [2] + [3] * 19, [(28.5, 3.0), (28.5 + D / 2, 3.0)]),
+    # A short visit (up at 22.5, back at 28.5) is spread to D about its midpoint 25.5.
+    ([1] * 8 + [2] * 2 + [1] * 20, [(25.5 - D / 2, 3.0), (25.5 + D / 2, -3.0)]),
+    # Up twice, then back at once: the second step waits D/2 after the first (34.68), and the return, which
+    # cannot be spread back before it, follows D later.
+    ([1] * 10 + [2] + [3] + [2] * 18, [(28.5, 3.0), (28.5 + D / 2, 3.0), (28.5 + 1.5 * D, -3.0)]),
+    # A visit early on (up at 7.5, back at 10.5) that cannot be spread about its midpoint starts at D/2.
+    ([1] * 3 + [2] + [1] * 26, [(D / 2, 3.0), (1.5 * D, -3.0)]),
+    # A visit in the very first rows leaves no room at all: it is dropped.
+    ([1, 2] + [1] * 28, []),
+])
+def test_lane_change_steps_are_placed_by_the_documented_rules(lanes, steps):
+    # The expected path is rebuilt from the module docstring alone: y0 + sum of W S((x - x_c)/D + 1/2) over the
+    # steps, with the centres x_c worked out by hand from the placement rules.
+    ref = lane_sequence_reference(grid(), lanes, speed=4.2)
+    assert ref.transition_length == pytest.approx(D)
+    expected = np.full_like(ref.x, 3.0)
+    for centre, offset in steps:
+        expected += offset * smoothstep((ref.x - centre) / D + 0.5)
+    assert np.max(np.abs(ref.y - expected)) < 1e-9
+
+
+def test_the_shortest_path_and_a_slow_speed_are_accepted():
+    # Two rows is the least a path can have; below sqrt(2 / 0.2) m/s the vehicle's curvature limit 0.2 binds.
+    ref = lane_sequence_reference(grid(rows=2), [1, 1], speed=0.5)
+    assert ref.max_curvature == pytest.approx(0.2) and np.allclose(ref.samples[:, 4], 0.5)
+    assert ref.x[-1] == pytest.approx(3.0 + 30.0)
 
 
 def test_bad_inputs_are_rejected():
