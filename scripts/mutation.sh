@@ -89,8 +89,8 @@ for spec in "${selected[@]}"; do
   started=$(date +%s)
   (
     cd "$ws"
-    # The tests import afsp from the mutated copy only: no PYTHONPATH pointing at the work tree.
-    unset PYTHONPATH
+    # The tests, and any `python -m afsp...` they start, import afsp from the mutated copy only.
+    export PYTHONPATH=$ws/mutants/src
     names=()
     if [ "$SAMPLE" != 1 ] || [ -n "$pattern" ]; then
       # Generate the mutants (and the per-test coverage) without running any, then pick the sample.
