@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from afsp.decision import DecisionRequest, DrivePlan, RulesDecisionMaker, Style, verify_plan
+from afsp.decision import DecisionRequest, DrivePlan, RulesDecisionMaker, Style, VerifyConfig, verify_plan
+from afsp.decision.scene import Geometry
 from afsp.decision.prompts import load_examples
 from afsp.perception import NoiseModel, OracleDetector
 from afsp.planning import build_grid, plan_path
@@ -175,3 +176,36 @@ def test_a_move_off_the_top_edge_is_dropped_with_the_reason():
     assert outcome.report.status.value == "repaired" and outcome.plan.directives == (L, K, R)
     assert outcome.report.repairs[0].action == "drop" and outcome.report.repairs[0].index == 1
     assert "lane 3, which does not exist" in outcome.report.repairs[0].reason
+    assert outcome.report.repairs[0].reason.startswith("LEFT #2 ") and "(lanes 0..2)" in outcome.report.repairs[0].reason
+
+
+# No lane change fits in 500 m: with these as the normal margins every change fails, and the default margins play
+# the part of the reduced ones. That isolates the documented fallback to reduced margins.
+STRICT = Geometry(change_length=500.0)
+
+
+def test_a_plan_that_passes_only_with_the_reduced_margins_is_kept_and_driven_conservatively(s1):
+    plan = DrivePlan(directives=(R, K, L), style=Style.NORMAL, reference_speed=4.2)
+    outcome = verify_plan(plan, s1.topology, s1.road(), s1.target_speed,
+                          config=VerifyConfig(geometry=STRICT, relaxed=Geometry()))
+    assert outcome.report.status.value == "repaired" and outcome.plan.directives == (R, K, L)
+    assert outcome.plan.style is Style.CONSERVATIVE and outcome.plan.reference_speed == pytest.approx(0.75 * 4.2)
+    assert "the plan passes only with the reduced margins" in outcome.report.reasons
+    assert [r.action for r in outcome.report.repairs] == ["restyle"]
+
+
+def test_with_the_reduced_margins_a_single_repair_is_still_tried(s1):
+    # (K, L, R, K, L) needs its LEFT into the coned lane dropped even with the default margins.
+    plan = DrivePlan(directives=(K, L, R, K, L), style=Style.CONSERVATIVE, reference_speed=3.15)
+    outcome = verify_plan(plan, s1.topology, s1.road(), s1.target_speed,
+                          config=VerifyConfig(geometry=STRICT, relaxed=Geometry()))
+    assert outcome.report.status.value == "repaired" and outcome.plan.directives == (K, R, K, L)
+    assert [r.action for r in outcome.report.repairs] == ["drop"] and outcome.plan.style is Style.CONSERVATIVE
+
+
+def test_without_reduced_margins_such_a_plan_is_rejected(s1):
+    plan = DrivePlan(directives=(R, K, L), style=Style.NORMAL, reference_speed=4.2)
+    outcome = verify_plan(plan, s1.topology, s1.road(), s1.target_speed,
+                          config=VerifyConfig(geometry=STRICT, relaxed=None))
+    assert outcome.rejected and outcome.plan == plan
+    assert any("no free stretch of 500 m" in r for r in outcome.report.reasons)
