@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from afsp.decision import DecisionRequest, DrivePlan, RulesDecisionMaker, Style, VerifyConfig, verify_plan
-from afsp.decision.scene import Geometry
 from afsp.decision.prompts import load_examples
+from afsp.decision.scene import Geometry
 from afsp.perception import NoiseModel, OracleDetector
 from afsp.planning import build_grid, plan_path
 from afsp.scenario import Directive, builtin_names, load_scenario
@@ -176,7 +176,8 @@ def test_a_move_off_the_top_edge_is_dropped_with_the_reason():
     assert outcome.report.status.value == "repaired" and outcome.plan.directives == (L, K, R)
     assert outcome.report.repairs[0].action == "drop" and outcome.report.repairs[0].index == 1
     assert "lane 3, which does not exist" in outcome.report.repairs[0].reason
-    assert outcome.report.repairs[0].reason.startswith("LEFT #2 ") and "(lanes 0..2)" in outcome.report.repairs[0].reason
+    reason = outcome.report.repairs[0].reason
+    assert reason.startswith("LEFT #2 ") and "(lanes 0..2)" in reason
 
 
 # No lane change fits in 500 m: with these as the normal margins every change fails, and the default margins play
