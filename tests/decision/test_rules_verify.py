@@ -143,6 +143,26 @@ def test_plans_that_cannot_reach_the_goal_are_rejected(s1, directives):
     assert outcome.plan.directives == directives
 
 
+@pytest.mark.parametrize(("directives", "words"), [
+    # paper-s1: the ego in lane 1 behind vehicles, the goal in lane 1, a cone in lane 2 about 14 m ahead.
+    ((K,), ["goal lane 1", "vehicle"]),
+    ((R, K), ["ends in lane 0", "not in the goal lane 1"]),
+    ((L, K, R), ["RIGHT #3", "lanes 2 and 1", "nearest: traffic_cone"]),
+])
+def test_a_rejection_says_which_directive_which_lanes_and_which_object(s1, directives, words):
+    # The reasons go back to the language model in the repair prompt: they must point at the right place.
+    (reason,) = check(s1, directives).report.reasons
+    for word in words:
+        assert word in reason, reason
+
+
+def test_a_repair_records_the_index_and_number_of_the_directive_it_changed(s1):
+    dropped = check(s1, (K, L, R, K, L)).report.repairs[-1]
+    assert (dropped.action, dropped.index) == ("drop", 1) and dropped.reason.startswith("dropped LEFT #2: ")
+    swapped = check(s1, (K, L, R)).report.repairs[-1]
+    assert (swapped.action, swapped.index) == ("reorder", 1) and swapped.reason.startswith("swapped #2 and #3: ")
+
+
 def test_an_aggressive_style_near_a_vehicle_is_toned_down(s1):
     outcome = check(s1, (R, K, L), Style.AGGRESSIVE)
     assert outcome.plan.style is Style.NORMAL and outcome.plan.reference_speed == pytest.approx(4.2)
