@@ -12,9 +12,10 @@
 #
 # Environment: PYTHON (an interpreter with afsp's dependencies and mutmut: pip install -e '.[dev,mutation]'),
 # MUTATION_JOBS (parallel mutants, default 2), MUTATION_SAMPLE (N: run every N-th mutant, default 1 = all),
-# MUTATION_WORK (scratch folder, default ${TMPDIR:-/tmp}/afsp-mutation), MUTATION_RETEST=1 (after adding tests:
-# keep a module's earlier scratch copy and verdicts, copy the current tests/ into it and re-run only the mutants
-# that survived or had no test; killed ones stay killed, since adding tests cannot revive a mutant).
+# MUTATION_WORK (scratch folder, default ${TMPDIR:-/tmp}/afsp-mutation), MUTATION_KEEP=1 (reuse a module's
+# earlier scratch copy and its results instead of starting afresh; mutmut itself resets verdicts when the tests
+# change, so after adding tests start afresh). The interpreter must not import afsp from another tree (an
+# editable install of another checkout): the mutated copy must be the only afsp on the path.
 #
 # Output: one line per module — mutants run, killed, survived, without a covering test, timed out, and the score
 # killed / (run); the survivors' names go to $MUTATION_WORK/<module>/survivors.txt (`mutmut show NAME` there
@@ -72,12 +73,7 @@ summary=()
 for spec in "${selected[@]}"; do
   IFS='|' read -r name file tests pattern <<<"$spec"
   ws=$WORK/$name
-  retest=0
-  if [ "${MUTATION_RETEST:-0}" = 1 ] && [ -f "$ws/survivors.txt" ]; then
-    retest=1
-    for dest in "$ws/tests" "$ws/mutants/tests"; do rm -rf "$dest" && cp -r tests "$dest"; done
-    find "$ws" -name __pycache__ -prune -exec rm -rf {} +
-  else
+  if [ "${MUTATION_KEEP:-0}" != 1 ] || [ ! -d "$ws" ]; then
     rm -rf "$ws" && mkdir -p "$ws"
     cp -r src tests pyproject.toml "$ws"/
     find "$ws" -name __pycache__ -prune -exec rm -rf {} +
@@ -98,9 +94,7 @@ for spec in "${selected[@]}"; do
     # The tests, and any `python -m afsp...` they start, import afsp from the mutated copy only.
     export PYTHONPATH=$ws/mutants/src
     names=()
-    if [ "$retest" = 1 ]; then
-      mapfile -t names < <(cut -f1 survivors.txt)
-    elif [ "$SAMPLE" != 1 ] || [ -n "$pattern" ]; then
+    if [ "$SAMPLE" != 1 ] || [ -n "$pattern" ]; then
       # Generate the mutants (and the per-test coverage) without running any, then pick the sample.
       mutmut run "__afsp_no_such_mutant__" >run.log 2>&1 || true
       mapfile -t names < <(mutmut results --all true 2>/dev/null | sed -n 's/^ *\([^:]*\): .*/\1/p' \
@@ -110,17 +104,10 @@ pattern, step = sys.argv[1], int(sys.argv[2])
 names = [n.strip() for n in sys.stdin if not pattern or fnmatch.fnmatch(n.strip(), pattern)]
 print('\n'.join(names[::step]))" "$pattern" "$SAMPLE")
     fi
-    if [ "$retest" = 1 ] && [ ${#names[@]} -eq 0 ]; then
-      echo "nothing to re-test" >>run.log
-    else
-      mutmut run --max-children "$JOBS" "${names[@]}" >>run.log 2>&1 || true
-    fi
+    mutmut run --max-children "$JOBS" "${names[@]}" >>run.log 2>&1 || true
     mutmut results --all true 2>/dev/null | sed -n 's/^ *\([^:]*\): \(.*\)$/\1\t\2/p' >statuses.tsv
-    if [ "$retest" = 0 ]; then
-      if [ ${#names[@]} -gt 0 ]; then printf '%s\n' "${names[@]}" >sample.txt; else rm -f sample.txt; fi
-    fi
-    if [ -f sample.txt ]; then
-      awk -F'\t' 'NR==FNR {keep[$1]=1; next} keep[$1]' sample.txt statuses.tsv >picked.tsv
+    if [ ${#names[@]} -gt 0 ]; then
+      printf '%s\n' "${names[@]}" | awk -F'\t' 'NR==FNR {keep[$1]=1; next} keep[$1]' - statuses.tsv >picked.tsv
     else
       cp statuses.tsv picked.tsv
     fi
