@@ -253,3 +253,10 @@ def test_an_obstacle_just_behind_the_start_that_reaches_into_row_0_blocks_the_st
     base = BASE | {"ego": {"lane": 1, "x": 5.0, "speed": 4.0}, "goal": {"lane": 1, "x": 35.0},
                    "obstacles": [{"category": "traffic_cone", "x": 3.0, "lane": 1, "radius": 0.5}]}
     assert set(build_grid(Scenario.model_validate(base)).blocked_cells()) == {(0, 1)}
+
+
+def test_the_grid_as_json():
+    grid = build_grid(scenario({"category": "vehicle", "x": 20.0, "lane": 1, "length": 4.5, "width": 1.8}))
+    # The cells blocked by a lane-centred car, as worked out in the test above.
+    assert grid.to_json() == {"rows": 11, "lanes": 3, "cell_length": 3.0, "lane_width": 3.0, "origin": [0.0, 0.0],
+                              "start": [0, 1], "goal": [10, 1], "blocked": [[6, 1], [7, 1], [8, 1]]}

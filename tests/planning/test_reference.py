@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from afsp.planning import LaneGrid, ReferenceParams, lane_sequence_reference
+from afsp.planning import LaneGrid, ReferenceParams, lane_sequence_reference, reference_from_cells
 
 
 def grid(rows: int = 30, lanes: int = 4, offset: float = 0.0) -> LaneGrid:
@@ -153,3 +153,13 @@ def test_bad_inputs_are_rejected():
         lane_sequence_reference(grid(), [1, 1, 1], speed=0.0)
     with pytest.raises(ValueError, match="two rows"):
         lane_sequence_reference(grid(), [1], speed=4.0)
+
+
+def test_a_reference_from_planner_cells_and_its_json_rows():
+    # Cells as the planner returns them, one per row: lane 1 for 10 rows, then lane 2.
+    cells = [(i, 1 if i < 10 else 2) for i in range(30)]
+    ref = reference_from_cells(grid(), cells, speed=4.2)
+    assert ref.y[0] == pytest.approx(3.0) and ref.y[-1] == pytest.approx(6.0)
+    straight = lane_sequence_reference(grid(offset=0.5), [1] * 30, speed=4.2).to_json()
+    # x from 5 m behind the start, y on lane 1's centre 3.5, no heading or curvature, the target speed.
+    assert straight[0] == [-5.0, 3.5, 0.0, 0.0, 4.2] and straight[-1] == [117.0, 3.5, 0.0, 0.0, 4.2]
