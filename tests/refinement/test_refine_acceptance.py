@@ -98,3 +98,29 @@ def test_any_overact_is_not_acceptable_by_default_and_the_rule_is_configurable()
 def test_no_path_is_reported_as_such():
     verdict = judge(feedback([directive(0, "right", "pass", None, 0, realized=False)], found=False))
     assert verdict.kinds() == {"no_path"}
+
+
+def test_a_verdict_names_the_directive_the_obstacle_and_the_numbers_a_refiner_acts_on():
+    # The module docstring: "the verdict lists every violated condition with the directive and the numbers".
+    d = good()
+    d[0] = directive(0, "right", "pass", 25.0, 2)
+    d[1] = directive(1, "keep", "keep", None, 3, realized=False)
+    verdict = judge(feedback(d, clearance=0.8, overacts=2))
+    by_kind = {v.kind: v for v in verdict.violations}
+    assert set(by_kind) == {"missed", "premature", "clearance", "overact"}
+    assert by_kind["missed"].position == 1 and "directive 2 (keep)" in by_kind["missed"].message
+    premature = by_kind["premature"].message
+    for part in ("directive 1 (right)", "25.0 m before the rear", "vehicle #0 at x=30.0", "window 20 m"):
+        assert part in premature, premature
+    assert "0.80 m" in by_kind["clearance"].message and "1.1 m" in by_kind["clearance"].message
+    assert by_kind["overact"].message.startswith("2 OVERACT")
+    data = verdict.to_json()
+    assert data["acceptable"] is False
+    assert [(v["kind"], v["position"]) for v in data["violations"]] == [
+        (v.kind, v.position) for v in verdict.violations]
+    assert all(v["message"] for v in data["violations"])
+
+
+def test_the_rule_as_json_holds_the_documented_defaults():
+    assert AcceptanceRule().to_json() == {"pass_window": 20.0, "return_margin": 2.0, "min_clearance": 1.1,
+                                          "max_overacts": 0}
