@@ -81,6 +81,14 @@ def test_a_two_lane_move_in_one_row_gets_a_longer_transition_within_the_curvatur
     assert ref.transition_length > 1.1 * d0
     assert ref.y[-1] == pytest.approx(9.0) and ref.y[0] == pytest.approx(3.0)
     assert np.max(np.abs(numeric_curvature(ref.samples)[2:-2])) <= bound * 1.02
+    # "D grows by 10 % until ... within the bound": D is D0 * 1.1^k, and one step shorter, D / 1.1, is not within
+    # it (checked on the docstring's profile 3 + 6 S((x - 28.5)/D + 1/2), by finite differences).
+    k = np.log(ref.transition_length / d0) / np.log(1.1)
+    assert k == pytest.approx(round(k), abs=1e-6)
+    x = np.linspace(0.0, 60.0, 60001)
+    shorter = 3.0 + 6.0 * smoothstep((x - 28.5) / (ref.transition_length / 1.1) + 0.5)
+    dy, ddy = np.gradient(shorter, x), np.gradient(np.gradient(shorter, x), x)
+    assert np.max(np.abs(ddy / (1.0 + dy**2) ** 1.5)) > bound
 
 
 @given(st.lists(st.sampled_from([-1, 0, 0, 0, 1]), min_size=5, max_size=40), st.floats(2.0, 12.0))
@@ -163,3 +171,5 @@ def test_a_reference_from_planner_cells_and_its_json_rows():
     straight = lane_sequence_reference(grid(offset=0.5), [1] * 30, speed=4.2).to_json()
     # x from 5 m behind the start, y on lane 1's centre 3.5, no heading or curvature, the target speed.
     assert straight[0] == [-5.0, 3.5, 0.0, 0.0, 4.2] and straight[-1] == [117.0, 3.5, 0.0, 0.0, 4.2]
+    # Rounded to 4 decimals by default (a tenth of a millimetre).
+    assert lane_sequence_reference(grid(), [1] * 30, speed=4.23456).to_json()[0][4] == 4.2346
