@@ -156,9 +156,30 @@ def test_a_rejection_says_which_directive_which_lanes_and_which_object(s1, direc
         assert word in reason, reason
 
 
+def test_a_failed_left_names_the_lanes_it_moves_between():
+    # Mirrored paper-s1: the cone is in lane 0, so RIGHT, KEEP, LEFT fails at the LEFT back from lane 0 to 1
+    # (the mirror image of LEFT, KEEP, RIGHT failing on paper-s1 at RIGHT #3 between lanes 2 and 1).
+    (reason,) = check(DecisionRequest.from_scenario(mirrored("paper-s1")), (R, K, L)).report.reasons
+    assert "LEFT #3" in reason and "lanes 0 and 1" in reason, reason
+
+
+def test_a_swap_keeps_the_rest_of_the_plan(s1):
+    # KEEP, LEFT, RIGHT, KEEP: no single drop passes; swapping #2 and #3 does, and the final KEEP stays.
+    outcome = check(s1, (K, L, R, K))
+    assert outcome.plan.directives == (K, R, L, K) and outcome.report.repairs[-1].action == "reorder"
+
+
+def test_a_rejected_report_still_lists_the_off_road_drops(s1):
+    report = check(s1, (L, L, L)).report
+    assert report.status.value == "rejected" and [(r.action, r.index) for r in report.repairs] == [
+        ("drop", 1), ("drop", 2)]
+
+
 def test_a_repair_records_the_index_and_number_of_the_directive_it_changed(s1):
-    dropped = check(s1, (K, L, R, K, L)).report.repairs[-1]
+    outcome = check(s1, (K, L, R, K, L))
+    dropped = outcome.report.repairs[-1]
     assert (dropped.action, dropped.index) == ("drop", 1) and dropped.reason.startswith("dropped LEFT #2: ")
+    assert dropped.reason.endswith(outcome.report.reasons[0])  # and the problem it repaired
     swapped = check(s1, (K, L, R)).report.repairs[-1]
     assert (swapped.action, swapped.index) == ("reorder", 1) and swapped.reason.startswith("swapped #2 and #3: ")
 
