@@ -14,8 +14,8 @@
 # MUTATION_JOBS (parallel mutants, default 2), MUTATION_SAMPLE (N: run every N-th mutant, default 1 = all),
 # MUTATION_WORK (scratch folder, default ${TMPDIR:-/tmp}/afsp-mutation), MUTATION_KEEP=1 (reuse a module's
 # earlier scratch copy and its results instead of starting afresh; mutmut itself resets verdicts when the tests
-# change, so after adding tests start afresh). The interpreter must not import afsp from another tree (an
-# editable install of another checkout): the mutated copy must be the only afsp on the path.
+# change, so after adding tests start afresh). PYTHON must have afsp installed (pip install -e .) for the tests
+# that start the CLI in a subprocess, and not from another checkout than this one.
 #
 # Output: one line per module — mutants run, killed, survived, without a covering test, timed out, and the score
 # killed / (run); the survivors' names go to $MUTATION_WORK/<module>/survivors.txt (`mutmut show NAME` there
@@ -91,8 +91,11 @@ for spec in "${selected[@]}"; do
   started=$(date +%s)
   (
     cd "$ws"
-    # The tests, and any `python -m afsp...` they start, import afsp from the mutated copy only.
-    export PYTHONPATH=$ws/mutants/src
+    # mutmut puts the mutated copy first on the tests' sys.path itself (and drops the copy's unmutated src/); a
+    # PYTHONPATH naming the mutated copy confuses that (collection then finds no afsp), so none is passed on.
+    # Tests that start `python -m afsp...` in a subprocess get the environment's afsp (unmutated): they cannot
+    # kill a mutant, they only need to pass.
+    unset PYTHONPATH
     names=()
     if [ "$SAMPLE" != 1 ] || [ -n "$pattern" ]; then
       # Generate the mutants (and the per-test coverage) without running any, then pick the sample.
