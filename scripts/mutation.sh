@@ -42,7 +42,7 @@ MODULES=(
   "acceptance|src/afsp/planning/refinement/acceptance.py|tests/refinement/|"
   "refiner|src/afsp/planning/refinement/refiners.py|tests/refinement/|"
   "blend|src/afsp/control/switching.py|tests/control/|"
-  "switching|src/afsp/runtime/switching.py|tests/runtime/test_models.py|"
+  "switching|src/afsp/runtime/switching.py|tests/runtime/|"
   "faults|src/afsp/runtime/faults.py|tests/runtime/test_models.py tests/runtime/test_garbage_never_planned.py|"
   "metrics|src/afsp/experiments/metrics.py|tests/runtime/test_closed_loop.py|"
   "auth|src/afsp/service/app.py|tests/service/test_service_security.py|*Gate*_authorise*"
