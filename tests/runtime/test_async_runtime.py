@@ -133,7 +133,9 @@ def test_uplink_bandwidth_and_rtt_delay_the_reference():
     record = run_record(run_closed_loop(load_scenario("paper-s1"), _config(latency=latency, max_time=10.0)))
     expected = record["slow_jobs"][0]["uplink_bytes"] * 8 / 1000.0 + 0.2  # the first job's own topology text
     assert record["slow_jobs"][0]["stages"]["uplink"] == pytest.approx(expected)
-    assert record["cloud_first_used_s"] == pytest.approx(np.ceil(expected * 10 - 1e-9) / 10)
+    # it arrives after exactly that delay (whether it is then followed depends on where the MPC has driven
+    # meanwhile, which is not what this test is about)
+    assert record["slow_jobs"][0]["resolved_at"] == pytest.approx(expected)
 
 
 def test_no_more_jobs_in_flight_than_allowed():

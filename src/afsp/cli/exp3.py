@@ -104,7 +104,7 @@ def exp3(
                                      "planner-fail)."),
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Refine theta in afsp's slow layer."),
     jpeg: bool = typer.Option(True, "--jpeg/--no-jpeg", help="Record the JPEG size of each decision's front frame."),
-    mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
+    mpc_side: str = typer.Option("commit", "--mpc-side", help=MPC_SIDE_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     out: Path = typer.Option(Path("afsp-out/exp3"), "--out", help="Directory for records, CSV and figures."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -149,7 +149,7 @@ def demo(
     out: Path = typer.Option(Path("afsp-demo"), "--out", help="Directory for the figure and the AFSP GIF."),
     scenario: str = typer.Option("paper-s1", "--scenario", "-s", help="Scenario to drive."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the runs."),
-    mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
+    mpc_side: str = typer.Option("commit", "--mpc-side", help=MPC_SIDE_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the three run records as JSON."),
 ) -> None:

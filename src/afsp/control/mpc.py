@@ -185,10 +185,11 @@ class MPCConfig:
     side_reopen_slack: float = 0.1
     """``side_rule = "reference"``: a remembered side whose plan needs more obstacle slack than this [m] is not
     passable within the horizon; it is forgotten and decided again."""
-    side_rule: str = "reference"
-    """How a slow obstacle in the corridor gets its passing side (:mod:`afsp.control.passing`): ``reference``
-    (the reference's side, else the cheaper of two solves; the paper's baselines), ``local`` (plain local
-    avoidance) or ``commit`` (the look-ahead rule with free room and clusters)."""
+    side_rule: str = "commit"
+    """How a slow obstacle in the corridor gets its passing side (:mod:`afsp.control.passing`): ``commit`` (the
+    look-ahead rule with free room and clusters; the default until ``reference`` stops colliding on paper-s2),
+    ``reference`` (the reference's side, else the cheaper of two solves; the paper's baselines) or ``local``
+    (plain local avoidance)."""
 
     def __post_init__(self) -> None:
         if self.horizon < 2:
@@ -695,13 +696,16 @@ class LTVMPC:
     def _reopen_blocked_sides(self, x: np.ndarray | None, obs: np.ndarray, ids: list[int | None],
                               status_val: object) -> None:
         """``side_rule = "reference"``: forget a remembered side the plan cannot keep without slack."""
-        kept = self._sides.kept
-        if self.config.side_rule != "reference" or not kept.any() or x is None or status_val not in _ACCEPTED:
+        kept, given = self._sides.kept, self._sides.from_reference
+        if self.config.side_rule != "reference" or not (kept.any() or given.any()) or x is None \
+                or status_val not in _ACCEPTED:
             return
-        slack = x[self._is : self._ir].reshape(self._h, self._m)[:, : len(kept)]
-        blocked = kept & (slack.max(axis=0) > self.config.side_reopen_slack)
-        if blocked.any():
-            self._sides.forget(obs, ids, blocked, self.solves)
+        slack = x[self._is : self._ir].reshape(self._h, self._m)[:, : len(kept)].max(axis=0)
+        over = slack > self.config.side_reopen_slack
+        if (kept & over).any():
+            self._sides.forget(obs, ids, kept & over, self.solves)
+        if (given & over).any():
+            self._sides.refuse(ids, given & over, self.last_sides)
 
     def _slack(self, x: np.ndarray, which: np.ndarray) -> float:
         """The largest obstacle slack [m] a solution needs for the obstacles ``which``."""

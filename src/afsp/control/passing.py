@@ -3,9 +3,10 @@
 The rules are described with the obstacle constraints in :mod:`afsp.control.mpc` ("committed side" and
 "follow"); this module holds them so the QP code does not have to. ``MPCConfig.side_rule`` picks one:
 
-- ``reference`` (default; the paper's baselines): a slow obstacle in the ego's corridor is passed on the side
-  the reference passes it on; where the reference gives none (it runs through the obstacle, as pure MPC's
-  lane keeping does through a stopped car), the side is :data:`UNDECIDED` and the MPC decides from its own
+- ``reference`` (the paper's baselines; not yet the default, see ``docs/mpc.md``): a slow obstacle in the
+  ego's corridor is passed on the side the reference passes it on (unless the plan on it needed slack: a
+  refused side, :meth:`PassingSides.refuse`); where the reference gives none (it runs through the obstacle,
+  as pure MPC's lane keeping does through a stopped car), the side is :data:`UNDECIDED` and the MPC decides from its own
   horizon and cost when the obstacle enters the horizon's reach: it solves the QP once per side and keeps the
   cheaper (:meth:`PassingSides.remember`). The side is then kept, and checked again every
   ``side_recheck_solves`` solves (a standstill behind an impassable side needs no slack, so only a new
@@ -15,9 +16,10 @@ The rules are described with the obstacle constraints in :mod:`afsp.control.mpc`
   measured.
 - ``local``: plain local avoidance: the ordinary normal from the obstacle's predicted position to the ego,
   a side committed only where the reference passes on one.
-- ``commit``: the look-ahead rule: clusters of obstacles, free room to the road edges and the next obstacles,
-  and a side committed on the first solve (rules (1)-(6) in :mod:`afsp.control.mpc`). It makes pure MPC a
-  planner of its own, so it is an option, not the default.
+- ``commit`` (default): the look-ahead rule: clusters of obstacles, free room to the road edges and the next
+  obstacles, and a side committed on the first solve (rules (1)-(6) in :mod:`afsp.control.mpc`). It makes pure
+  MPC a planner of its own; it stays the default until ``reference`` drives the cloud stacks of paper-s2
+  without collisions.
 """
 
 from __future__ import annotations
@@ -68,6 +70,9 @@ class PassingSides:
         self.kept = np.zeros(0, dtype=bool)
         """Per obstacle of the last :meth:`choose`: its side is a remembered one."""
         self.reopened: dict[int | None, int] = {}
+        self.refused: dict[int, int] = {}
+        """Reference sides refused per obstacle id (:meth:`refuse`)."""
+        self.from_reference = np.zeros(0, dtype=bool)
         """Sides forgotten by :meth:`forget`, by obstacle id: the preferred side of their next decision."""
 
     def reset(self) -> None:
@@ -98,6 +103,7 @@ class PassingSides:
         sides = np.zeros(n, dtype=int)
         self.preferred = np.zeros(n, dtype=int)
         self.kept = np.zeros(n, dtype=bool)
+        self.from_reference = np.zeros(n, dtype=bool)
         half_len = 0.5 * prm.length
         # forget sides of obstacles not seen for a while or left behind
         self.memory = [
@@ -162,9 +168,9 @@ class PassingSides:
             recheck = rule == "reference" and now % cfg.side_recheck_solves == 0
             if kept and kept in passable and not recheck:
                 side = kept  # hysteresis: keep the side while it stays passable
-            elif ref_here >= hi_c and 1 in passable:
+            elif ref_here >= hi_c and 1 in passable and not self._refused(ids, members, 1):
                 side = 1  # the reference itself passes on that side
-            elif ref_here <= lo_c and -1 in passable:
+            elif ref_here <= lo_c and -1 in passable and not self._refused(ids, members, -1):
                 side = -1
             elif rule == "reference":
                 side = UNDECIDED
@@ -194,6 +200,7 @@ class PassingSides:
                         self.memory.remove(entry)
                     continue
                 self.kept[i] = bool(kept) and side == kept
+                self.from_reference[i] = rule == "reference" and not self.kept[i]
                 self._store(entry, obs[i], ids[i], side, now)
         return sides
 
@@ -203,6 +210,16 @@ class PassingSides:
             self.memory.append(entry)
         entry.x, entry.y, entry.vx, entry.vy = (float(v) for v in row[[0, 1, 3, 4]])
         entry.side, entry.seen = side, now
+
+    def _refused(self, ids: list[int | None], members: list[int], side: int) -> bool:
+        return any(self.refused.get(ids[i]) == side for i in members if ids[i] is not None)
+
+    def refuse(self, ids: list[int | None], which: np.ndarray, sides: np.ndarray) -> None:
+        """The reference's side of the obstacles ``which`` cannot be kept without slack (a reference beyond the
+        road edge, say): it is not taken from the reference again for them; the MPC decides by cost instead."""
+        for i in np.flatnonzero(which):
+            if ids[i] is not None:
+                self.refused[ids[i]] = int(sides[i])
 
     def forget(self, obs: np.ndarray, ids: list[int | None], which: np.ndarray, now: int) -> None:
         """Drop the remembered sides of the obstacles ``which`` (the next solve decides them again), keeping
