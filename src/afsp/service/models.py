@@ -51,6 +51,15 @@ LABEL = re.compile(r"^[A-Za-z0-9_.:\-]{0,64}$")
 """What a scene label or scenario name may be: an identifier, so no prompt text can ride in it."""
 
 
+def refuse_non_finite(data: Any) -> Any:
+    """``data`` unchanged, or a ValueError naming the first NaN or infinity in it (the one check every body
+    that arrives from the network passes, before field validation)."""
+    where = _non_finite(data, "")
+    if where:
+        raise ValueError(f"{where}: expected a finite number, got NaN or Infinity")
+    return data
+
+
 def _non_finite(value: Any, path: str) -> str | None:
     """The path of the first non-finite float in a raw JSON value, or None."""
     if isinstance(value, float) and not math.isfinite(value):
@@ -106,13 +115,7 @@ class _Body(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    @model_validator(mode="before")
-    @classmethod
-    def _finite(cls, data: Any) -> Any:
-        where = _non_finite(data, "")
-        if where:
-            raise ValueError(f"{where}: expected a finite number, got NaN or Infinity")
-        return data
+    _finite = model_validator(mode="before")(classmethod(lambda cls, data: refuse_non_finite(data)))
 
 
 class DecideBody(DecisionRequest):
@@ -140,13 +143,7 @@ class DecideBody(DecisionRequest):
     sample: int = Field(0, ge=0, le=1_000_000, description="index of a repeated sample of the same scene")
     scene: str = Field("", max_length=64, description="a label for logs and records (an identifier)")
 
-    @model_validator(mode="before")
-    @classmethod
-    def _finite(cls, data: Any) -> Any:
-        where = _non_finite(data, "")
-        if where:
-            raise ValueError(f"{where}: expected a finite number, got NaN or Infinity")
-        return data
+    _finite = model_validator(mode="before")(classmethod(lambda cls, data: refuse_non_finite(data)))
 
     @field_validator("topology", mode="after")
     @classmethod
