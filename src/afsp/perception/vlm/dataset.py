@@ -39,7 +39,7 @@ from afsp.perception.camera import Camera
 from afsp.perception.detector import NoiseModel, OracleDetector, objects_from_scenario
 from afsp.perception.topology import TopologyGraph
 from afsp.perception.vlm.prompts import conversation
-from afsp.scenario import Road, Scenario, builtin_names, load_scenario
+from afsp.scenario import Road, Scenario, load_scenario
 from afsp.scenario.generate import random_scenario
 from afsp.scenario.state import ObjectState, VehicleState
 
@@ -105,9 +105,14 @@ class FrameRecord(BaseModel):
         return self.topology.to_text()
 
 
+DATASET_WORLDS = ("exp2", "paper-s1", "paper-s2", "paper-s3", "refine-case")
+"""The built-in scenarios the dataset lays frames out from (fixed, so that adding a scenario to the library does
+not change a dataset built from the same seed)."""
+
+
 def layouts() -> list[str]:
     """The layout names, in round-robin order."""
-    return [f"builtin:{name}" for name in builtin_names()] + [f"random:{n}-lane" for n in RANDOM_LANES]
+    return [f"builtin:{name}" for name in DATASET_WORLDS] + [f"random:{n}-lane" for n in RANDOM_LANES]
 
 
 def _layout_scenario(layout: str, rng: np.random.Generator) -> Scenario:
