@@ -1,0 +1,221 @@
+"""``DIR/report.html``: one self-contained page (tables, and figures as embedded PNGs) for a suite's rows."""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from afsp import __version__
+from afsp.suite.families import FAMILIES
+from afsp.suite.stats import METRICS, group_rows, stack_order, summary
+from afsp.suite.store import read_manifest, read_rows
+
+UNITS = {"ftime": "s", "tlen": "m", "avg_ld": "m", "svar": "m/s", "mlat": "m", "min_clearance": "m"}
+LABELS = {"ftime": "FTime", "tlen": "TLen", "avg_ld": "AvgLD", "svar": "SVar", "mlat": "MLat",
+          "min_clearance": "min clearance"}
+COLORS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860", "#da8bc3")
+
+
+def _png(fig) -> str:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=90, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def _fmt(value: Any, digits: int = 2) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return html.escape(str(value))
+
+
+def _table(headers: Sequence[str], rows: Sequence[Sequence[Any]], cls: str = "") -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>" for row in rows)
+    return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
+
+
+def _pct_ci(rate: float | None, ci: Sequence[float]) -> str:
+    return "–" if rate is None else f"{100 * rate:.0f} % [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]"
+
+
+def distribution_figure(rows: Sequence[dict], family: str, metrics: Sequence[str] = METRICS) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stacks = stack_order(rows)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(2.6 * len(metrics), 2.8))
+    for ax, metric in zip(axes, metrics, strict=True):
+        data = [[float(r[metric]) for r in rows if r["stack"] == s and r.get(metric) is not None
+                 and (metric != "ftime" or r.get("success"))] for s in stacks]
+        shown = [(s, d) for s, d in zip(stacks, data, strict=True) if d]
+        if shown:
+            parts = ax.boxplot([d for _, d in shown], patch_artist=True, widths=0.6)
+            for patch, (stack, _) in zip(parts["boxes"], shown, strict=True):
+                patch.set_facecolor(COLORS[stacks.index(stack) % len(COLORS)])
+                patch.set_alpha(0.7)
+            ax.set_xticks(range(1, len(shown) + 1), [s for s, _ in shown], rotation=30, fontsize=8)
+        ax.set_title(f"{LABELS[metric]} [{UNITS[metric]}]", fontsize=9)
+        ax.tick_params(labelsize=8)
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle(f"{family}: metric distributions (FTime over successful runs)", fontsize=10)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def forest_figure(paired: Sequence[dict], family: str) -> str | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    items = [p for p in paired if p["family"] == family and p["mean_diff"] is not None]
+    if not items:
+        return None
+    metrics = list(dict.fromkeys(p["metric"] for p in items))
+    fig, axes = plt.subplots(1, len(metrics), figsize=(2.6 * len(metrics), 0.5 + 0.45 * len(
+        {p["baseline"] for p in items}) + 0.6), squeeze=False)
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        sub = [p for p in items if p["metric"] == metric]
+        for y, p in enumerate(sub):
+            low = p["ci_low"] if p["ci_low"] is not None else p["mean_diff"]
+            high = p["ci_high"] if p["ci_high"] is not None else p["mean_diff"]
+            ax.errorbar(p["mean_diff"], y, xerr=[[p["mean_diff"] - low], [high - p["mean_diff"]]], fmt="o",
+                        color=COLORS[y % len(COLORS)], capsize=3)
+        ax.axvline(0.0, color="grey", lw=1, ls="--")
+        ax.set_yticks(range(len(sub)), [f"vs {p['baseline']}" for p in sub], fontsize=8)
+        ax.set_ylim(-0.6, len(sub) - 0.4)
+        better = "higher" if metric == "min_clearance" else "lower"
+        ax.set_title(f"Δ{LABELS[metric]} [{UNITS[metric]}] ({better} better)", fontsize=9)
+        ax.tick_params(labelsize=8)
+    fig.suptitle(f"{family}: paired difference {items[0]['treatment']} − baseline, mean and 95 % bootstrap CI",
+                 fontsize=10)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def level_figure(levels: Sequence[dict], family: str) -> str | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in levels if r["family"] == family]
+    if len({r["level"] for r in rows}) < 2:
+        return None
+    stacks = list(dict.fromkeys(r["stack"] for r in rows))
+    fig, ax = plt.subplots(figsize=(4.6, 3.0))
+    for index, stack in enumerate(stacks):
+        sub = sorted((r for r in rows if r["stack"] == stack), key=lambda r: r["level"])
+        x = [r["level"] for r in sub]
+        y = [100 * r["success_rate"] for r in sub]
+        err = [[100 * (r["success_rate"] - r["success_ci"][0]) for r in sub],
+               [100 * (r["success_ci"][1] - r["success_rate"]) for r in sub]]
+        ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=stack, color=COLORS[index % len(COLORS)],
+                    alpha=0.85)
+    unit = FAMILIES[family].unit if family in FAMILIES else ""
+    ax.set_xlabel(f"level [{unit}]")
+    ax.set_ylabel("success [%] (Wilson 95 %)")
+    ax.set_ylim(-5, 105)
+    ax.set_title(f"{family}: success against level", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _png(fig)
+
+
+STYLE = """
+body{font-family:system-ui,sans-serif;margin:2em;max-width:1200px;color:#222}
+table{border-collapse:collapse;margin:0.6em 0 1.4em;font-size:13px}
+th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}th{background:#f0f0f0}
+td:first-child,td:nth-child(2){text-align:left}
+img{max-width:100%;display:block;margin:0.4em 0 1.2em}
+code,pre{background:#f6f6f6;padding:2px 4px;font-size:12px}pre{padding:8px;overflow-x:auto;white-space:pre-wrap}
+.good{color:#1a7f37}.bad{color:#b42318}
+"""
+
+
+def render_report(folder: Path, treatment: str = "afsp") -> str:
+    rows = [r for r in read_rows(folder)]
+    manifest = read_manifest(folder)
+    stats = summary(rows, treatment)
+    parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>AFSP suite report</title>"
+             f"<style>{STYLE}</style></head><body>",
+             f"<h1>AFSP suite report</h1><p>{len(rows)} runs in <code>{html.escape(str(folder))}</code>; "
+             f"afsp {html.escape(__version__)}. See docs/suite.md for how to read this page.</p>"]
+    if not rows:
+        parts.append("<p>No runs yet.</p></body></html>")
+        return "".join(parts)
+    parts.append("<h2>Family × stack</h2><p>Rates over all levels with Wilson 95 % intervals; metric means "
+                 "(FTime over successful runs).</p>")
+    parts.append(_table(
+        ["family", "stack", "runs", "success", "collisions", "errors"] + [f"{LABELS[m]} {UNITS[m]}" for m in METRICS],
+        [[_fmt(r["family"]), _fmt(r["stack"]), r["runs"], _pct_ci(r["success_rate"], r["success_ci"]),
+          _pct_ci(r["collision_rate"], r["collision_ci"]), r["errors"], *[_fmt(r[m]) for m in METRICS]]
+         for r in stats["families"]], "families"))
+    if stats["paired"]:
+        parts.append(f"<h2>Paired differences ({html.escape(treatment)} − baseline)</h2><p>Same scene, seed and "
+                     "repeat; mean with 95 % bootstrap interval (BCa); win rate = share of pairs where "
+                     f"{html.escape(treatment)} is better, ties half. Green: the interval excludes 0 in "
+                     f"{html.escape(treatment)}'s favour; red: against it.</p>")
+        cells = []
+        for p in stats["paired"]:
+            css = ""
+            if p["ci_low"] is not None and p["ci_high"] is not None and (p["ci_low"] > 0 or p["ci_high"] < 0):
+                favours = (p["ci_low"] > 0) == (p["metric"] == "min_clearance")
+                css = "good" if favours else "bad"
+            ci = "–" if p["ci_low"] is None else f"[{p['ci_low']:+.3f}, {p['ci_high']:+.3f}]"
+            cells.append([_fmt(p["family"]), _fmt(p["baseline"]), f"{LABELS[p['metric']]} [{UNITS[p['metric']]}]",
+                          p["pairs"], f"<span class='{css}'>{_fmt(p['mean_diff'], 3)}</span>",
+                          f"<span class='{css}'>{ci}</span>", _fmt(p["win_rate"])])
+        parts.append(_table(["family", "baseline", "metric", "pairs", "mean Δ", "95 % CI", "win rate"], cells,
+                            "paired"))
+    parts.append("<h2>By level</h2>")
+    parts.append(_table(["family", "level", "stack", "runs", "success", "collisions", "FTime s", "MLat m"],
+                        [[_fmt(r["family"]), f"{r['level']:g}", _fmt(r["stack"]), r["runs"],
+                          _pct_ci(r["success_rate"], r["success_ci"]), _pct_ci(r["collision_rate"], r["collision_ci"]),
+                          _fmt(r["ftime"]), _fmt(r["mlat"])] for r in stats["levels"]], "levels"))
+    parts.append("<h2>Figures</h2>")
+    for family, group in group_rows(rows, "family").items():
+        name = family[0]
+        parts.append(f"<h3>{html.escape(name)}</h3>")
+        figures = [distribution_figure(group, name), forest_figure(stats["paired"], name),
+                   level_figure(stats["levels"], name)]
+        parts.extend(f"<img alt='{html.escape(name)}' src='data:image/png;base64,{png}'>" for png in figures if png)
+    parts.append("<h2>Reproduce</h2>")
+    invocations = manifest.get("invocations", [])
+    if invocations:
+        commands = "\n".join(" ".join(_quote(a) for a in i.get("command") or ["(library call)"]) for i in invocations)
+        parts.append(f"<p>Commands that made these runs (in order):</p><pre>{html.escape(commands)}</pre>")
+        last = invocations[-1]["spec"]
+        seeds = f"{last['first_seed']}..{last['first_seed'] + last['scenes'] - 1}"
+        versions = ", ".join(sorted({i.get("version", "?") for i in invocations}))
+        parts.append(f"<p>Scene seeds {seeds}; run seed = SeedSequence([scene seed, repeat]) (afsp.suite.spec."
+                     f"run_seed); afsp versions: {html.escape(versions)}.</p>")
+        parts.append(f"<pre>{html.escape(json.dumps(last, indent=2))}</pre>")
+    hashes = sorted({r["config_hash"] for r in rows})
+    parts.append(f"<p>Config hashes in the rows: {html.escape(', '.join(hashes))}.</p></body></html>")
+    return "".join(parts)
+
+
+def _quote(arg: str) -> str:
+    import shlex
+
+    return shlex.quote(arg)
+
+
+def write_report(folder: Path, treatment: str = "afsp") -> Path:
+    path = Path(folder) / "report.html"
+    path.write_text(render_report(folder, treatment), encoding="utf-8")
+    return path

@@ -1,0 +1,181 @@
+"""What a suite runs: its specification, the key of one run, and the run itself (in a worker).
+
+A run is named by its :class:`RunKey` (family, level, scene seed, stack, repeat, config hash). The config hash
+covers everything else a run depends on (simulator, generated road, time limit, MPC side rule, camera JPEG
+comparison, record version), so a resumed suite skips exactly the runs already made with the same settings,
+and rows made with other settings stay in the folder but never count as done.
+
+Pairing: the closed-loop run seed is a function of (scene seed, repeat) only, so every stack and every level of
+a family drives the same start jitter and noise draws on the same scene.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import traceback
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from afsp.control import MPCConfig
+from afsp.experiments.metrics import RECORD_VERSION, run_record
+from afsp.runtime import RunConfig, RuntimeConfig, run_closed_loop
+from afsp.stacks import BUILTIN_STACKS, StackConfig
+from afsp.suite.families import SceneParams, build_case, get_family
+
+MAX_SCENES = 100_000
+MAX_REPEATS = 1000
+MAX_RUNS = 1_000_000
+KEY_FIELDS = ("family", "level", "scene_seed", "stack", "repeat", "config_hash")
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Everything a run depends on besides its key (hashed into the key's ``config_hash``)."""
+
+    simulator: str = "highway"
+    scene: SceneParams = field(default_factory=SceneParams)
+    max_time: float = 45.0
+    mpc_side: str = "commit"
+    jpeg_compare: bool = False
+    """Off by default: the camera frame per decision is a bandwidth figure, not a driving metric, and costs time."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_time) and 1.0 <= self.max_time <= 600.0):
+            raise ValueError(f"--max-time: expected 1..600 s, got {self.max_time!r}")
+        MPCConfig(side_rule=self.mpc_side)  # names the option when the value is bad
+
+    def config_hash(self) -> str:
+        data = {"settings": asdict(self), "record_version": RECORD_VERSION}
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
+
+    def run_config(self, stack: str, seed: int) -> RunConfig:
+        return RunConfig(stack=StackConfig(stack), seed=seed, simulator=self.simulator, max_time=self.max_time,
+                         mpc=MPCConfig(side_rule=self.mpc_side), runtime=RuntimeConfig(jpeg_compare=self.jpeg_compare))
+
+
+@dataclass(frozen=True, order=True)
+class RunKey:
+    family: str
+    level: float
+    scene_seed: int
+    stack: str
+    repeat: int
+    config_hash: str
+
+    def as_tuple(self) -> tuple:
+        return (self.family, self.level, self.scene_seed, self.stack, self.repeat, self.config_hash)
+
+    @classmethod
+    def of(cls, row: dict) -> RunKey:
+        return cls(str(row["family"]), float(row["level"]), int(row["scene_seed"]), str(row["stack"]),
+                   int(row["repeat"]), str(row["config_hash"]))
+
+
+def run_seed(scene_seed: int, repeat: int) -> int:
+    """The closed-loop seed of a run: the same for every stack and level (pairing), distinct per scene and repeat."""
+    return int(np.random.SeedSequence([scene_seed, repeat]).generate_state(1)[0])
+
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    """Which runs a suite makes: families × levels × scenes × stacks × repeats, with one :class:`RunSettings`."""
+
+    families: tuple[str, ...]
+    stacks: tuple[str, ...]
+    scenes: int = 10
+    first_seed: int = 0
+    repeats: int = 1
+    levels: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    """Levels per family, overriding the family's own (``()``: every family's default levels)."""
+    settings: RunSettings = field(default_factory=RunSettings)
+
+    def __post_init__(self) -> None:
+        if not self.families:
+            raise ValueError("--families: expected at least one family")
+        for name in self.families:
+            get_family(name)
+        if not self.stacks:
+            raise ValueError("--stacks: expected at least one stack")
+        for name in self.stacks:
+            if name not in BUILTIN_STACKS and ":" not in name:
+                raise ValueError(f"--stacks: unknown stack {name!r}; expected {', '.join(BUILTIN_STACKS)} or "
+                                 "module:ClassName")
+        if not 1 <= self.scenes <= MAX_SCENES:
+            raise ValueError(f"--scenes: expected 1..{MAX_SCENES} scenes, got {self.scenes}")
+        if not 0 <= self.first_seed <= 2**31 - 1 - MAX_SCENES:
+            raise ValueError(f"--seed: expected a first scene seed 0..{2**31 - 1 - MAX_SCENES}, got {self.first_seed}")
+        if not 1 <= self.repeats <= MAX_REPEATS:
+            raise ValueError(f"--repeats: expected 1..{MAX_REPEATS} repeats, got {self.repeats}")
+        if self.total > MAX_RUNS:
+            raise ValueError(f"--scenes/--repeats: a suite of at most {MAX_RUNS} runs, got {self.total}")
+
+    def check_components(self) -> None:
+        """Build each stack and the simulator once: a bad ``module:Class`` is one error before any worker starts."""
+        from afsp.runtime import check_components
+
+        for stack in self.stacks:
+            check_components(self.settings.run_config(stack, 0))
+
+    def family_levels(self, family: str) -> tuple[float, ...]:
+        return dict(self.levels).get(family, get_family(family).levels)
+
+    @property
+    def total(self) -> int:
+        return sum(len(self.family_levels(f)) for f in self.families) * self.scenes * len(self.stacks) * self.repeats
+
+    def keys(self) -> list[RunKey]:
+        digest = self.settings.config_hash()
+        return [RunKey(family, float(level), self.first_seed + scene, stack, repeat, digest)
+                for family in self.families for level in self.family_levels(family)
+                for scene in range(self.scenes) for stack in self.stacks for repeat in range(self.repeats)]
+
+    def to_json(self) -> dict:
+        data = asdict(self)
+        data["levels"] = {family: list(levels) for family, levels in self.levels}
+        data["config_hash"] = self.settings.config_hash()
+        return data
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """One run as it travels to a worker (picklable)."""
+
+    key: RunKey
+    settings: RunSettings
+
+
+# Record fields that depend on the machine's speed, not on the seed: left out when rows are compared.
+TIMING_FIELDS = ("wall_s", "mpc_ms_median", "mpc_ms_p99", "step_ms_median", "step_ms_max", "missed_deadlines",
+                 "decision_latency_s", "attempts", "errors", "engine")
+# Nested record fields a row leaves out (the row is flat, so it is a table column); ``faults`` is summed.
+_NESTED = ("slow_jobs", "slow_jobs_unresolved", "plan", "plan_verification", "faults", "directives", "theta")
+
+
+def flat_row(key: RunKey, record: dict[str, Any]) -> dict[str, Any]:
+    row: dict[str, Any] = dict(zip(KEY_FIELDS, key.as_tuple(), strict=True))
+    row.update({k: v for k, v in record.items() if k not in _NESTED and k not in row})
+    row["faults_total"] = int(sum((record.get("faults") or {}).values()))
+    row["directives"] = ",".join(record.get("directives") or []) or None
+    row["theta"] = ",".join(f"{v:g}" for v in record["theta"]) if record.get("theta") else None
+    row["run_seed"] = run_seed(key.scene_seed, key.repeat)
+    row["error"] = None
+    return row
+
+
+def run_task(task: RunTask) -> dict[str, Any]:
+    """One closed-loop run → its flat row. An exception in the run (a user's stack that raises) is a row with
+    ``error`` set and ``failure = "error"``: deterministic, so it is recorded, not retried."""
+    key, settings = task.key, task.settings
+    config = settings.run_config(key.stack, run_seed(key.scene_seed, key.repeat))
+    try:
+        case = build_case(key.family, key.level, key.scene_seed, settings.scene, config)
+        row = flat_row(key, run_record(run_closed_loop(case.scenario, case.config)))
+    except Exception as exc:  # noqa: BLE001 - one bad run must not end a suite of thousands
+        row = flat_row(key, {"success": False, "failure": "error", "collisions": 0})
+        row["error"] = f"{type(exc).__name__}: {exc} | {traceback.format_exc(limit=3)[-400:]}"
+    return row
+
