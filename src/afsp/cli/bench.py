@@ -75,9 +75,10 @@ def bench_closed_loop_command(
     import os
 
     from afsp.cli.progress import progress
-    from afsp.experiments.exp3 import METHOD_ORDER, SCENARIOS, run_exp3
+    from afsp.experiments.exp3 import SCENARIOS, run_exp3
+    from afsp.stacks import BUILTIN_STACKS
 
-    total = len(SCENARIOS) * len(METHOD_ORDER) * repeats
+    total = len(SCENARIOS) * len(BUILTIN_STACKS) * repeats
     with progress("bench closed-loop", total, "runs", transient=json_out) as tick:
         result = run_exp3(repeats=repeats, workers=workers or None, progress=tick)
     data = {"runs": len(result.records), "workers": workers or os.cpu_count(), "wall_s": result.wall_s,
@@ -90,3 +91,60 @@ def bench_closed_loop_command(
         return
     for key, value in data.items():
         typer.echo(f"{key:<20} {value:.3f}" if isinstance(value, float) else f"{key:<20} {value}")
+
+
+@bench_app.command("suite")
+@user_errors
+def bench_suite_command(
+    scenes: int = typer.Option(20, "--scenes", min=1, max=1000, help="Scenes of the static suite (x 3 stacks = runs)."),
+    engines: str = typer.Option("local,ray", "--engines", help="Engines to compare: local, ray or both."),
+    sim: str = typer.Option("highway", "--sim", help="Simulator: highway (paper-sized scenes), kinematic, ..."),
+    workers: int = typer.Option(0, "--workers", min=0, help="Worker processes / Ray CPUs (0: one per CPU)."),
+    address: str | None = typer.Option(None, "--address", help="Ray cluster to join (default: a local instance)."),
+    profile: bool = typer.Option(False, "--profile", help="Instead: cProfile one 20-s AFSP run, time per part."),
+    json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
+) -> None:
+    """The same static suite (paper-sized scenes x MPC, A*, AFSP) on each engine: runs/s side by side."""
+    from afsp.cli.progress import progress
+    from afsp.suite.bench import bench_suite, profile_run
+    from afsp.suite.engine import ENGINES, ray_module
+
+    if profile:
+        data = profile_run(simulator=sim)
+        if json_out:
+            print_json(data)
+            return
+        typer.echo(f"one {data['sim_time_s']:.1f} s run ({data['steps']} steps, {sim}): {data['total_s']:.1f} s "
+                   f"profiled, cold first run {data['cold_run_s']:.1f} s, load average {data['load_avg_1min']:.1f}")
+        for part, seconds in data["parts_s"].items():
+            typer.echo(f"  {part:<66} {seconds:7.2f} s {data['parts_pct'][part]:5.1f} %")
+        return
+    names = tuple(dict.fromkeys(e.strip() for e in engines.split(",") if e.strip()))
+    if not names or any(e not in ENGINES for e in names):
+        raise ValueError(f"--engines: expected local, ray or local,ray, got {engines!r}")
+    if "ray" in names:
+        ray_module()
+    with progress("bench suite", scenes * 3 * len(names), "runs", transient=json_out) as tick:
+        done: dict[str, int] = {}
+
+        def report(engine: str, count: int, total: int) -> None:
+            done[engine] = count
+            tick(sum(done.values()), scenes * 3 * len(names))
+
+        data = bench_suite(names, scenes, sim, workers or None, address, progress=report)
+    if json_out:
+        print_json(data)
+        return
+    table = Table(title=f"Suite throughput: {data['suite']['runs']} static runs on {sim} "
+                        f"({data['workers']} workers, load average {data['load_avg_1min']:.1f})")
+    for column in ("engine", "runs", "wall s", "runs/s", "start-up s", "median run s"):
+        table.add_column(column)
+    for engine, row in data["engines"].items():
+        table.add_row(engine, str(row["runs"]), f"{row['wall_s']:.1f}", f"{row['runs_per_s'] or 0:.2f}",
+                      f"{row['init_s']:.1f}", f"{row['run_wall_s_median'] or 0:.2f}")
+    Console(width=120).print(table)
+    if "ray_over_local" in data:
+        typer.echo(f"ray/local {data['ray_over_local']:.2f} (target >= 0.85: "
+                   f"{'met' if data['target_ray_within_15pct_met'] else 'NOT met'}); rows equal: {data['rows_equal']}")
+    met = "met" if data["target_runs_per_s_met"] else "NOT met"
+    typer.echo(f"target >= {data['target_runs_per_s']:g} runs/s: {met}")

@@ -116,15 +116,19 @@ def level_figure(levels: Sequence[dict], family: str) -> str | None:
         return None
     stacks = list(dict.fromkeys(r["stack"] for r in rows))
     fig, ax = plt.subplots(figsize=(4.6, 3.0))
+    values = sorted({r["level"] for r in rows})
+    # Stacks at one rate would hide each other: each is drawn a little to the side of the level.
+    dodge = 0.06 * min(b - a for a, b in zip(values, values[1:], strict=False))
     for index, stack in enumerate(stacks):
         sub = sorted((r for r in rows if r["stack"] == stack), key=lambda r: r["level"])
-        x = [r["level"] for r in sub]
+        x = [r["level"] + (index - (len(stacks) - 1) / 2) * dodge for r in sub]
         y = [100 * r["success_rate"] for r in sub]
         err = [[100 * (r["success_rate"] - r["success_ci"][0]) for r in sub],
                [100 * (r["success_ci"][1] - r["success_rate"]) for r in sub]]
         ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=stack, color=COLORS[index % len(COLORS)],
                     alpha=0.85)
     unit = FAMILIES[family].unit if family in FAMILIES else ""
+    ax.set_xticks(values)
     ax.set_xlabel(f"level [{unit}]")
     ax.set_ylabel("success [%] (Wilson 95 %)")
     ax.set_ylim(-5, 105)
