@@ -48,6 +48,9 @@ def bench_suite(engines: tuple[str, ...] = ("local", "ray"), scenes: int = 20, s
             rows[engine] = engine_rows
             results[engine] = {"runs": result.new, "wall_s": result.wall_s, "runs_per_s": result.runs_per_s,
                                "init_s": init_s, "failures": result.failures,
+                               "failures_by_stack": {s: {f: sum(r["stack"] == s and r.get("failure") == f
+                                                                for r in engine_rows)
+                                                         for f in result.failures} for s in spec.stacks},
                                "run_wall_s_median": sorted(r.get("wall_s") or 0.0 for r in engine_rows)[
                                    len(engine_rows) // 2] if engine_rows else None}
     data: dict[str, Any] = {"suite": {"families": list(spec.families), "stacks": list(spec.stacks), "scenes": scenes,

@@ -105,8 +105,14 @@ def run_ray(tasks: Sequence[RunTask], address: str | None = None, workers: int |
     remote = ray.remote(num_cpus=1, max_retries=0)(worker)
     attempts: dict[int, int] = {}
     errors: dict[int, list[str]] = {}
-    refs = {remote.remote(task): task for task in tasks}
-    while refs:
+    # A bounded window of tasks in flight: a suite of 10⁵ runs does not put 10⁵ tasks in the scheduler at once.
+    window = max(4, 2 * int(ray.cluster_resources().get("CPU", 1)))
+    queue = list(reversed(tasks))
+    refs: dict = {}
+    while queue or refs:
+        while queue and len(refs) < window:
+            task = queue.pop()
+            refs[remote.remote(task)] = task
         ready, _ = ray.wait(list(refs), num_returns=1)
         for ref in ready:
             task = refs.pop(ref)
