@@ -183,3 +183,63 @@ def test_ray_engine_rows_equal_the_local_ones(tiny_suite, ray_instance, tmp_path
     assert result.new == 4 and all(r["engine"] == "ray" and r["attempts"] == 1 for r in remote)
     assert [deterministic(r) for r in remote] == [deterministic(r) for r in local]
     assert [tuple(r[k] for k in KEY_FIELDS) for r in remote] == [tuple(r[k] for k in KEY_FIELDS) for r in local]
+
+
+USER_STACK = '''
+from afsp.stacks import BaseStack
+
+
+class KeepLane(BaseStack):
+    """The user's own stack: no slow work, so the MPC keeps its lane (a stand-in for a planner of one's own)."""
+
+    name = "keep-lane"
+    slow = False
+'''
+
+
+@pytest.mark.slow
+def test_a_users_stack_runs_in_the_workers_and_is_paired(tmp_path, user_module, tiny_spec):
+    user_module("suite_user_stack", USER_STACK)
+    spec = tiny_spec(scenes=1, stacks=("mpc", "suite_user_stack:KeepLane"))
+    result = run_suite(spec, tmp_path, workers=2)
+    rows = {r["stack"]: r for r in read_rows(tmp_path)}
+    assert result.new == 2 and set(rows) == {"mpc", "suite_user_stack:KeepLane"}
+    user = rows["suite_user_stack:KeepLane"]
+    assert user["error"] is None and user["method"] == "keep-lane"  # the record names it as the stack does
+    assert user["run_seed"] == rows["mpc"]["run_seed"]
+
+
+def test_a_bad_user_stack_is_refused_before_any_run(tmp_path, tiny_spec):
+    with pytest.raises(ValueError, match="cannot import no_such_module"):
+        run_suite(tiny_spec(stacks=("mpc", "no_such_module:Stack")), tmp_path / "s", workers=1)
+    assert not (tmp_path / "s" / "runs.jsonl").exists()
+
+
+def dies_once_in(markers: str):
+    """A worker that kills its process the first time each run is tried; a closure, so that Ray ships it by value
+    (its workers cannot import the test module)."""
+
+    def worker(task):
+        import os
+        from pathlib import Path
+
+        from afsp.suite.spec import flat_row
+
+        marker = Path(markers) / f"{task.key.stack}-{task.key.scene_seed}"
+        if not marker.exists():
+            marker.touch()
+            os._exit(1)
+        return flat_row(task.key, {"success": True, "failure": None, "collisions": 0})
+
+    return worker
+
+
+@pytest.mark.slow
+def test_a_dead_ray_worker_is_retried_and_recorded(ray_instance, tmp_path, tiny_spec):
+    markers = tmp_path / "markers"
+    markers.mkdir()
+    result = run_suite(tiny_spec(scenes=1), tmp_path / "suite", engine="ray", worker=dies_once_in(str(markers)))
+    rows = read_rows(tmp_path / "suite")
+    assert len(rows) == 2 and all(r["failure"] is None and r["engine"] == "ray" for r in rows)  # nothing lost
+    assert all(r["attempts"] == 2 and "attempt 1:" in r["errors"] for r in rows)
+    assert result.worker_retries == 2
