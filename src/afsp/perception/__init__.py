@@ -18,7 +18,9 @@ from afsp.perception.detector import (
 )
 from afsp.perception.topology import (
     DISTANCE_STEP,
+    MAX_RELATIVE_SPEED,
     ORIENTATION_STEP,
+    SPEED_STEP,
     TOPOLOGY_VERSION,
     TopologyGraph,
     TopologyNode,
@@ -28,12 +30,14 @@ from afsp.perception.topology import (
     parse_topology,
     quantise_distance,
     quantise_orientation,
+    quantise_speed,
+    relative_speed,
 )
 
 __all__ = [
-    "BOX_SCALE", "Camera", "DISTANCE_STEP", "Detector", "NoiseModel", "ORIENTATION_STEP",
-    "OracleDetector", "PixelBox", "TOPOLOGY_VERSION", "TopologyGraph", "TopologyNode",
+    "BOX_SCALE", "Camera", "DISTANCE_STEP", "Detector", "MAX_RELATIVE_SPEED", "NoiseModel", "ORIENTATION_STEP",
+    "OracleDetector", "PixelBox", "SPEED_STEP", "TOPOLOGY_VERSION", "TopologyGraph", "TopologyNode",
     "TopologyParseError", "ego_from_scenario", "ego_polar", "object_corners_ego", "object_height",
     "objects_from_scenario", "parse_line", "parse_topology", "quantise_distance", "quantise_orientation",
-    "world_to_ego",
+    "quantise_speed", "relative_speed", "world_to_ego",
 ]

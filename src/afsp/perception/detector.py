@@ -10,6 +10,10 @@ projects into the image (field of view). Occlusion between objects is not modell
 Noise (defaults from the paper's Table I, read as mean absolute errors of zero-mean Gaussians, so
 σ = MAE · √(π/2)): distance 0.41 m, orientation 0.10°, category error 0.04 % (a confused object gets another
 category of the same kind); misses are off by default. Noise is applied before quantisation.
+
+Speed (this project's extension of the topology): an object whose ground speed is not zero carries its relative
+speed along the ego's heading (:func:`~afsp.perception.topology.relative_speed`), exact up to the 0.1 m/s
+quantisation (the paper reports no speed error to model); objects at rest carry none.
 """
 
 from __future__ import annotations
@@ -24,7 +28,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from afsp.perception.camera import Camera
-from afsp.perception.topology import TopologyGraph, TopologyNode, ego_polar
+from afsp.perception.topology import (
+    MAX_RELATIVE_SPEED,
+    TopologyGraph,
+    TopologyNode,
+    ego_polar,
+    relative_speed,
+)
 from afsp.scenario.categories import DYNAMIC_CATEGORIES, STATIC_CATEGORIES, VEHICLE_CATEGORIES, ObjectKind
 from afsp.scenario.model import Road, Scenario
 from afsp.scenario.state import ObjectState, VehicleState
@@ -97,7 +107,12 @@ class OracleDetector:
             if self.noise.orientation_mae > 0.0:
                 bearing += math.radians(self._rng.normal(0.0, self.noise.orientation_mae * _MAE_TO_SIGMA))
             box = pixel_box.normalised(self.camera.width, self.camera.height)
-            nodes.append(TopologyNode.from_polar(category, box, distance, bearing))
+            # Only objects that move over the ground carry a speed, so a static scene reads as in the paper.
+            speed = None
+            if obj.speed != 0.0:
+                speed = min(max(relative_speed(obj.speed, obj.heading, max(ego.v, 0.0), ego.psi),
+                                -MAX_RELATIVE_SPEED), MAX_RELATIVE_SPEED)
+            nodes.append(TopologyNode.from_polar(category, box, distance, bearing, speed))
         nodes.sort(key=lambda n: (n.distance, n.orientation, n.category))
         return TopologyGraph(nodes=tuple(nodes))
 

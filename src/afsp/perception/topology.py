@@ -12,6 +12,17 @@ Text form (one object per line, the paper's grounding tokens followed by plain t
 
     <ref>vehicle</ref><box>[[448, 456, 552, 545]]</box> distance: 22.0 m, orientation: 0.0 deg
 
+**This project's extension** (not in the paper): a node may carry the object's *relative speed* ``v_rel`` —
+its velocity component along the ego's heading minus the ego's speed, 0.1 m/s steps, in
+[−:data:`MAX_RELATIVE_SPEED`, +:data:`MAX_RELATIVE_SPEED`] (negative: the ego closes in on it) — written after
+the orientation::
+
+    <ref>vehicle</ref><box>[[448, 456, 552, 545]]</box> distance: 22.0 m, orientation: 0.0 deg, speed: -1.7 m/s
+
+The field is present only for objects that move over the ground; a node without it is an object at rest, as
+in the paper's format, so old text parses to the same graph and means the same. (A moving object at the ego's
+speed reads ``speed: 0.0 m/s``, which is not the same as no field.)
+
 :func:`parse_topology` reads exactly this form back (``parse(serialise(z)) == z``) and rejects anything else
 with the line number and the reason. The JSON form is the pydantic model dump with a version field.
 """
@@ -24,7 +35,15 @@ import re
 from typing import Annotated, Literal
 
 import networkx as nx
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 
 from afsp.perception.camera import BOX_SCALE
 from afsp.scenario.categories import CATEGORIES, is_category
@@ -34,6 +53,10 @@ DISTANCE_STEP = 0.1
 """Quantisation step of the distance [m]."""
 ORIENTATION_STEP = 0.5
 """Quantisation step of the orientation [deg]."""
+SPEED_STEP = 0.1
+"""Quantisation step of the relative speed [m/s] (this project's extension)."""
+MAX_RELATIVE_SPEED = 120.0
+"""Bound on |relative speed| [m/s]: two objects at the scenario limit of 60 m/s in opposite directions."""
 
 _ON_GRID_TOLERANCE = 1e-6
 
@@ -63,6 +86,19 @@ def quantise_orientation(degrees: float) -> float:
     return steps * ORIENTATION_STEP + 0.0  # + 0.0 turns −0.0 into 0.0
 
 
+def quantise_speed(speed: float) -> float:
+    """Relative speed [m/s] rounded half up to the 0.1 m/s grid; finite and within ±MAX_RELATIVE_SPEED."""
+    if not math.isfinite(speed) or abs(speed) > MAX_RELATIVE_SPEED:
+        raise ValueError(f"speed: expected a finite relative speed within ±{MAX_RELATIVE_SPEED:g} m/s, "
+                         f"got {speed!r}")
+    return _round_half_up(speed / SPEED_STEP) / 10.0 + 0.0
+
+
+def relative_speed(speed: float, heading: float, ego_speed: float, ego_heading: float) -> float:
+    """The object's velocity component along the ego's heading minus the ego's speed [m/s] (unquantised)."""
+    return speed * math.cos(heading - ego_heading) - ego_speed
+
+
 def ego_polar(dx: float, dy: float, psi_ego: float) -> tuple[float, float]:
     """Eq. (1) without quantisation: world offset (dx, dy) [m] → (distance [m], orientation [rad])."""
     c, s = math.cos(psi_ego), math.sin(psi_ego)
@@ -89,6 +125,9 @@ class TopologyNode(BaseModel):
     distance: float = Field(ge=0.0, description="object centre to ego centre [m], on the 0.1 m grid")
     orientation: float = Field(gt=-180.0, le=180.0,
                                description="bearing of the object centre [deg], 0 ahead, + left, 0.5° grid")
+    speed: float | None = Field(None, ge=-MAX_RELATIVE_SPEED, le=MAX_RELATIVE_SPEED, allow_inf_nan=False,
+                                description="relative speed along the ego heading [m/s], 0.1 m/s grid; "
+                                            "None: at rest (this project's extension)")
 
     @field_validator("category")
     @classmethod
@@ -114,13 +153,32 @@ class TopologyNode(BaseModel):
         object.__setattr__(self, "distance", round(self.distance / DISTANCE_STEP) / 10.0 + 0.0)
         steps = round(self.orientation / ORIENTATION_STEP)
         object.__setattr__(self, "orientation", steps * ORIENTATION_STEP + 0.0)
+        if self.speed is not None:
+            if not _on_grid(self.speed, SPEED_STEP):
+                raise ValueError(f"speed: expected a multiple of {SPEED_STEP} m/s, got {self.speed!r}")
+            object.__setattr__(self, "speed", round(self.speed / SPEED_STEP) / 10.0 + 0.0)
         return self
 
+    @model_serializer(mode="wrap")
+    def _without_absent_speed(self, handler: SerializerFunctionWrapHandler) -> dict:
+        # An object at rest serialises exactly as in the paper's format (and as before the extension).
+        data = handler(self)
+        if self.speed is None:
+            data.pop("speed", None)
+        return data
+
     @classmethod
-    def from_polar(cls, category: str, box: Box, distance_m: float, orientation_rad: float) -> TopologyNode:
-        """A node from an unquantised distance [m] and orientation [rad]."""
+    def from_polar(cls, category: str, box: Box, distance_m: float, orientation_rad: float,
+                   speed_mps: float | None = None) -> TopologyNode:
+        """A node from an unquantised distance [m], orientation [rad] and relative speed [m/s] (None: at rest)."""
         return cls(category=category, box=box, distance=quantise_distance(distance_m),
-                   orientation=quantise_orientation(math.degrees(orientation_rad)))
+                   orientation=quantise_orientation(math.degrees(orientation_rad)),
+                   speed=None if speed_mps is None else quantise_speed(speed_mps))
+
+    @property
+    def moving(self) -> bool:
+        """Whether the object moves over the ground (it carries a relative speed)."""
+        return self.speed is not None
 
     @property
     def offset(self) -> tuple[float, float]:
@@ -131,8 +189,9 @@ class TopologyNode(BaseModel):
     def to_line(self) -> str:
         """The paper's text form of this node (one line, no newline)."""
         x1, y1, x2, y2 = self.box
-        return (f"<ref>{self.category}</ref><box>[[{x1}, {y1}, {x2}, {y2}]]</box> "
+        line = (f"<ref>{self.category}</ref><box>[[{x1}, {y1}, {x2}, {y2}]]</box> "
                 f"distance: {self.distance:.1f} m, orientation: {self.orientation:.1f} deg")
+        return line if self.speed is None else f"{line}, speed: {self.speed:.1f} m/s"
 
 
 class TopologyGraph(BaseModel):
@@ -176,13 +235,17 @@ class TopologyGraph(BaseModel):
         for index, node in enumerate(self.nodes):
             graph.add_node(index, category=node.category, box=node.box)
             graph.add_edge("ego", index, distance=node.distance, orientation=node.orientation)
+            if node.speed is not None:
+                graph.edges["ego", index]["speed"] = node.speed
         return graph
 
 
-_LINE_FORM = "<ref>category</ref><box>[[x1, y1, x2, y2]]</box> distance: D.D m, orientation: A.A deg"
+_LINE_FORM = ("<ref>category</ref><box>[[x1, y1, x2, y2]]</box> distance: D.D m, orientation: A.A deg"
+              "[, speed: V.V m/s]")
 _REF = re.compile(r"<ref>(?P<category>[^<]*)</ref>")
 _BOX = re.compile(r"<box>\[\[(?P<coords>[^\]]*)\]\]</box>")
-_TAIL = re.compile(r" distance: (?P<distance>-?\d+\.\d) m, orientation: (?P<orientation>-?\d+\.\d) deg")
+_TAIL = re.compile(r" distance: (?P<distance>-?\d+\.\d) m, orientation: (?P<orientation>-?\d+\.\d) deg"
+                   r"(?:, speed: (?P<speed>-?\d+\.\d) m/s)?")
 _INT = re.compile(r"-?\d+")
 
 
@@ -212,14 +275,20 @@ def parse_line(line: str, number: int = 1) -> TopologyNode:
     tail = _TAIL.fullmatch(line, box.end())
     if tail is None:
         raise TopologyParseError(f"{where}: expected ' distance: D.D m, orientation: A.A deg' after </box>, "
-                                 f"got {line[box.end():]!r}")
+                                 f"optionally followed by ', speed: V.V m/s', got {line[box.end():]!r}")
     distance, orientation = float(tail["distance"]), float(tail["orientation"])
     if distance < 0.0:
         raise TopologyParseError(f"{where}: distance: expected a non-negative value, got {tail['distance']}")
     if not -180.0 < orientation <= 180.0 or not _on_grid(orientation, ORIENTATION_STEP):
         raise TopologyParseError(f"{where}: orientation: expected a multiple of 0.5 in (-180, 180], "
                                  f"got {tail['orientation']}")
-    return TopologyNode(category=category, box=coords, distance=distance, orientation=orientation)
+    speed = None
+    if tail["speed"] is not None:
+        speed = float(tail["speed"])
+        if abs(speed) > MAX_RELATIVE_SPEED:
+            raise TopologyParseError(f"{where}: speed: expected a relative speed within "
+                                     f"±{MAX_RELATIVE_SPEED:g} m/s, got {tail['speed']}")
+    return TopologyNode(category=category, box=coords, distance=distance, orientation=orientation, speed=speed)
 
 
 def parse_topology(text: str) -> TopologyGraph:
