@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from afsp.decision.plan import DrivePlan
 from afsp.decision.scene import RoadContext
 from afsp.perception.topology import TopologyGraph
+from afsp.scenario.limits import MAX_SPEED_MPS
 
 if TYPE_CHECKING:
     from afsp.perception.detector import Detector
@@ -39,6 +40,9 @@ class DecisionRequest(BaseModel):
     ego_heading: float = Field(0.0, description="ego heading relative to the road [rad]")
     ego_length: float = Field(5.0, gt=0.0, description="[m]")
     ego_width: float = Field(2.0, gt=0.0, description="[m]")
+    ego_speed: float = Field(0.0, ge=0.0, le=MAX_SPEED_MPS, allow_inf_nan=False,
+                             description="ego speed now [m/s]: turns the topology's relative speeds into "
+                                         "ground speeds (used only when an object moves)")
     sample: int = Field(0, ge=0, description="index of a repeated sample of the same scene (replay key)")
     scene: str = Field("", description="a label for logs and records")
 
@@ -58,7 +62,8 @@ class DecisionRequest(BaseModel):
         return RoadContext(ego_lane=self.ego_lane, lanes=self.lanes, lane_width=self.lane_width,
                            goal_lane=self.goal_lane, goal_distance=self.goal_distance,
                            ego_offset=self.ego_offset, ego_heading=self.ego_heading,
-                           ego_length=self.ego_length, ego_width=self.ego_width)
+                           ego_length=self.ego_length, ego_width=self.ego_width,
+                           ego_speed=self.ego_speed, plan_speed=self.target_speed)
 
     @classmethod
     def from_state(cls, scenario: Scenario, objects: list[ObjectState], ego: VehicleState,
@@ -74,7 +79,8 @@ class DecisionRequest(BaseModel):
                    lane_width=width, goal_lane=scenario.goal.lane,
                    goal_distance=max(scenario.goal.x - ego.x, 1.0), target_speed=scenario.target_speed,
                    ego_offset=ego.y - lane * width, ego_heading=ego.psi, ego_length=scenario.ego.length,
-                   ego_width=scenario.ego.width, sample=sample, scene=scenario.name)
+                   ego_width=scenario.ego.width, ego_speed=min(max(ego.v, 0.0), MAX_SPEED_MPS),
+                   sample=sample, scene=scenario.name)
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, detector: Detector | None = None, *, sample: int = 0,

@@ -15,6 +15,17 @@ It carries out the reasoning the prompt asks of a language model, explicitly:
 5. pick a style: *conservative* when the clearance is small, a pedestrian is near or no safe path exists,
    *aggressive* when no lane is occupied before the goal, *normal* otherwise.
 
+With moving objects (relative speeds in the topology) step 3 runs on the predicted lane model of
+:mod:`afsp.decision.scene`, the ego driving at the target speed: **overtake or follow**. A lead car ahead at
+the target speed, or slower by less than ``Geometry.follow_margin`` (0.5 m/s), is never met: the plan keeps the
+lane and follows it. A slower lead blocks the ego lane where the ego would catch up with it, so the search
+overtakes when the target lane has the gaps at the predicted times — the front time gap
+``Geometry.front_time_gap`` (1.5 s) behind whatever is ahead there and the rear time gap
+``Geometry.rear_time_gap`` (1.0 s) ahead of a car closing from behind. When no such path exists the search is
+repeated with the ego following every moving object ahead; its plan (usually [KEEP]) is the *follow*
+decision. Only then are the reduced margins tried. The reasoning names the lead's speed and the time gaps now
+in the neighbouring lanes. A scene without moving objects takes exactly the static path above.
+
 It answers in the same schema as the LLM, reasoning text included.
 """
 
@@ -153,14 +164,26 @@ class RulesDecisionMaker:
         road = request.road()
         model = LaneModel(request.topology, road, config.geometry)
         lines = [_enumerate(model, road.ego_lane, config)]
+        if model.moving:
+            lines.append(_motion(model))
         paths = lane_paths(model, config)
         relaxed = False
-        if not paths:
-            relaxed_model = LaneModel(request.topology, road, config.relaxed)
-            paths = lane_paths(relaxed_model, replace(config, geometry=config.relaxed))
+        if not paths and model.moving:
+            follow_model = LaneModel(request.topology, road, config.geometry, follow=True)
+            paths = lane_paths(follow_model, config)
             if paths:
-                relaxed, model = True, relaxed_model
-                lines.append("No path keeps the full safety gaps; using reduced margins.")
+                model = follow_model
+                lines.append(_follow_note(model))
+        if not paths:
+            for follow in (False, True) if model.moving else (False,):
+                relaxed_model = LaneModel(request.topology, road, config.relaxed, follow=follow)
+                paths = lane_paths(relaxed_model, replace(config, geometry=config.relaxed))
+                if paths:
+                    relaxed, model = True, relaxed_model
+                    lines.append("No path keeps the full safety gaps; using reduced margins.")
+                    if follow:
+                        lines.append(_follow_note(model))
+                    break
         chosen = best_path(paths)
         if chosen is None:
             lines.append(f"No lane-level path to goal lane {road.goal_lane} is free: "
@@ -201,8 +224,48 @@ def _enumerate(model: LaneModel, ego_lane: int, config: RulesConfig) -> str:
         where = (", ".join(_lane_word(j, ego_lane) for j in obj.lanes)
                  or f"off the road (lane {obj.center_lane})")
         risk = risk_level(obj, ego_lane, config, model.road.goal_distance)
-        parts.append(f"({number}) {obj.describe()}: {where}, {obj.s:.1f} m ahead, risk {risk}")
+        parts.append(f"({number}) {obj.describe()}{obj.describe_motion()}: {where}, {obj.s:.1f} m ahead, "
+                     f"risk {risk}")
     return "Objects: " + "; ".join(parts) + "."
+
+
+def _seconds(value: float) -> str:
+    return "none" if math.isinf(value) else f"{value:.1f} s"
+
+
+def _motion(model: LaneModel) -> str:
+    """The lead's speed against the target and the time gaps now in the neighbouring lanes."""
+    road, geometry = model.road, model.geometry
+    speed = road.drive_speed
+    text = []
+    lead = model.lead()
+    if lead is None:
+        text.append("No lead ahead in the ego lane.")
+    elif not lead.moving:
+        text.append(f"The lead {lead.category} at {lead.s:.1f} m stands still.")
+    elif lead.ground_speed >= speed - geometry.follow_margin:
+        text.append(f"The lead {lead.category} at {lead.s:.1f} m moves at {lead.ground_speed:.1f} m/s, "
+                    f"within {geometry.follow_margin:g} m/s of the {speed:g} m/s target: follow it.")
+    else:
+        text.append(f"The lead {lead.category} at {lead.s:.1f} m moves at {lead.ground_speed:.1f} m/s, "
+                    f"{speed - lead.ground_speed:.1f} m/s below the {speed:g} m/s target: overtake if a "
+                    "neighbouring lane has the gaps.")
+    gaps = []
+    for lane in (road.ego_lane + 1, road.ego_lane - 1):
+        if 0 <= lane < road.lanes:
+            front, rear = model.time_gaps(lane)
+            gaps.append(f"lane {lane} front {_seconds(front)}, rear {_seconds(rear)}")
+    if gaps:
+        text.append(f"Time gaps now: {'; '.join(gaps)} (needed at the predicted times: front "
+                    f"{geometry.front_time_gap:g} s, rear {geometry.rear_time_gap:g} s).")
+    return " ".join(text)
+
+
+def _follow_note(model: LaneModel) -> str:
+    lead = model.lead()
+    what = f"the {lead.category} ahead" if lead is not None and lead.moving else "the traffic ahead"
+    return (f"No lane has the gaps to overtake: follow {what} with a "
+            f"{model.geometry.front_time_gap:g} s headway.")
 
 
 def _explain(model: LaneModel, paths: list[LanePath], chosen: LanePath) -> str:

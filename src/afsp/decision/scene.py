@@ -9,6 +9,23 @@ An object *occupies* lane j when an ego driving on the lane centre would pass it
 margin: |y − j·W| < half_width + ego half-width + lateral margin. Along the lane it occupies
 [s − L/2 − ego L/2 − gap, s + L/2 + ego L/2 + gap]. The complement within the goal distance are the lane's
 *free intervals*; a lane change needs a stretch of ``change_length`` metres free in both lanes.
+
+**Moving objects** (nodes with a relative speed, this project's extension): the lane model is laid out in the
+ego's own position x along the road, with the ego driving at its planned speed v_e (``RoadContext.plan_speed``)
+and every object predicted at constant velocity (ground speed v_o = ego speed + relative speed). At time
+t = x / v_e the ego conflicts with the object when the ego's offset from it, p = x − (s + v_o·t), lies in
+(−h_behind, h_ahead) with
+
+    h_behind = L/2 + ego reach + gap + front_time_gap · v_e   (the ego following it keeps a time headway)
+    h_ahead  = L/2 + ego reach + gap + rear_time_gap · v_o    (it following the ego keeps one after a cut-in),
+
+so the object occupies the ego positions x ∈ k·(s − h_behind, s + h_ahead) with k = v_e / (v_e − v_o): a slower
+car ahead is met farther on and over a longer stretch, a faster car from behind in the next lane is met where it
+catches up, a car ahead at least as fast as the ego is never met, and one at the ego's speed only if it is
+already too close. For an object at rest (no speed) k = 1 and the time gaps drop out: the static model above,
+unchanged. A lane change thus checks the front and the rear time gaps in the target lane at the predicted
+time. With ``follow=True`` the ego is assumed to follow every moving object ahead (adopting its speed when it
+is slower, the planner keeping the headway), so those objects are met only if already too close.
 """
 
 from __future__ import annotations
@@ -58,6 +75,14 @@ class RoadContext:
     """[m]"""
     ego_width: float = 2.0
     """[m]"""
+    ego_speed: float = 0.0
+    """Ego speed now [m/s]: turns an object's relative speed into its ground speed."""
+    plan_speed: float | None = None
+    """Speed [m/s] the ego is assumed to drive at when moving objects are predicted; None: ``ego_speed``."""
+
+    @property
+    def drive_speed(self) -> float:
+        return self.ego_speed if self.plan_speed is None else self.plan_speed
 
     def lane_y(self, lane: int) -> float:
         return lane * self.lane_width
@@ -75,11 +100,22 @@ class Geometry:
     """Road length a lane change needs, free in both lanes."""
     ego_reach: float | None = None
     """Longitudinal half-extent of the ego in the occupancy test; None: half the ego length."""
+    front_time_gap: float = 1.5
+    """Time headway [s] the ego keeps behind a moving object (the issue's following headway of 1.5 s)."""
+    rear_time_gap: float = 1.0
+    """Time headway [s] a moving object behind must keep to the ego after the ego cuts in (about the 1 s lag gap
+    drivers accept in gap-acceptance studies)."""
+    follow_margin: float = 0.5
+    """A moving object ahead slower than the ego by less than this [m/s] is followed, not overtaken."""
 
 
-RELAXED_GEOMETRY = Geometry(gap=0.25, lateral_margin=0.0, change_length=3.0, ego_reach=1.0)
+RELAXED_GEOMETRY = Geometry(gap=0.25, lateral_margin=0.0, change_length=3.0, ego_reach=1.0,
+                            front_time_gap=1.0, rear_time_gap=0.5)
 """Reduced margins, close to the planner's grid (the ego as its centre point widened by its half-width, a lane
-change within one 3 m cell): a plan that needs them is driven conservatively."""
+change within one 3 m cell) and shorter time gaps: a plan that needs them is driven conservatively."""
+
+_SAME_SPEED = 1e-6
+"""|v_e − v_o| below this [m/s]: the object keeps its offset from the ego."""
 
 
 @dataclass(frozen=True)
@@ -101,13 +137,27 @@ class PerceivedObject:
     """Lanes it occupies (see the module docstring)."""
     center_lane: int
     """The lane index nearest to its centre (may lie off the road for roadside objects)."""
+    speed: float | None = None
+    """Ground speed along the road [m/s] (ego speed + relative speed); None: at rest."""
 
     @property
     def kind(self) -> ObjectKind:
         return category_kind(self.category)
 
+    @property
+    def moving(self) -> bool:
+        return self.speed is not None
+
+    @property
+    def ground_speed(self) -> float:
+        return 0.0 if self.speed is None else self.speed
+
     def describe(self) -> str:
         return f"{self.category} at {self.distance:.1f} m, {self.orientation:+.1f} deg"
+
+    def describe_motion(self) -> str:
+        """Its speed in words ('' for an object at rest, so static reasoning reads as before)."""
+        return "" if self.speed is None else f", moving at {self.speed:.1f} m/s"
 
 
 def perceive(topology: TopologyGraph, road: RoadContext, geometry: Geometry | None = None
@@ -124,26 +174,60 @@ def perceive(topology: TopologyGraph, road: RoadContext, geometry: Geometry | No
         y = ego_y + lateral
         reach = 0.5 * width + 0.5 * road.ego_width + geometry.lateral_margin
         lanes = tuple(j for j in range(road.lanes) if abs(y - road.lane_y(j)) < reach)
+        # Relative speed is along the ego's heading; its small heading to the road is neglected here.
+        speed = None if node.speed is None else road.ego_speed + node.speed
         placed.append(PerceivedObject(index, node.category, along, y, length, width, node.distance,
-                                      node.orientation, lanes, round(y / road.lane_width)))
+                                      node.orientation, lanes, round(y / road.lane_width), speed))
     return placed
 
 
 Interval = tuple[float, float]
 
 
-def occupied_span(obj: PerceivedObject, road: RoadContext, geometry: Geometry) -> Interval:
+def encounter(obj: PerceivedObject, road: RoadContext, behind: float, ahead: float, follow: bool = False
+              ) -> Interval | None:
+    """Ego positions x [m] at which the ego's offset from the object lies in (−behind, ahead), the object
+    predicted at constant velocity and the ego driving at ``road.drive_speed`` (module docstring); None when
+    never. An object at rest gives (s − behind, s + ahead)."""
+    if obj.speed is None:
+        return obj.s - behind, obj.s + ahead
+    v_ego = road.drive_speed
+    v_obj = obj.speed
+    if follow and obj.s > 0.0:
+        v_obj = max(v_obj, v_ego)
+    if abs(v_ego - v_obj) < _SAME_SPEED or v_ego <= 0.0:
+        # The offset stays −s (the ego standing still counts the same: it is wherever the object lets it be).
+        return (-math.inf, math.inf) if -behind < -obj.s < ahead else None
+    k = v_ego / (v_ego - v_obj)
+    a, b = k * (obj.s - behind), k * (obj.s + ahead)
+    return (min(a, b), max(a, b))
+
+
+def occupied_span(obj: PerceivedObject, road: RoadContext, geometry: Geometry, follow: bool = False
+                  ) -> Interval | None:
+    """Ego positions [m] at which the object blocks its lane, with the gaps (module docstring); None: never."""
     reach = 0.5 * road.ego_length if geometry.ego_reach is None else geometry.ego_reach
     half = 0.5 * obj.length + reach + geometry.gap
-    return obj.s - half, obj.s + half
+    if obj.speed is None:
+        return obj.s - half, obj.s + half
+    behind = half + geometry.front_time_gap * max(road.drive_speed, 0.0)
+    ahead = half + geometry.rear_time_gap * max(obj.speed, 0.0)
+    return encounter(obj, road, behind, ahead, follow)
 
 
-def free_intervals(objects: list[PerceivedObject], road: RoadContext, geometry: Geometry
-                   ) -> dict[int, list[Interval]]:
+def _follower(obj: PerceivedObject, lane: int, road: RoadContext) -> bool:
+    """A moving object behind the ego in the ego's own lane: it follows the ego and adapts its speed (as traffic
+    rules have it), so it does not block that lane; in a lane the ego moves into, its rear time gap counts."""
+    return obj.moving and obj.s < 0.0 and lane == road.ego_lane
+
+
+def free_intervals(objects: list[PerceivedObject], road: RoadContext, geometry: Geometry,
+                   follow: bool = False) -> dict[int, list[Interval]]:
     """Free stretches of each lane from the ego (s = 0) onwards; the last one is open (ends at +inf)."""
     result: dict[int, list[Interval]] = {}
     for lane in range(road.lanes):
-        spans = sorted(occupied_span(o, road, geometry) for o in objects if lane in o.lanes)
+        spans = sorted(span for o in objects if lane in o.lanes and not _follower(o, lane, road)
+                       and (span := occupied_span(o, road, geometry, follow)) is not None)
         free: list[Interval] = []
         cursor = -math.inf
         for a, b in spans:
@@ -154,7 +238,7 @@ def free_intervals(objects: list[PerceivedObject], road: RoadContext, geometry: 
             cursor = max(cursor, b)
         free.append((cursor, math.inf))
         # The ego is at s = 0: a stretch that ends behind it cannot be used.
-        result[lane] = [(a, b) for a, b in free if b > 0.0]
+        result[lane] = [(a, b) for a, b in free if b > 0.0 and a < b]
     return result
 
 
@@ -181,11 +265,43 @@ class Change:
 class LaneModel:
     """Free intervals of every lane and the transitions between them (module docstring)."""
 
-    def __init__(self, topology: TopologyGraph, road: RoadContext, geometry: Geometry | None = None) -> None:
+    def __init__(self, topology: TopologyGraph, road: RoadContext, geometry: Geometry | None = None,
+                 follow: bool = False) -> None:
         self.road = road
         self.geometry = geometry or Geometry()
+        self.follow = follow
         self.objects = perceive(topology, road, self.geometry)
-        self.free = free_intervals(self.objects, road, self.geometry)
+        self.free = free_intervals(self.objects, road, self.geometry, follow)
+
+    @property
+    def moving(self) -> bool:
+        """Whether any perceived object moves."""
+        return any(o.moving for o in self.objects)
+
+    def span(self, obj: PerceivedObject) -> Interval | None:
+        return occupied_span(obj, self.road, self.geometry, self.follow)
+
+    def lead(self) -> PerceivedObject | None:
+        """The nearest object ahead in the ego lane (up to the goal), at rest or moving."""
+        ahead = [o for o in self.objects if self.road.ego_lane in o.lanes
+                 and 0.0 < o.s <= self.road.goal_distance]
+        return min(ahead, key=lambda o: o.s, default=None)
+
+    def time_gaps(self, lane: int) -> tuple[float, float]:
+        """Front and rear time gaps [s] in ``lane`` now: the bumper-to-bumper distance to the nearest object
+        ahead over the ego's drive speed, and to the nearest one behind over that object's speed (inf when
+        there is none, or when it does not move towards the ego)."""
+        half_ego = 0.5 * self.road.ego_length
+        front = rear = math.inf
+        for o in self.objects:
+            if lane not in o.lanes:
+                continue
+            gap = abs(o.s) - 0.5 * o.length - half_ego
+            if o.s >= 0.0 and self.road.drive_speed > 0.0:
+                front = min(front, max(gap, 0.0) / self.road.drive_speed)
+            elif o.s < 0.0 and o.ground_speed > 0.0:
+                rear = min(rear, max(gap, 0.0) / o.ground_speed)
+        return front, rear
 
     def start(self) -> LaneState | None:
         """The ego's state, or None when its own lane is occupied where it stands."""
@@ -224,11 +340,18 @@ class LaneModel:
         y = self.road.lane_y(lane)
         gaps = [abs(o.y - y) - 0.5 * o.width - 0.5 * self.road.ego_width
                 for o in self.objects
-                if o.s + 0.5 * o.length >= s0 and o.s - 0.5 * o.length <= s1]
+                if (alongside := self._alongside(o)) is not None and alongside[1] >= s0 and alongside[0] <= s1]
         return min(gaps, default=math.inf)
+
+    def _alongside(self, obj: PerceivedObject) -> Interval | None:
+        """Ego positions at which the object is level with the ego's centre (its own length only)."""
+        half = 0.5 * obj.length
+        if obj.speed is None:
+            return obj.s - half, obj.s + half
+        return encounter(obj, self.road, half, half, self.follow)
 
     def blocking_object(self, lane: int, s: float) -> PerceivedObject | None:
         """The nearest object occupying ``lane`` whose occupied span ends after ``s``."""
         candidates = [o for o in self.objects if lane in o.lanes
-                      and occupied_span(o, self.road, self.geometry)[1] > s]
+                      and (span := self.span(o)) is not None and span[1] > s]
         return min(candidates, key=lambda o: o.s, default=None)

@@ -10,6 +10,13 @@ Checks, on the lane-level model of :mod:`afsp.decision.scene` (perceived objects
 * the speed suits the style: the reference speed is the style's speed, and an aggressive style is not used
   with a high-risk object ahead.
 
+With moving objects (relative speeds in the topology) the lane model is the predicted one of
+:mod:`afsp.decision.scene`: every object is predicted at constant velocity to the time the ego, driving at the
+plan's reference speed, reaches it, and the gaps — the safety gap, the front time gap behind an object ahead and
+the rear time gap before one closing from behind, in the lane moved into and the lane left — are checked there.
+A plan also passes when it passes with the ego following the moving objects ahead (their speed when slower,
+the planner keeping the headway): following is a safe way to drive it.
+
 Repairs, tried in this order, each recorded with its reason: drop directives that leave the road; drop one
 directive; swap two neighbouring directives; accept the plan with reduced margins (:data:`RELAXED_GEOMETRY`)
 and set the style to conservative; reset the reference speed or tone the style down. A plan that still fails
@@ -18,7 +25,7 @@ is rejected (the original plan comes back with the reasons).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from afsp.decision.plan import DrivePlan, Style, StyleSpeeds
 from afsp.decision.request import Repair, VerificationReport, VerificationStatus
@@ -103,6 +110,34 @@ def sequence_problem(model: LaneModel, directives: tuple[Directive, ...]) -> str
     return f"the plan ends in goal lane {road.goal_lane} before{what} that blocks it short of the goal"
 
 
+@dataclass(frozen=True)
+class _Models:
+    """The lane model, and for moving traffic the same with the ego following (module docstring)."""
+
+    models: tuple[LaneModel, ...]
+
+    @classmethod
+    def build(cls, topology: TopologyGraph, road: RoadContext, geometry: Geometry) -> _Models:
+        model = LaneModel(topology, road, geometry)
+        if not model.moving:
+            return cls((model,))
+        return cls((model, LaneModel(topology, road, geometry, follow=True)))
+
+    @property
+    def main(self) -> LaneModel:
+        return self.models[0]
+
+    def problem(self, directives: tuple[Directive, ...]) -> str | None:
+        """None when some model realizes the directives; else the first model's reason."""
+        first: str | None = None
+        for model in self.models:
+            found = sequence_problem(model, directives)
+            if found is None:
+                return None
+            first = first or found
+        return first
+
+
 def _style_repairs(plan: DrivePlan, model: LaneModel, target_speed: float, speeds: StyleSpeeds,
                    config: VerifyConfig) -> tuple[DrivePlan, list[Repair]]:
     repairs: list[Repair] = []
@@ -123,7 +158,7 @@ def _style_repairs(plan: DrivePlan, model: LaneModel, target_speed: float, speed
     return plan, repairs
 
 
-def _repair_sequence(model: LaneModel, directives: tuple[Directive, ...], problem: str
+def _repair_sequence(models: _Models, directives: tuple[Directive, ...], problem: str
                      ) -> tuple[tuple[Directive, ...], Repair] | None:
     """The first single drop or neighbour swap that makes the sequence pass, or None."""
     candidates: list[tuple[tuple[Directive, ...], Repair]] = []
@@ -137,7 +172,7 @@ def _repair_sequence(model: LaneModel, directives: tuple[Directive, ...], proble
             swapped = directives[:i] + (directives[i + 1], directives[i]) + directives[i + 2:]
             candidates.append((swapped, Repair(action="reorder", index=i,
                                                reason=f"swapped #{i + 1} and #{i + 2}: {problem}")))
-    return next(((d, r) for d, r in candidates if sequence_problem(model, d) is None), None)
+    return next(((d, r) for d, r in candidates if models.problem(d) is None), None)
 
 
 def verify_plan(plan: DrivePlan, topology: TopologyGraph, road: RoadContext, target_speed: float,
@@ -145,17 +180,21 @@ def verify_plan(plan: DrivePlan, topology: TopologyGraph, road: RoadContext, tar
     """Check, repair or reject a plan (module docstring). Pure: depends only on its arguments."""
     speeds = speeds or StyleSpeeds()
     config = config or VerifyConfig()
-    model = LaneModel(topology, road, config.geometry)
+    if any(node.moving for node in topology.nodes):
+        # The gaps at the times this plan's own speed gives.
+        road = replace(road, plan_speed=plan.reference_speed)
+    models = _Models.build(topology, road, config.geometry)
+    model = models.main
     directives, repairs = _offroad(plan.directives, road)
     reasons = [r.reason for r in repairs]
     reduced = False
-    problem = sequence_problem(model, directives) if directives else "no directive is left"
+    problem = models.problem(directives) if directives else "no directive is left"
     if problem is not None:
         reasons.append(problem)
-        fixed = _repair_sequence(model, directives, problem) if directives else None
+        fixed = _repair_sequence(models, directives, problem) if directives else None
         if fixed is None and config.relaxed is not None and directives:
-            relaxed = LaneModel(topology, road, config.relaxed)
-            if sequence_problem(relaxed, directives) is None:
+            relaxed = _Models.build(topology, road, config.relaxed)
+            if relaxed.problem(directives) is None:
                 reduced = True
             else:
                 fixed = _repair_sequence(relaxed, directives, problem)
