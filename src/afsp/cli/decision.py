@@ -39,6 +39,15 @@ def _maker(name: str, llm: dict[str, Any]) -> Any:
     return make_decision_maker(name, **options)
 
 
+def _check_prompt_version(version: str) -> str:
+    from afsp.decision.prompts import AUTO_PROMPT_VERSION, PROMPT_VERSIONS
+
+    choices = (AUTO_PROMPT_VERSION, *PROMPT_VERSIONS)
+    if version not in choices:
+        raise UsageError(f"--prompt-version: expected one of {', '.join(choices)}, got {version!r}")
+    return version
+
+
 def _check_backend(name: str, option: str) -> None:
     from afsp.decision import DECIDERS
 
@@ -74,6 +83,9 @@ def decide(
     cassette: Path | None = _CASSETTE,
     record: bool = _RECORD,
     on_miss: str = _ON_MISS,
+    prompt_version: str = typer.Option("auto", "--prompt-version",
+                                       help="LLM prompt: auto (v1 = the paper's for static scenes, v2 with "
+                                            "speeds when an object moves), v1 or v2."),
     noise: bool = typer.Option(True, "--noise/--no-noise", help="Oracle detector noise (paper Table I)."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the detector noise."),
     ego_x: float | None = typer.Option(None, "--ego-x", help="Decide from a later ego position x [m]."),
@@ -92,6 +104,7 @@ def decide(
     _check_outputs(out, cassette, record)
     llm = _llm_options(model, base_url, api_key_env, timeout, retries, temperature, answer_format, cassette,
                        record, on_miss)
+    llm["prompt_version"] = _check_prompt_version(prompt_version)
     loaded = load_scenario(scenario)
     if ego_lane is not None and not 0 <= ego_lane < loaded.road.lanes:
         raise UsageError(f"--ego-lane: expected a lane index 0..{loaded.road.lanes - 1}, got {ego_lane}")
@@ -119,7 +132,7 @@ def decide(
         (folder / "topology.txt").write_text(request.topology_text + "\n", encoding="utf-8")
         (folder / "topology.json").write_text(request.topology.to_json() + "\n", encoding="utf-8")
         (folder / "decision.json").write_text(json.dumps(record_out, indent=2) + "\n", encoding="utf-8")
-        prompt = PromptBuilder(answer_format=answer_format).build(request)  # type: ignore[arg-type]
+        prompt = PromptBuilder(prompt_version, answer_format).build(request)  # type: ignore[arg-type]
         (folder / "prompt.json").write_text(json.dumps({"version": prompt.version, "messages": prompt.as_list()},
                                                        indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
         (folder / "frame.jpg").write_bytes(jpeg_bytes(render_frame(objects, ego, loaded.road, detector.camera)))

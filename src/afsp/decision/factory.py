@@ -7,7 +7,8 @@ optionally recording an ``openai`` backend). Options, all optional:
 * ``rules``: ``rules_config`` (:class:`RulesConfig`);
 * ``openai`` and ``replay``: ``model``, ``base_url``, ``api_key_env``, ``timeout_s``, ``max_retries``,
   ``temperature``, ``max_tokens``, ``answer_format`` (``text`` | ``json``; ``json`` also asks for JSON mode),
-  ``prompt_version``, ``n_examples``, ``verify`` (bool), ``repair`` (bool), ``budget_s`` (real time one decision
+  ``prompt_version`` (``auto`` (default): ``v1`` for static scenes, ``v2`` with moving objects; or a version),
+  ``n_examples``, ``verify`` (bool), ``repair`` (bool), ``budget_s`` (real time one decision
   may wait in all, e.g. a runtime's job timeout);
 * ``replay``: ``cassette`` (path, required), ``record`` (bool: wrap an ``openai`` backend and append its
   answers), ``on_miss`` (``error`` | ``fallback``).
@@ -22,7 +23,7 @@ from typing import Any
 from afsp.decision.backends import DEFAULT_MODEL, OpenAIChat, OpenAIConfig, ReplayChat
 from afsp.decision.llm import LLMDecisionMaker
 from afsp.decision.plan import StyleSpeeds
-from afsp.decision.prompts import PROMPT_VERSION, PromptBuilder
+from afsp.decision.prompts import DEFAULT_PROMPT_VERSION, PromptBuilder
 from afsp.decision.request import DecisionMaker
 from afsp.decision.rules import RulesDecisionMaker
 
@@ -52,7 +53,7 @@ def make_decision_maker(name: str, **options: Any) -> DecisionMaker:
                           max_retries=int(options.get("max_retries", 2)),
                           temperature=float(options.get("temperature", 0.0)),
                           max_tokens=int(options.get("max_tokens", 800)), json_mode=answer_format == "json")
-    prompts = PromptBuilder(options.get("prompt_version", PROMPT_VERSION), answer_format,
+    prompts = PromptBuilder(options.get("prompt_version", DEFAULT_PROMPT_VERSION), answer_format,
                             int(options.get("n_examples", 3)))
     llm_options = dict(prompts=prompts, speeds=speeds, verify=bool(options.get("verify", True)),
                        repair=bool(options.get("repair", True)), fallback=RulesDecisionMaker(speeds=speeds),

@@ -184,16 +184,17 @@ def perceive(topology: TopologyGraph, road: RoadContext, geometry: Geometry | No
 Interval = tuple[float, float]
 
 
-def encounter(obj: PerceivedObject, road: RoadContext, behind: float, ahead: float, follow: bool = False
-              ) -> Interval | None:
+def encounter(obj: PerceivedObject, road: RoadContext, behind: float, ahead: float,
+              follow_margin: float = 0.0) -> Interval | None:
     """Ego positions x [m] at which the ego's offset from the object lies in (−behind, ahead), the object
     predicted at constant velocity and the ego driving at ``road.drive_speed`` (module docstring); None when
-    never. An object at rest gives (s − behind, s + ahead)."""
+    never. An object at rest gives (s − behind, s + ahead). A moving object ahead slower than the ego by less
+    than ``follow_margin`` is followed: the ego takes its speed."""
     if obj.speed is None:
         return obj.s - behind, obj.s + ahead
     v_ego = road.drive_speed
     v_obj = obj.speed
-    if follow and obj.s > 0.0:
+    if obj.s > 0.0 and v_obj >= v_ego - follow_margin:
         v_obj = max(v_obj, v_ego)
     if abs(v_ego - v_obj) < _SAME_SPEED or v_ego <= 0.0:
         # The offset stays −s (the ego standing still counts the same: it is wherever the object lets it be).
@@ -212,7 +213,7 @@ def occupied_span(obj: PerceivedObject, road: RoadContext, geometry: Geometry, f
         return obj.s - half, obj.s + half
     behind = half + geometry.front_time_gap * max(road.drive_speed, 0.0)
     ahead = half + geometry.rear_time_gap * max(obj.speed, 0.0)
-    return encounter(obj, road, behind, ahead, follow)
+    return encounter(obj, road, behind, ahead, math.inf if follow else geometry.follow_margin)
 
 
 def _follower(obj: PerceivedObject, lane: int, road: RoadContext) -> bool:
@@ -348,7 +349,7 @@ class LaneModel:
         half = 0.5 * obj.length
         if obj.speed is None:
             return obj.s - half, obj.s + half
-        return encounter(obj, self.road, half, half, self.follow)
+        return encounter(obj, self.road, half, half, math.inf if self.follow else self.geometry.follow_margin)
 
     def blocking_object(self, lane: int, s: float) -> PerceivedObject | None:
         """The nearest object occupying ``lane`` whose occupied span ends after ``s``."""

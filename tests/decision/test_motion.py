@@ -1,0 +1,258 @@
+"""Decisions with motion: the predicted lane model, overtake-or-follow, verification at the predicted times and
+the v2 prompt. Scenes are built by hand; expected values are worked out from the rule text."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from afsp.decision import (
+    DecisionRequest,
+    DrivePlan,
+    LLMDecisionMaker,
+    PromptBuilder,
+    RulesConfig,
+    RulesDecisionMaker,
+    Style,
+    VerifyConfig,
+    verify_plan,
+)
+from afsp.decision.prompts import load_examples, resolve_version, template_text
+from afsp.decision.scene import Geometry, LaneModel, PerceivedObject, RoadContext, encounter
+from afsp.perception import TopologyGraph, TopologyNode
+from afsp.scenario import Directive, load_scenario
+
+R, K, L = Directive.RIGHT, Directive.KEEP, Directive.LEFT
+V = 4.2  # target = ego speed in every scene [m/s]
+
+
+def node(forward: float, left: float, rel: float | None = None, category: str = "vehicle") -> TopologyNode:
+    """An object at (forward, left) [m] of the ego centre with a relative speed [m/s] (None: at rest)."""
+    return TopologyNode.from_polar(category, (400, 400, 600, 600), math.hypot(forward, left),
+                                   math.atan2(left, forward), rel)
+
+
+def request(*nodes: TopologyNode, lanes: int = 2, ego_lane: int = 1, goal_lane: int = 1,
+            goal: float = 85.0) -> DecisionRequest:
+    return DecisionRequest(topology=TopologyGraph(nodes=nodes), ego_lane=ego_lane, lanes=lanes, lane_width=3.0,
+                           goal_lane=goal_lane, goal_distance=goal, target_speed=V, ego_speed=V)
+
+
+def decide(*nodes: TopologyNode, config: RulesConfig | None = None, **road):
+    return RulesDecisionMaker(config).decide(request(*nodes, **road))
+
+
+# Lane 1 is the ego lane, lane 0 its right neighbour (3 m to the right).
+SLOW_LEAD = node(20.0, 0.0, 2.5 - V)  # 2.5 m/s over the ground, 20 m ahead
+
+
+# ---- the predicted lane model ----
+
+def test_a_slow_lead_occupies_the_stretch_where_the_ego_catches_up():
+    # h_behind = 4.5/2 + 5/2 + 1 + 1.5 s * 4.2 = 12.05, h_ahead = 2.25 + 2.5 + 1 + 1.0 s * 2.5 = 8.25,
+    # k = 4.2 / (4.2 - 2.5): ego positions k * (20 - 12.05, 20 + 8.25).
+    model = LaneModel(request(SLOW_LEAD).topology, request(SLOW_LEAD).road())
+    lead = model.objects[0]
+    assert lead.speed == pytest.approx(2.5)
+    k = 4.2 / 1.7
+    assert model.span(lead) == pytest.approx((k * 7.95, k * 28.25), abs=1e-9)
+    assert model.free[1][0] == pytest.approx((-math.inf, k * 7.95))
+
+
+def test_objects_at_rest_keep_the_static_span_and_time_gaps_do_not_apply():
+    static = node(20.0, 0.0)
+    model = LaneModel(request(static).topology, request(static).road())
+    assert model.span(model.objects[0]) == pytest.approx((20.0 - 5.75, 20.0 + 5.75))
+    assert not model.moving
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-60, 60), st.floats(0, 12), st.floats(0.5, 12), st.floats(0.5, 20), st.floats(0.5, 20),
+       st.floats(0, 40))
+def test_encounter_is_the_set_of_ego_positions_in_conflict(s, v_obj, v_ego, behind, ahead, t):
+    """Brute force: at time t the ego is at v_ego*t, the object at s + v_obj*t; they conflict when the offset
+    lies in (-behind, ahead). encounter() must give exactly those ego positions."""
+    obj = PerceivedObject(0, "vehicle", s, 0.0, 4.5, 1.8, abs(s), 0.0, (0,), 0, v_obj)
+    road = RoadContext(ego_lane=0, lanes=1, lane_width=3.0, goal_lane=0, goal_distance=100.0, ego_speed=v_ego,
+                       plan_speed=v_ego)
+    offset = v_ego * t - (s + v_obj * t)
+    if min(abs(offset + behind), abs(offset - ahead)) < 1e-6 or abs(v_ego - v_obj) < 1e-5:
+        return  # on the boundary, or the degenerate same-speed case covered below
+    conflict = -behind < offset < ahead
+    span = encounter(obj, road, behind, ahead)
+    x = v_ego * t
+    assert conflict == (span is not None and span[0] < x < span[1])
+
+
+def test_at_the_ego_speed_an_object_is_met_only_if_already_too_close():
+    road = RoadContext(ego_lane=0, lanes=1, lane_width=3.0, goal_lane=0, goal_distance=100.0, ego_speed=V,
+                       plan_speed=V)
+    near = PerceivedObject(0, "vehicle", 10.0, 0.0, 4.5, 1.8, 10.0, 0.0, (0,), 0, V)
+    far = PerceivedObject(0, "vehicle", 30.0, 0.0, 4.5, 1.8, 30.0, 0.0, (0,), 0, V)
+    assert encounter(near, road, 12.0, 8.0) == (-math.inf, math.inf)
+    assert encounter(far, road, 12.0, 8.0) is None
+
+
+# ---- overtake or follow (rules) ----
+
+def test_slow_lead_and_a_free_neighbour_lane_overtake():
+    result = decide(SLOW_LEAD)
+    assert result.plan.directives == (R, K, L)
+    assert result.verification.status.value == "verified"
+    assert "moving at 2.5 m/s" in result.plan.reasoning and "1.7 m/s below" in result.plan.reasoning
+
+
+def test_a_car_closing_from_behind_with_a_small_rear_time_gap_makes_the_ego_follow():
+    # 6 m/s, 10 m behind in lane 0: bumper gap 10 - 2.25 - 2.5 = 5.25 m, 5.25 / 6 = 0.9 s < 1.0 s.
+    result = decide(SLOW_LEAD, node(-10.0, -3.0, 6.0 - V))
+    assert result.plan.directives == (K,)
+    assert "rear 0.9 s" in result.plan.reasoning and "follow the vehicle ahead" in result.plan.reasoning
+
+
+def test_a_slower_car_behind_in_the_neighbour_lane_does_not_stop_the_overtake():
+    assert decide(SLOW_LEAD, node(-10.0, -3.0, 2.0 - V)).plan.directives == (R, K, L)
+
+
+def test_the_same_scene_at_rest_is_decided_as_a_static_scene():
+    # Without speeds the car behind is ignored (it lies behind) and the lead is a parked car: pass it.
+    static = decide(node(20.0, 0.0), node(-10.0, -3.0))
+    assert static.plan.directives == (R, K, L) and "moving" not in static.plan.reasoning
+
+
+@pytest.mark.parametrize("lead_speed", [V, 3.9, 5.0])
+def test_a_lead_at_the_target_speed_or_within_the_follow_margin_is_followed(lead_speed):
+    result = decide(node(20.0, 0.0, lead_speed - V))
+    assert result.plan.directives == (K,) and result.plan.style is Style.NORMAL
+    assert result.verification.status.value == "verified"
+
+
+def test_the_follow_margin_is_a_named_option():
+    # 0.7 m/s below the target: met over k * (7.95, 29.25) with k = 4.2 / 0.7 = 6, i.e. 47.7 to 175.5 m.
+    lead = node(20.0, 0.0, 3.5 - V)
+    # The change can wait (latest start 41.7 m >= keep_lead 20 m): a KEEP first.
+    assert decide(lead, goal=200.0).plan.directives == (K, R, K, L)
+    assert decide(lead, goal=85.0).plan.directives == (K,)  # no return to the goal lane before 85 m: follow
+    wide = RulesConfig(geometry=Geometry(follow_margin=1.0))
+    assert decide(lead, config=wide, goal=200.0).plan.directives == (K,)
+
+
+def test_the_rear_time_gap_is_a_named_option():
+    # A car 7 m behind in lane 0 at the ego's speed keeps its offset: it blocks lane 0 for good when
+    # 7 < 5.75 + rear_time_gap * 4.2, i.e. with the default 1.0 s (9.95 m), not with 0.2 s (6.59 m).
+    beside = node(-7.0, -3.0, 0.0)
+    assert decide(SLOW_LEAD, beside).plan.directives == (K,)
+    short = RulesConfig(geometry=Geometry(rear_time_gap=0.2))
+    assert decide(SLOW_LEAD, beside, config=short).plan.directives == (R, K, L)
+
+
+# ---- verification at the predicted times ----
+
+def verify(directives, *nodes, style=Style.NORMAL, relaxed=False, **road):
+    """Verification with the full margins only (``relaxed``: with the default reduced ones as a second try)."""
+    req = request(*nodes, **road)
+    speed = {"normal": V, "conservative": 0.75 * V}[style.value]
+    config = VerifyConfig() if relaxed else VerifyConfig(relaxed=None)
+    return verify_plan(DrivePlan(directives=directives, style=style, reference_speed=speed), req.topology,
+                       req.road(), req.target_speed, config=config)
+
+
+GOAL_RIGHT = {"goal_lane": 0, "goal": 30.0}  # the change to lane 0 must happen before 30 m
+
+
+def test_a_change_behind_a_car_at_the_ego_speed_needs_the_front_time_gap():
+    # 10 m ahead in lane 0: bumper gap 5.25 m = 1.25 s at 4.2 m/s, below 1.5 s, and it stays so.
+    assert verify((R,), node(10.0, -3.0), **GOAL_RIGHT).report.status.value == "verified"  # at rest: pass it
+    same = verify((R,), node(10.0, -3.0, 0.0), **GOAL_RIGHT)
+    assert same.rejected and "RIGHT #1" in same.report.reasons[0]
+    # At 5.5 m/s it pulls away: offset -10 - 1.3 t reaches -12.05 at t = 1.58 s, ego at 6.6 m.
+    assert verify((R,), node(10.0, -3.0, 1.3), **GOAL_RIGHT).report.status.value == "verified"
+    # The reduced margins (1.0 s: 3.5 + 4.2 = 7.7 m < 10 m) accept it, driven conservatively.
+    reduced = verify((R,), node(10.0, -3.0, 0.0), relaxed=True, **GOAL_RIGHT)
+    assert reduced.report.status.value == "repaired" and reduced.plan.style is Style.CONSERVATIVE
+
+
+def test_a_change_in_front_of_a_car_closing_from_behind_is_rejected():
+    assert verify((R,), node(-10.0, -3.0), **GOAL_RIGHT).report.status.value == "verified"
+    closing = verify((R,), node(-10.0, -3.0, 6.0 - V), **GOAL_RIGHT)
+    assert closing.rejected
+    assert verify((R,), node(-10.0, -3.0, 6.0 - V), relaxed=True, **GOAL_RIGHT).rejected
+
+
+def test_verification_predicts_with_the_plans_own_speed():
+    # A car 10 m ahead in lane 0 at 4.2 m/s: a conservative ego (3.15 m/s) falls back behind it and the front
+    # gap 10 - 5.75 + 1.05 t reaches 1.5 s * 3.15 = 4.725 m at t = 0.45 s (ego at 1.4 m); at 4.2 m/s never.
+    ahead = node(10.0, -3.0, 0.0)
+    assert verify((R,), ahead, style=Style.CONSERVATIVE, **GOAL_RIGHT).report.status.value == "verified"
+    assert verify((R,), ahead, style=Style.NORMAL, **GOAL_RIGHT).rejected
+
+
+def test_keeping_behind_a_slow_lead_is_a_verified_plan():
+    assert verify((K,), SLOW_LEAD).report.status.value == "verified"
+
+
+# ---- the v2 prompt ----
+
+def test_auto_asks_static_scenes_with_the_papers_prompt_unchanged():
+    static = DecisionRequest.from_scenario(load_scenario("paper-s1"))
+    assert resolve_version("auto", static) == "v1"
+    assert PromptBuilder().build(static).messages == PromptBuilder("v1").build(static).messages
+    assert PromptBuilder().build(static).version == "v1"
+
+
+def test_auto_asks_moving_scenes_with_v2_that_explains_the_speeds():
+    moving = request(SLOW_LEAD, node(-10.0, -3.0, 1.8))
+    prompt = PromptBuilder().build(moving)
+    assert prompt.version == "v2"
+    system, last = prompt.messages[0]["content"], prompt.messages[-1]["content"]
+    assert "1.5 s" in system and "closing from behind" in system and "driving planner" in system
+    assert "at 4.2 m/s" in last and "speed: -1.7 m/s" in last and "relative to the ego" in last
+    examples = [m["content"] for m in prompt.messages[1:-1] if m["role"] == "user"]
+    assert examples and all("speed: " in e for e in examples)
+
+
+def test_old_versions_stay_selectable_and_v2_inherits_what_it_does_not_redefine():
+    moving = request(SLOW_LEAD)
+    prompt = PromptBuilder("v1").build(moving)
+    assert prompt.version == "v1" and "The ego is in lane 1." in prompt.messages[-1]["content"]
+    for part in ("role.txt", "format_text.txt", "format_json.txt", "repair.txt"):
+        assert template_text("v2", part) == template_text("v1", part)
+    assert template_text("v2", "cot.txt") != template_text("v1", "cot.txt")
+    with pytest.raises(ValueError, match="no template file prompts/v9_role.txt"):
+        PromptBuilder("v9")
+
+
+def test_v2_examples_come_from_moving_traffic_and_carry_the_rules_plans():
+    examples = load_examples("v2")
+    moving = [e for e in examples if any(n.moving for n in e.request.topology.nodes)]
+    assert len(moving) >= 3
+    plans = {e.plan.directives for e in moving}
+    assert (K,) in plans and any(len(p) > 1 for p in plans)  # both follow and overtake are shown
+    for example in examples:
+        derived = RulesDecisionMaker().plan(example.request)
+        assert (derived.directives, derived.style) == (example.plan.directives, example.plan.style)
+
+
+class OneAnswer:
+    name = "scripted"
+    model = "m"
+
+    def __init__(self) -> None:
+        self.seen: list[list[dict[str, str]]] = []
+
+    def complete(self, messages, *, json_mode=False, sample=0, **_):
+        from afsp.decision import ChatReply
+
+        self.seen.append(messages)
+        return ChatReply(text="Reasoning: r\nDrive Plan: [KEEP]\nDrive Style: Normal", latency_s=0.0, model="m")
+
+
+def test_the_llm_maker_records_the_version_it_asked_with():
+    chat = OneAnswer()
+    result = LLMDecisionMaker(chat).decide(request(SLOW_LEAD))
+    assert result.prompt_version == "v2" and result.source == "llm"
+    assert result.verification.status.value == "verified"  # following the slow lead is a safe plan
+    assert LLMDecisionMaker(chat).decide(DecisionRequest.from_scenario(load_scenario("paper-s1"))
+                                          ).prompt_version == "v1"
