@@ -256,3 +256,25 @@ def test_the_llm_maker_records_the_version_it_asked_with():
     assert result.verification.status.value == "verified"  # following the slow lead is a safe plan
     assert LLMDecisionMaker(chat).decide(DecisionRequest.from_scenario(load_scenario("paper-s1"))
                                           ).prompt_version == "v1"
+
+
+# ---- robustness on random moving scenes ----
+
+moving_nodes = st.builds(node, st.floats(-60, 90), st.floats(-7, 7), st.none() | st.floats(-10, 10))
+
+
+@settings(max_examples=120, deadline=None)
+@given(st.lists(moving_nodes, max_size=8), st.integers(2, 4), st.data())
+def test_random_moving_scenes_always_get_a_plan_and_static_ones_ignore_the_motion_code(nodes, lanes, data):
+    ego_lane = data.draw(st.integers(0, lanes - 1))
+    goal_lane = data.draw(st.integers(0, lanes - 1))
+    req = request(*nodes, lanes=lanes, ego_lane=ego_lane, goal_lane=goal_lane)
+    result = RulesDecisionMaker().decide(req)
+    assert 1 <= len(result.plan.directives) <= 6
+    assert result.plan.reasoning.startswith("Objects:")
+    # Dropping every speed gives the static scene: no motion words, and the ego speed plays no part.
+    static_nodes = tuple(n.model_copy(update={"speed": None}) for n in nodes)
+    static = request(*static_nodes, lanes=lanes, ego_lane=ego_lane, goal_lane=goal_lane)
+    plan = RulesDecisionMaker().plan(static)
+    assert "moving" not in plan.reasoning and "Time gaps" not in plan.reasoning
+    assert RulesDecisionMaker().plan(static.model_copy(update={"ego_speed": 0.0})) == plan
