@@ -1,14 +1,21 @@
-"""Property tests of the Semantic-Guided A* on random small grids, against brute-force enumeration."""
+"""Property tests of the Semantic-Guided A* on random small grids, against brute-force enumeration.
 
-import itertools
+The brute force below is written from DESIGN §4 and docs/planner.md, not from the search code: it walks every
+sequence of moves (F one row, FL/FR ``n`` rows), checks the cells the written rule says a move needs, and scores
+Φ's table with the reverting rule kept as a stack of standing realizations.
+"""
+
 import math
 
 import numpy as np
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from afsp.planning import Category, LaneGrid, PlannerParams, SemanticCosts, plan_path, vanilla_astar
 from afsp.scenario import Directive
+
+LATERAL = {"F": 0, "FL": 1, "FR": -1}
+WANTED = {Directive.LEFT: "FL", Directive.RIGHT: "FR", Directive.KEEP: "F"}
 
 
 def make_grid(blocked: np.ndarray, start_lane: int, goal_lane: int, cell_length: float = 3.0,
@@ -20,43 +27,82 @@ def make_grid(blocked: np.ndarray, start_lane: int, goal_lane: int, cell_length:
                     cell_clearance=np.full((rows, lanes), 5.0))
 
 
-LATERAL = {"F": 0, "FL": 1, "FR": -1}
-WANTED = {Directive.LEFT: "FL", Directive.RIGHT: "FR", Directive.KEEP: "F"}
+def row_lanes(start_lane: int, moves, n: int) -> list[int]:
+    """The lane of every row: a lane change of n rows switches after its first (n - 1) // 2 rows."""
+    lanes = [start_lane]
+    for move in moves:
+        lane, delta = lanes[-1], LATERAL[move]
+        span = 1 if delta == 0 else n
+        lanes += [lane if r <= (span - 1) // 2 else lane + delta for r in range(1, span + 1)]
+    return lanes
 
 
-def enumerate_costs(grid, directives, costs, params=PlannerParams()):
-    """Every forward move sequence, scored straight from DESIGN §4's table; yields (cost, moves, realized_k)."""
-    width, diagonal = grid.lane_width, math.hypot(grid.cell_length, grid.lane_width)
-    for moves in itertools.product(("F", "FL", "FR"), repeat=grid.rows - 1):
-        lane, previous, k, total = grid.start[1], "F", 0, 0.0
-        feasible = True
-        for row, move in enumerate(moves, start=1):
-            lane += LATERAL[move]
-            if not 0 <= lane < grid.lanes or grid.blocked[row, lane]:
-                feasible = False
-                break
-            if costs is None:
-                semantic = 0.0
+def sequences(grid, n):
+    """Every move sequence that ends on the goal row, with the lanes it visits, if every cell it needs is free."""
+    def extend(row, lane, moves):
+        if row == grid.rows - 1:
+            yield tuple(moves)
+            return
+        for move, delta in LATERAL.items():
+            span = 1 if delta == 0 else n
+            end, new = row + span, lane + delta
+            if end >= grid.rows or not 0 <= new < grid.lanes:
+                continue
+            # Between lanes the car needs both of them; at the end of the move only the new one.
+            needed = [(end, new)] + [(r, j) for r in range(row + 1, end) for j in (lane, new)]
+            if any(grid.blocked[c] for c in needed):
+                continue
+            yield from extend(end, new, moves + [move])
+
+    if not grid.blocked[grid.start]:
+        yield from extend(0, grid.start[1], [])
+
+
+def score(grid, moves, directives, costs, n, params=PlannerParams()):
+    """(cost, realized k at the end) of a move sequence, straight from the written rules."""
+    width = grid.lane_width
+    lanes = row_lanes(grid.start[1], moves, n)
+    route = grid.goal[1]
+    standing: list[int] = []  # indices of the directives realized and not reverted
+    previous, total, row = "F", 0.0, 0
+    for move in moves:
+        span = 1 if move == "F" else n
+        rows = range(row + 1, row + span + 1)
+        geometric = span * grid.cell_length if move == "F" else math.hypot(span * grid.cell_length, width)
+        geometric += params.w_dev * width * sum(abs(lanes[r] - route) for r in rows)
+        row += span
+        semantic = 0.0
+        if costs is not None:
+            k = len(standing)
+            current = directives[k] if k < len(directives) else None
+            if current is not None and move == WANTED[current]:
+                semantic = costs.c_corr
+                standing.append(k)
+            elif move == "F":
+                semantic = 0.0 if current is None else costs.c_delay
             else:
-                current = directives[k] if k < len(directives) else None
-                if current is not None and move == WANTED[current]:
-                    semantic, k = costs.c_corr, k + 1
-                elif move == "F":
-                    semantic = 0.0 if current is None else costs.c_delay
-                elif move == previous:
-                    semantic = costs.c_over
-                else:
-                    semantic = costs.c_wrong
-            geometric = grid.cell_length if move == "F" else diagonal
-            total += max(geometric + params.w_dev * abs(lane - grid.goal[1]) * width + semantic, params.eps)
-            previous = move
-        if feasible and lane == grid.goal[1] and not grid.blocked[0, grid.start[1]]:
-            yield total, moves, k
+                semantic = costs.c_over if move == previous else costs.c_wrong
+                lateral = [p for p in standing if directives[p] is not Directive.KEEP]
+                if current is not None and lateral and LATERAL[WANTED[directives[lateral[-1]]]] == -LATERAL[move]:
+                    del standing[standing.index(lateral[-1]):]
+        total += max(geometric + semantic, params.eps)
+        previous = move
+    return total, len(standing)
+
+
+def brute_force(grid, directives, costs, n):
+    """[(cost, moves, k)] of every drivable path to the goal cell."""
+    out = []
+    for moves in sequences(grid, n):
+        if row_lanes(grid.start[1], moves, n)[-1] == grid.goal[1]:
+            cost, k = score(grid, moves, directives, costs, n)
+            out.append((cost, moves, k))
+    return out
 
 
 @st.composite
 def problems(draw):
-    rows = draw(st.integers(2, 7))
+    rows = draw(st.integers(2, 8))
     lanes = draw(st.integers(1, 4))
     cells = draw(st.lists(st.booleans(), min_size=rows * lanes, max_size=rows * lanes))
     blocked = np.array(cells).reshape(rows, lanes) & (draw(st.floats(0, 1)) < 0.8)
@@ -65,26 +111,33 @@ def problems(draw):
     directives = tuple(draw(st.lists(st.sampled_from(list(Directive)), max_size=3)))
     costs = SemanticCosts(draw(st.sampled_from([-5.0, -1.0, -0.2])), draw(st.sampled_from([1.0, 0.3, 0.0])),
                           draw(st.sampled_from([5.0, 2.0])), draw(st.sampled_from([0.8, 3.0])))
-    return make_grid(blocked, start, goal), directives, costs
+    n = draw(st.sampled_from([1, 1, 2, 3]))
+    return make_grid(blocked, start, goal), directives, costs, n
 
 
 @given(problems())
 def test_dijkstra_returns_the_brute_force_minimum(problem):
-    grid, directives, costs = problem
-    result = plan_path(grid, directives, costs, heuristic="none")
-    complete_costs = [c for c, _, k in enumerate_costs(grid, directives, costs) if k == len(directives)]
+    grid, directives, costs, n = problem
+    result = plan_path(grid, directives, costs, heuristic="none", params=PlannerParams(transition_rows=n))
+    paths = brute_force(grid, directives, costs, n)
+    complete_costs = [c for c, _, k in paths if k == len(directives)]
     if complete_costs:
         assert result.complete
         assert math.isclose(result.cost, min(complete_costs), rel_tol=1e-9, abs_tol=1e-9)
     else:
         assert not result.complete and result.reason
+        best = max((k for _, _, k in paths), default=None)
+        if best is not None:
+            # The partial path realizes the longest realizable prefix (at least what any path keeps at the end).
+            assert result.found and len(result.realized) >= best
+            assert f"only {len(result.realized)} of {len(directives)}" in result.reason
 
 
 @given(problems())
 def test_vanilla_dijkstra_returns_the_geometric_minimum(problem):
-    grid, _, _ = problem
-    result = vanilla_astar(grid, heuristic="none")
-    all_costs = [c for c, _, _ in enumerate_costs(grid, (), None)]
+    grid, _, _, n = problem
+    result = vanilla_astar(grid, heuristic="none", params=PlannerParams(transition_rows=n))
+    all_costs = [c for c, _, _ in brute_force(grid, (), None, n)]
     assert result.found == bool(all_costs)
     if all_costs:
         assert math.isclose(result.cost, min(all_costs), rel_tol=1e-9, abs_tol=1e-9)
@@ -92,78 +145,123 @@ def test_vanilla_dijkstra_returns_the_geometric_minimum(problem):
 
 
 @given(problems(), st.sampled_from(["default", "none"]))
-def test_paths_stay_on_free_cells_and_advance_one_row_per_move(problem, heuristic):
-    grid, directives, costs = problem
-    result = plan_path(grid, directives, costs, heuristic=heuristic)
+def test_paths_are_drivable_move_sequences_over_free_cells(problem, heuristic):
+    grid, directives, costs, n = problem
+    result = plan_path(grid, directives, costs, heuristic=heuristic, params=PlannerParams(transition_rows=n))
     if not result.found:
         return
-    assert result.cells[0] == grid.start and result.cells[-1] == grid.goal
-    assert len(result.moves) == len(result.categories) == len(result.cells) - 1 == grid.rows - 1
-    for (i0, j0), (i1, j1), move in zip(result.cells, result.cells[1:], result.moves, strict=False):
-        assert i1 == i0 + 1 and j1 - j0 == LATERAL[move.name]
-        assert 0 <= j1 < grid.lanes and not grid.blocked[i1, j1]
-    recomputed = [c for c, moves, _ in enumerate_costs(grid, directives, costs)
-                  if moves == tuple(m.name for m in result.moves)]
-    assert recomputed and math.isclose(result.cost, recomputed[0], rel_tol=1e-9, abs_tol=1e-9)
+    names = tuple(m.name for m in result.moves)
+    assert names in set(sequences(grid, n))
+    assert [j for _, j in result.cells] == row_lanes(grid.start[1], names, n)
+    assert [i for i, _ in result.cells] == list(range(grid.rows))
+    assert result.cells[-1] == grid.goal and len(result.categories) == len(result.moves)
+    if result.complete:
+        cost, k = score(grid, names, directives, costs, n)
+        assert k == len(directives) and math.isclose(result.cost, cost, rel_tol=1e-9, abs_tol=1e-9)
 
 
 @given(problems(), st.sampled_from(["default", "none"]))
 def test_a_complete_result_realizes_the_directives_in_order(problem, heuristic):
-    grid, directives, costs = problem
-    result = plan_path(grid, directives, costs, heuristic=heuristic)
-    feasible = any(k == len(directives) for _, _, k in enumerate_costs(grid, directives, costs))
+    grid, directives, costs, n = problem
+    result = plan_path(grid, directives, costs, heuristic=heuristic, params=PlannerParams(transition_rows=n))
+    feasible = any(k == len(directives) for _, _, k in brute_force(grid, directives, costs, n))
     assert result.complete == feasible
     if not result.complete:
         return
     assert tuple(r.directive for r in result.realized) == directives
     indices = [r.index for r in result.realized]
     assert indices == sorted(set(indices))
+    end_rows = np.cumsum([1 if m.name == "F" else n for m in result.moves])
     for r in result.realized:
         assert result.moves[r.index].name == WANTED[r.directive]
         assert result.categories[r.index] is Category.CORRECT
-        assert result.cells[r.index + 1] == r.cell
-    assert sum(c is Category.CORRECT for c in result.categories) == len(directives)
+        assert r.cell == result.cells[end_rows[r.index]]
+
+
+@given(problems(), st.sampled_from(["default", "none"]))
+def test_a_realized_lateral_directive_is_not_driven_back_before_the_guide_moves_on(problem, heuristic):
+    """The reverting rule seen in lanes: after a lateral directive is realized, the path does not return to
+    the lane it left before the next lateral directive is realized (or, after the last one, before every
+    directive is)."""
+    grid, directives, costs, n = problem
+    result = plan_path(grid, directives, costs, heuristic=heuristic, params=PlannerParams(transition_rows=n))
+    if not result.complete:
+        return
+    lanes = [j for _, j in result.cells]
+    end_rows = [0, *np.cumsum([1 if m.name == "F" else n for m in result.moves]).tolist()]
+    for p, r in enumerate(result.realized):
+        if r.directive is Directive.KEEP:
+            continue
+        side = LATERAL[WANTED[r.directive]]
+        later = [q for q in range(p + 1, len(directives)) if directives[q] is not Directive.KEEP]
+        # Up to the start of the next lateral directive's move, or the end of the last directive's move.
+        until = end_rows[result.realized[later[0]].index] if later else end_rows[result.realized[-1].index + 1]
+        reached = r.cell[1]
+        assert all((lane - reached) * side >= 0 for lane in lanes[r.cell[0]:until + 1])
 
 
 @given(problems(), st.sampled_from(["default", "none"]))
 def test_the_same_input_gives_the_same_output(problem, heuristic):
-    grid, directives, costs = problem
-    first = plan_path(grid, directives, costs, heuristic=heuristic).to_json()
-    second = plan_path(grid, directives, costs, heuristic=heuristic).to_json()
+    grid, directives, costs, n = problem
+    params = PlannerParams(transition_rows=n)
+    first = plan_path(grid, directives, costs, heuristic=heuristic, params=params).to_json()
+    second = plan_path(grid, directives, costs, heuristic=heuristic, params=params).to_json()
     first.pop("time_ms"), second.pop("time_ms")
     assert first == second
 
 
 def test_an_infeasible_request_says_why_instead_of_raising():
+    one_row = PlannerParams(transition_rows=1)
     blocked = np.zeros((5, 2), dtype=bool)
     blocked[2, :] = True
-    result = plan_path(make_grid(blocked, 0, 0), (Directive.LEFT,))
+    result = plan_path(make_grid(blocked, 0, 0), (Directive.LEFT,), params=one_row)
     assert not result.found and "no collision-free path" in result.reason
     start_blocked = np.zeros((5, 2), dtype=bool)
     start_blocked[0, 0] = True
-    assert "start cell" in plan_path(make_grid(start_blocked, 0, 0), ()).reason
+    assert "start cell" in plan_path(make_grid(start_blocked, 0, 0), (), params=one_row).reason
     goal_blocked = np.zeros((5, 2), dtype=bool)
     goal_blocked[4, 1] = True
-    assert "goal cell" in plan_path(make_grid(goal_blocked, 0, 1), ()).reason
+    assert "goal cell" in plan_path(make_grid(goal_blocked, 0, 1), (), params=one_row).reason
     # A one-lane road cannot realize LEFT: the path keeps what it can and says which directive failed.
-    partial = plan_path(make_grid(np.zeros((6, 1), dtype=bool), 0, 0), (Directive.KEEP, Directive.LEFT))
+    partial = plan_path(make_grid(np.zeros((6, 1), dtype=bool), 0, 0), (Directive.KEEP, Directive.LEFT),
+                        params=one_row)
     assert partial.found and not partial.complete and "only 1 of 2" in partial.reason and "left" in partial.reason
+    # A grid built by hand has no target speed: the drivable move set needs one.
+    try:
+        plan_path(make_grid(np.zeros((6, 1), dtype=bool), 0, 0))
+    except ValueError as exc:
+        assert "speed" in str(exc)
+    else:
+        raise AssertionError("expected a ValueError naming the missing speed")
 
 
-def test_a_lower_delay_cost_keeps_paper_s1_in_the_lower_corridor():
-    from afsp.planning import build_grid
+def test_a_lane_change_needs_its_whole_span_free_in_both_lanes():
+    # Lane 0 is blocked at row 3: a 5-row change that starts at row 0 would still be half in lane 0 there.
+    blocked = np.zeros((12, 2), dtype=bool)
+    blocked[3:, 0] = True
+    blocked[:2, 1] = True
+    assert not plan_path(make_grid(blocked, 0, 1), speed=4.2).found
+    assert plan_path(make_grid(blocked, 0, 1), params=PlannerParams(transition_rows=1)).found
+    # Now a change from row 0 has rows 1-4 free in both lanes and row 5 free in lane 1.
+    blocked[3:5, 0] = blocked[1, 1] = False
+    found = plan_path(make_grid(blocked, 0, 1), speed=4.2)
+    assert found.found and [m.name for m in found.moves][0] == "FL"
+    assert found.params.transition_rows == 5
+
+
+def test_paper_s1_realizes_right_where_the_reference_drives_it():
+    from afsp.planning import plan_scenario
     from afsp.scenario import load_scenario
 
     scenario = load_scenario("paper-s1")
-    grid = build_grid(scenario)
-    eager = plan_path(grid, scenario.guide, SemanticCosts())
-    patient = plan_path(grid, scenario.guide, SemanticCosts(-5.0, 0.3, 5.0, 0.8))
-    assert eager.complete and patient.complete
-    # With C_DELAY = 1 waiting for the return costs more than two WRONG moves later: all three directives are
-    # realized in the first moves and the obstacles are passed with extra lane changes.
-    assert eager.realized[-1].index <= 3
-    assert sum(m.name != "F" for m in eager.moves) > 2
-    # With C_DELAY = 0.3 the path stays in lane 0 past both stopped vehicles and returns once.
-    assert [m.name for m in patient.moves if m.name != "F"] == ["FR", "FL"]
-    lanes_by_x = {grid.cell_center(i, j)[0]: j for i, j in patient.cells}
-    assert lanes_by_x[21.0] == 0 and lanes_by_x[48.0] == 0
+    for theta in (SemanticCosts(), SemanticCosts(-5.0, 0.3, 5.0, 0.8)):
+        planned = plan_scenario(scenario, theta=theta)
+        result, ref = planned.result, planned.reference
+        assert result.complete and [m.name for m in result.moves if m.name != "F"] == ["FR", "FL"]
+        # The path stays in lane 0 past both stopped vehicles, and the reference does too.
+        lanes_by_x = {planned.grid.cell_center(i, j)[0]: j for i, j in result.cells}
+        assert lanes_by_x[21.0] == 0 and lanes_by_x[48.0] == 0
+        right = result.realized[0]
+        assert right.directive is Directive.RIGHT
+        reached = ref.x[np.abs(ref.y - planned.grid.lane_y(0)) < 0.01]
+        assert reached.size and reached.min() <= right.xy[0] + 1e-9

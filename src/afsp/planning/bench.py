@@ -15,10 +15,9 @@ import networkx as nx
 
 from afsp.planning.grid import LaneGrid, build_grid
 from afsp.planning.semantic_astar import (
-    LANE_DELTA,
-    Move,
     PlannerParams,
     _heuristic_table,
+    _successors,
     plan_path,
     vanilla_astar,
 )
@@ -36,19 +35,14 @@ def km_scenario(seed: int = 0) -> Scenario:
 
 
 def grid_graph(grid: LaneGrid, params: PlannerParams = PlannerParams()) -> nx.DiGraph:
-    """Our vanilla search space as a networkx graph: free cells, forward moves, the same weights."""
+    """Our vanilla search space as a networkx graph: free cells, the same (drivable) moves and weights."""
+    params = params.resolved(grid)
     graph = nx.DiGraph()
-    diagonal = math.hypot(grid.cell_length, grid.lane_width)
-    for i in range(grid.rows - 1):
-        for j in range(grid.lanes):
-            if grid.blocked[i, j]:
-                continue
-            for move in Move:
-                j2 = j + LANE_DELTA[move]
-                if 0 <= j2 < grid.lanes and not grid.blocked[i + 1, j2]:
-                    cost = (grid.cell_length if move is Move.F else diagonal) + \
-                        params.w_dev * abs(j2 - grid.goal[1]) * grid.lane_width
-                    graph.add_edge((i, j), (i + 1, j2), weight=max(cost, params.eps))
+    for c, successors in enumerate(_successors(grid, params, "none")):
+        if grid.blocked[divmod(c, grid.lanes)]:
+            continue
+        for _, c2, cost, _ in successors:
+            graph.add_edge(divmod(c, grid.lanes), divmod(c2, grid.lanes), weight=max(cost, params.eps))
     return graph
 
 
@@ -69,9 +63,10 @@ def _row(case: str, planner: str, times: list[float], **extra: object) -> dict:
             **extra}
 
 
-def bench_planner(repeats_small: int = 300, repeats_large: int = 20, seed: int = 0) -> dict:
-    """Median and p95 plan time [ms] of the three planners on ``paper-s1`` and the 1 km case."""
-    params = PlannerParams()
+def bench_planner(repeats_small: int = 300, repeats_large: int = 20, seed: int = 0,
+                  params: PlannerParams = PlannerParams()) -> dict:
+    """Median and p95 plan time [ms] of the three planners on ``paper-s1`` and the 1 km case (``params``:
+    e.g. ``PlannerParams(transition_rows=1)`` for the original one-row moves)."""
     cases = [("paper-s1", load_scenario("paper-s1"), None, repeats_small),
              ("1km", km_scenario(seed), KM_DIRECTIVES, repeats_large)]
     rows = []
@@ -80,8 +75,8 @@ def bench_planner(repeats_small: int = 300, repeats_large: int = 20, seed: int =
         grid = build_grid(scenario)
         build_ms = (time.perf_counter() - started) * 1e3
         guide = directives or scenario.guide or ()
-        semantic = plan_path(grid, guide)
-        vanilla = vanilla_astar(grid)
+        semantic = plan_path(grid, guide, params=params)
+        vanilla = vanilla_astar(grid, params=params)
         graph = grid_graph(grid, params)
         h = _heuristic_table(grid, params, "default")
 
@@ -91,11 +86,11 @@ def bench_planner(repeats_small: int = 300, repeats_large: int = 20, seed: int =
 
         nx_path = networkx_astar()
         nx_cost = sum(graph.edges[a, b]["weight"] for a, b in zip(nx_path, nx_path[1:], strict=False))
-        shape = {"rows": grid.rows, "lanes": grid.lanes, "obstacles": len(scenario.obstacles),
+        shape = {"transition_rows": semantic.params.transition_rows, "rows": grid.rows, "lanes": grid.lanes, "obstacles": len(scenario.obstacles),
                  "directives": len(guide), "grid_build_ms": round(build_ms, 3)}
-        rows.append(_row(case, "semantic", _timed(lambda g=grid, d=guide: plan_path(g, d), repeats),
+        rows.append(_row(case, "semantic", _timed(lambda g=grid, d=guide: plan_path(g, d, params=params), repeats),
                          complete=semantic.complete, expansions=semantic.expansions, cost=semantic.cost, **shape))
-        rows.append(_row(case, "vanilla", _timed(lambda g=grid: vanilla_astar(g), repeats),
+        rows.append(_row(case, "vanilla", _timed(lambda g=grid: vanilla_astar(g, params=params), repeats),
                          complete=vanilla.found, expansions=vanilla.expansions, cost=vanilla.cost, **shape))
         rows.append(_row(case, "networkx", _timed(networkx_astar, repeats), complete=bool(nx_path),
                          expansions=None, cost=nx_cost, **shape))

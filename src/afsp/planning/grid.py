@@ -146,6 +146,9 @@ class LaneGrid:
     """Obstacle indices blocking each blocked cell."""
     cell_clearance: np.ndarray = field(default_factory=lambda: np.empty((0, 0)))
     """(rows, lanes) clearance [m] from each cell centre to the nearest true obstacle footprint."""
+    target_speed: float | None = None
+    """The scenario's target speed [m/s]: the speed a plan on this grid is made for unless the caller names
+    another (it sets how many rows a drivable lane change spans)."""
     cache: dict = field(default_factory=dict, compare=False, repr=False)
     """Search tables derived from this (immutable) grid, keyed by the parameters they depend on."""
 
@@ -208,4 +211,4 @@ def build_grid(scenario: Scenario) -> LaneGrid:
     return LaneGrid(rows=rows, lanes=lanes, cell_length=cell_length, lane_width=lane_width, origin_x=origin_x,
                     lateral_offset=dy, start=(0, scenario.ego.lane), goal=(goal_row, scenario.goal.lane),
                     blocked=blocked, obstacles=true_shapes, inflated=inflated, ego_half_width=margin,
-                    blocked_by=blocked_by, cell_clearance=clearance)
+                    blocked_by=blocked_by, cell_clearance=clearance, target_speed=scenario.target_speed)

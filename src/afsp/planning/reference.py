@@ -53,6 +53,32 @@ class ReferenceParams:
     """Length of reference beyond the goal [m]."""
 
 
+def curvature_bound(speed: float, params: ReferenceParams = ReferenceParams()) -> float:
+    """κ_max = min(a_lat,max / v², κ_vehicle) [1/m] at ``speed`` [m/s]."""
+    if not speed > 0:
+        raise ValueError(f"speed: expected a positive target speed [m/s], got {speed}")
+    return min(params.max_lateral_accel / speed**2, params.vehicle_max_curvature)
+
+
+def transition_length(lane_width: float, speed: float, params: ReferenceParams = ReferenceParams()) -> float:
+    """D₀ = sqrt((10/√3)·W/κ_max) [m]: the shortest isolated lane-change step within the curvature bound."""
+    return math.sqrt(SMOOTHSTEP_PEAK_CURVATURE * lane_width / curvature_bound(speed, params))
+
+
+def transition_rows(cell_length: float, lane_width: float, speed: float,
+                    params: ReferenceParams = ReferenceParams()) -> int:
+    """How many grid rows a lane change spans at ``speed``: the smallest odd n with n·Δx >= D₀.
+
+    Odd, because the reference centres a step on the row boundary where the lane index switches: a switch
+    after the first (n-1)/2 rows of an n-row span puts the whole step, D₀ long, inside the span (for an even n
+    the centred step would reach half a row past it)."""
+    if not cell_length > 0:
+        raise ValueError(f"cell_length: expected a positive length [m], got {cell_length}")
+    # The tolerance keeps a D₀ that is a whole number of rows (up to rounding) from costing two more rows.
+    n = max(1, math.ceil(transition_length(lane_width, speed, params) / cell_length - 1e-9))
+    return n if n % 2 else n + 1
+
+
 class ReferenceTrajectory(Reference):
     """A planner's reference (x, y, heading, curvature and speed by name; see :class:`afsp.scenario.Reference`)
     with the bounds it was built to."""
@@ -135,15 +161,13 @@ def lane_sequence_reference(
     """The smooth reference of a path given as one lane index per grid row (row 0 = the start row)."""
     if len(lanes) < 2:
         raise ValueError("a reference needs a path of at least two rows")
-    if speed <= 0:
-        raise ValueError(f"speed: expected a positive target speed [m/s], got {speed}")
-    kappa_max = min(params.max_lateral_accel / speed**2, params.vehicle_max_curvature)
+    kappa_max = curvature_bound(speed, params)
     changes = [(grid.origin_x + (i + 0.5) * grid.cell_length, (lanes[i + 1] - lanes[i]) * grid.lane_width)
                for i in range(len(lanes) - 1) if lanes[i + 1] != lanes[i]]
     x_start = grid.origin_x - params.lead_in
     x_end = grid.origin_x + (len(lanes) - 1) * grid.cell_length + params.tail
     y0 = grid.lane_y(lanes[0])
-    length = math.sqrt(SMOOTHSTEP_PEAK_CURVATURE * grid.lane_width / kappa_max)
+    length = transition_length(grid.lane_width, speed, params)
     for _ in range(60):
         placed = _place_changes(changes, length, grid.origin_x)
         # Placement can push the last step forward; the tail runs beyond wherever it ends.

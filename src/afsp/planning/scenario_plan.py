@@ -52,16 +52,18 @@ def plan_scenario(
     grid: LaneGrid | None = None,
 ) -> ScenarioPlan:
     """Plan a scenario. Directives: ``guide`` when given, else the scenario's ``guide``; ``vanilla=True`` (or no
-    guide anywhere) runs vanilla A*. The reference runs at ``speed`` (default: the scenario's target speed)."""
+    guide anywhere) runs vanilla A*. The reference runs at ``speed`` (default: the scenario's target speed),
+    and the search's lane changes span the rows that reference needs at that speed under ``reference_params``
+    (unless ``params.transition_rows`` fixes them; 1 restores the original one-row moves)."""
     grid = grid or build_grid(scenario)
     directives = tuple(guide) if guide is not None else (scenario.guide or ())
-    if vanilla or not directives:
-        result = plan_path(grid, (), theta=None, heuristic=heuristic, params=params)
-    else:
-        result = plan_path(grid, directives, theta=theta, heuristic=heuristic, params=params)
+    planned_speed = reference_speed(speed, scenario)
+    vanilla = vanilla or not directives
+    result = plan_path(grid, () if vanilla else directives, theta=None if vanilla else theta, heuristic=heuristic,
+                       params=params, speed=planned_speed, reference_params=reference_params)
     reference = None
     if result.found:
-        reference = reference_from_cells(grid, result.cells, reference_speed(speed, scenario), reference_params)
+        reference = reference_from_cells(grid, result.cells, planned_speed, reference_params)
     return ScenarioPlan(grid, result, reference)
 
 

@@ -1,10 +1,14 @@
 """Semantic-Guided A* (DESIGN §4; the paper's Algorithm 1).
 
 The search runs over states s = (i, j, m_prev, k): the cell, the previous move and how many of the directives
-A = (a_1 … a_T) are realized. Each move advances one row: F keeps the lane, FL moves one lane left (+y), FR one
-lane right. The translation logic Φ turns (current directive, move, previous move) into a semantic category
-whose cost θ is added to the move's geometric cost; a step never costs less than ε, so the search stays a
-shortest-path problem on positive costs. A goal state is the goal cell with k = T.
+A = (a_1 … a_T) are realized. F keeps the lane and advances one row; FL moves one lane left (+y), FR one lane
+right, and a lateral move spans ``transition_rows`` rows (see :class:`PlannerParams`): the rows its smooth
+lane-change step needs at the planned speed, so every path the search returns can be driven and every directive
+it realizes shows in the reference. The translation logic Φ turns (current directive, move, previous move) into
+a semantic category whose cost θ is added to the move's geometric cost, and says how k moves: up by one when
+the move realizes the current directive, back when it reverts an earlier realization (:func:`advance`). A step
+never costs less than ε, so the search stays a shortest-path problem on positive costs. A goal state is the
+goal cell with k = T.
 
 Vanilla A* is the same search with no directives and the semantic costs switched off.
 """
@@ -16,13 +20,14 @@ import heapq
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum, StrEnum
 from typing import Literal, NamedTuple
 
 import numpy as np
 
 from afsp.planning.grid import LaneGrid
+from afsp.planning.reference import ReferenceParams, transition_rows
 from afsp.scenario.model import Directive
 
 
@@ -85,6 +90,35 @@ def translate(directive: Directive | None, move: Move, previous: Move) -> tuple[
     return (Category.OVERACT if move is previous else Category.WRONG), False
 
 
+def advance(directives: Sequence[Directive], k: int, move: Move, previous: Move) -> tuple[Category, int]:
+    """Φ with its bookkeeping: the category of ``move`` when ``k`` of ``directives`` are realized, and k after it.
+
+    - A move that realizes the current directive a_{k+1} advances k by one (Φ's table, :func:`translate`).
+    - **Reverting a realization.** While a directive is still pending (k < T), a lateral move that does not
+      realize it and goes opposite to the most recent realized lateral directive A[p] (0-based: p the largest
+      index below k with A[p] LEFT or RIGHT) undoes that realization: k ← p, so A[p] and every KEEP realized
+      after it must be realized again. Its category and cost stay what the
+      table says (WRONG, or OVERACT when it repeats the previous move). Without this the wiggle FL, FR, FL
+      "realizes" LEFT, LEFT from the middle of three lanes for C_CORR + C_WRONG + C_CORR while the car ends up
+      one lane left of where it started.
+    - Once every directive is realized (k = T) nothing is reverted: the lane change back to the route lane
+      after the last directive is the ordinary end of a manoeuvre, priced by the table, and the plan stays
+      complete. A realizing move never reverts (a RIGHT after a LEFT is what the guide asked for).
+    """
+    total = len(directives)
+    category, realizes = translate(directives[k] if k < total else None, move, previous)
+    if realizes:
+        return category, k + 1
+    if move is Move.F or k == total:
+        return category, k
+    for p in range(k - 1, -1, -1):
+        if directives[p] is not Directive.KEEP:
+            if LANE_DELTA[REALIZING_MOVE[directives[p]]] == -LANE_DELTA[move]:
+                return category, p
+            break
+    return category, k
+
+
 @dataclass(frozen=True)
 class PlannerParams:
     """Search parameters that are not θ."""
@@ -99,10 +133,34 @@ class PlannerParams:
     """Heuristic weight of the obstacles' repulsive potential."""
     influence: float = 3.0
     """Distance [m] beyond which an obstacle adds no repulsive potential."""
+    transition_rows: int | None = None
+    """Rows a lateral move (FL, FR) spans. None (default): derived from the planned speed, the lane width, the
+    cell length and the reference's curvature bound (:func:`afsp.planning.reference.transition_rows`; 5 rows
+    for 3 m cells and lanes at 4.2 m/s), so that the lane-change step of the reference fits inside the move.
+    1 is the one-row move set of the original search, which the reference cannot drive at speed (kept for
+    regression runs of the old behaviour)."""
+
+    def __post_init__(self) -> None:
+        rows = self.transition_rows
+        if rows is not None and (isinstance(rows, bool) or not isinstance(rows, int) or rows < 1):
+            raise ValueError(f"transition_rows: expected a whole number of rows >= 1 or None, got {rows!r}")
 
     def to_json(self) -> dict:
         return {"eps": self.eps, "w_dev": self.w_dev, "w_goal": self.w_goal, "w_rep": self.w_rep,
-                "influence": self.influence}
+                "influence": self.influence, "transition_rows": self.transition_rows}
+
+    def resolved(self, grid: LaneGrid, speed: float | None = None,
+                 reference_params: ReferenceParams = ReferenceParams()) -> PlannerParams:
+        """These parameters with ``transition_rows`` fixed: kept when set, else derived at ``speed`` (default:
+        the grid's target speed)."""
+        if self.transition_rows is not None:
+            return self
+        speed = speed if speed is not None else grid.target_speed
+        if speed is None:
+            raise ValueError("transition_rows: a drivable lane change depends on the planned speed; pass speed= "
+                             "or PlannerParams(transition_rows=...)")
+        rows = transition_rows(grid.cell_length, grid.lane_width, speed, reference_params)
+        return replace(self, transition_rows=rows)
 
 
 Heuristic = Literal["default", "none"]
@@ -110,8 +168,9 @@ Heuristic = Literal["default", "none"]
 
 @dataclass(frozen=True)
 class Realization:
-    """Where a directive was realized: the move's index, the cell it leads to, its world position and the
-    clearance [m] to the nearest true obstacle there."""
+    """Where a directive was realized: the move's index, the cell it leads to (for a lane change: the end of
+    its span, where the car is at the new lane's centre), its world position and the clearance [m] to the
+    nearest true obstacle there."""
 
     directive: Directive
     index: int
@@ -128,7 +187,11 @@ class Realization:
 @dataclass(frozen=True)
 class PlanResult:
     """The outcome of one search. ``found``: a path to the goal cell; ``complete``: it realizes every directive
-    (k = T). When not complete, ``reason`` says why, and the path (if any) realizes as many as possible."""
+    (k = T). When not complete, ``reason`` says why, and the path (if any) realizes as many as possible.
+
+    ``cells`` has one cell per grid row (a lane change reports the old lane for the first half of its span and
+    the new lane after); ``moves`` and ``categories`` have one entry per move, and a lateral move spans
+    ``params.transition_rows`` rows (``params`` is resolved: the number of rows used is always set)."""
 
     found: bool
     complete: bool
@@ -175,30 +238,56 @@ def _heuristic_table(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic
     return params.w_goal * distance + params.w_rep * potential
 
 
-def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> list[list[tuple]]:
-    """For every cell index c = i·lanes + j: the free cells one row ahead as (move, c', geometric cost, h(c')).
+def move_rows(move: Move, transition_rows: int) -> int:
+    """Rows a move advances: one for F, ``transition_rows`` for a lane change."""
+    return 1 if move is Move.F else transition_rows
 
-    The table depends only on the grid and the parameters, so it is built once per grid and reused by every
-    search on it (like a graph library's adjacency structure)."""
+
+def _switch_offset(transition_rows: int) -> int:
+    """Rows of a lateral move still reported in the old lane: the lane index switches after them, which is
+    where the reference centres the move's lane-change step (the middle of the span for an odd span)."""
+    return (transition_rows - 1) // 2
+
+
+def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> list[list[tuple]]:
+    """For every cell index c = i·lanes + j: the cells a move from it reaches as (move, c', geometric cost, h(c')).
+
+    F goes to (i+1, j). A lateral move spans n = ``params.transition_rows`` rows to (i+n, j±1); while the car
+    is between lanes it needs both lanes, so rows i+1 … i+n-1 must be free in both and row i+n in the new lane.
+    Its geometric cost is the chord sqrt((n·Δx)² + W²) plus w_dev for each row it spans, in the lane the path
+    reports for that row, so a long move pays the same deviation as the rows it replaces.
+
+    The table depends only on the grid and the (resolved) parameters, so it is built once per grid and reused
+    by every search on it (like a graph library's adjacency structure)."""
     cache_key = ("successors", heuristic, params)
     table = grid.cache.get(cache_key)
     if table is not None:
         return table
+    span = params.transition_rows
+    assert span is not None, "resolve PlannerParams before searching"
     lanes, gj = grid.lanes, grid.goal[1]
     h = _heuristic_table(grid, params, heuristic).tolist()
     blocked = grid.blocked.tolist()
-    diagonal = math.hypot(grid.cell_length, grid.lane_width)
-    geometric = (grid.cell_length, diagonal, diagonal)
+    chord = math.hypot(span * grid.cell_length, grid.lane_width)
+    deviation = params.w_dev * grid.lane_width
+    before = _switch_offset(span)
     table = []
     for i in range(grid.rows):
         for j in range(lanes):
             successors = []
-            if i + 1 < grid.rows:
-                for move in (Move.F, Move.FL, Move.FR):
+            if i + 1 < grid.rows and not blocked[i + 1][j]:
+                successors.append((int(Move.F), (i + 1) * lanes + j, grid.cell_length + deviation * abs(j - gj),
+                                   h[i + 1][j]))
+            end = i + span
+            if end < grid.rows:
+                for move in (Move.FL, Move.FR):
                     j2 = j + LANE_DELTA[move]
-                    if 0 <= j2 < lanes and not blocked[i + 1][j2]:
-                        cost = geometric[move] + params.w_dev * abs(j2 - gj) * grid.lane_width
-                        successors.append((int(move), (i + 1) * lanes + j2, cost, h[i + 1][j2]))
+                    if not 0 <= j2 < lanes or blocked[end][j2]:
+                        continue
+                    if any(blocked[r][j] or blocked[r][j2] for r in range(i + 1, end)):
+                        continue
+                    cost = chord + deviation * (before * abs(j - gj) + (span - before) * abs(j2 - gj))
+                    successors.append((int(move), end * lanes + j2, cost, h[end][j2]))
             table.append(successors)
     grid.cache[cache_key] = table
     return table
@@ -206,19 +295,18 @@ def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> 
 
 @functools.lru_cache(maxsize=256)
 def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts
-                    ) -> tuple[list[list[list[tuple]]], list[list[list[tuple[Category, bool]]]]]:
-    """From Φ, for every k, previous move and move: the search's (semantic cost, k after the move, state offset
-    of (move, k') within a cell), and the (category, advances) pair for tracing a path."""
+                    ) -> tuple[list[list[list[tuple]]], list[list[list[tuple[Category, int]]]]]:
+    """From Φ (:func:`advance`), for every k, previous move and move: the search's (semantic cost, k after the
+    move, state offset of (move, k') within a cell), and the (category, k') pair for tracing a path."""
     layers = len(directives) + 1
     search, trace = [], []
     for k in range(layers):
-        directive = directives[k] if k < len(directives) else None
         search_k, trace_k = [], []
         for previous in Move:
-            outcomes = [translate(directive, move, previous) for move in Move]
+            outcomes = [advance(directives, k, move, previous) for move in Move]
             trace_k.append(outcomes)
-            search_k.append([(theta.of(category), k + int(advances), int(move) * layers + k + int(advances))
-                             for move, (category, advances) in zip(Move, outcomes, strict=True)])
+            search_k.append([(theta.of(category), k2, int(move) * layers + k2)
+                             for move, (category, k2) in zip(Move, outcomes, strict=True)])
         search.append(search_k)
         trace.append(trace_k)
     return search, trace
@@ -230,13 +318,18 @@ def plan_path(
     theta: SemanticCosts | None = DEFAULT_COSTS,
     heuristic: Heuristic = "default",
     params: PlannerParams = PlannerParams(),
+    *,
+    speed: float | None = None,
+    reference_params: ReferenceParams = ReferenceParams(),
 ) -> PlanResult:
     """Search the lane grid for a path to the goal that realizes ``directives`` in order.
 
     ``theta=None`` switches the semantic costs off (vanilla A*, which must be given no directives).
     ``heuristic="none"`` makes the search Dijkstra's, which returns the minimum-cost path. Ties break on
-    insertion order, so the same input always gives the same path. Never raises on an infeasible request: the
-    result says why.
+    insertion order, so the same input always gives the same path. Lane changes span the rows the reference
+    needs at ``speed`` (default: the grid's target speed) under ``reference_params``, unless
+    ``params.transition_rows`` fixes them. Never raises on an infeasible request: the result says why, and when
+    the path can realize only the first k' directives it is the best path for those k' (the rest dropped).
     """
     started = time.perf_counter()
     directives = tuple(directives)
@@ -244,6 +337,7 @@ def plan_path(
         raise ValueError("directives need semantic costs: pass theta=SemanticCosts() or no directives")
     if heuristic not in ("default", "none"):
         raise ValueError(f"heuristic: expected 'default' or 'none', got {heuristic!r}")
+    params = params.resolved(grid, speed, reference_params)
     total = len(directives)
 
     def result(**kwargs: object) -> PlanResult:
@@ -259,8 +353,32 @@ def plan_path(
                       f"{list(grid.blocked_by.get(grid.goal, ()))}")
 
     successors = _successors(grid, params, heuristic)
-    eps = params.eps
+    moves, cost, expansions = _search(grid, successors, directives, theta, params.eps)
+    if moves is not None:
+        return _trace(grid, directives, theta, params, moves, cost, result, expansions, True, "")
+    if total == 0:
+        return result(found=False, complete=False, expansions=expansions,
+                      reason="no collision-free path reaches the goal cell")
+    # Realizing a prefix is monotone (a path that realizes k' directives also completes any shorter prefix:
+    # after the last one nothing is reverted), so the longest realizable prefix is the first one that completes.
+    for realizable in range(total - 1, -1, -1):
+        moves, cost, more = _search(grid, successors, directives[:realizable], theta, params.eps)
+        expansions += more
+        if moves is not None:
+            reason = (f"only {realizable} of {total} directives can be realized before the goal; directive "
+                      f"{realizable + 1} ({directives[realizable].value}) cannot be realized")
+            return _trace(grid, directives[:realizable], theta, params, moves, cost, result, expansions, False,
+                          reason)
+    return result(found=False, complete=False, expansions=expansions,
+                  reason="no collision-free path reaches the goal cell")
+
+
+def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Directive, ...],
+            theta: SemanticCosts | None, eps: float) -> tuple[list[Move] | None, float, int]:
+    """A* (Dijkstra with h ≡ 0) to a goal state with k = T: its moves and cost, or None, and the expansions."""
+    total = len(directives)
     lanes = grid.lanes
+    (si, sj), (gi, gj) = grid.start, grid.goal
     # A state is an integer: ((cell · 3) + previous move) · (T + 1) + k. Without semantic costs the previous
     # move changes no cost, so vanilla search keeps it at 0 and its state space is just the cells.
     semantic = theta is not None
@@ -313,39 +431,25 @@ def plan_path(
                     parent[s2] = s * 3 + m
                     counter += 1
                     push(heap, (g2 + h2, counter, s2, c2, 0, 0))
-
-    reason = ""
-    complete = goal_state >= 0
-    if not complete:
-        # The search ran out, so every reachable state is closed. Keep the goal-cell state with the most
-        # directives realized (then the lowest cost): the caller still gets a path, and the reason.
-        best = None
-        for k in range(total, -1, -1):
-            candidates = [(g_score[s], s) for s in ((goal_cell * 3 + m) * layers + k for m in range(3)) if closed[s]]
-            if candidates:
-                best = (k, min(candidates)[1])
-                break
-        if best is None:
-            return result(found=False, complete=False, expansions=expansions,
-                          reason="no collision-free path reaches the goal cell")
-        k_best, goal_state = best
-        reason = (f"only {k_best} of {total} directives can be realized before the goal; "
-                  f"directive {k_best + 1} ({directives[k_best].value}) cannot be realized")
-
+    if goal_state < 0:
+        return None, math.inf, expansions
     path_moves: list[Move] = []
     s = goal_state
     while s != start_state:
         s, m = divmod(parent[s], 3)
         path_moves.append(_MOVES[m])
     path_moves.reverse()
-    return _trace(grid, directives, theta, path_moves, g_score[goal_state], result, expansions, complete, reason)
+    return path_moves, g_score[goal_state], expansions
 
 
 _MOVES = tuple(Move)
 
 
-def _trace(grid, directives, theta, path_moves, cost, result, expansions, complete, reason) -> PlanResult:
-    """Replay a move sequence through Φ to recover cells, categories and realization markers."""
+def _trace(grid, directives, theta, params, path_moves, cost, result, expansions, complete, reason) -> PlanResult:
+    """Replay a move sequence through Φ to recover the cells (one per row), the categories and the standing
+    realizations (a reverted realization is dropped; its directive is realized again later)."""
+    span = params.transition_rows
+    before = _switch_offset(span)
     i, j = grid.start
     cells = [(i, j)]
     categories: list[Category] = []
@@ -353,23 +457,25 @@ def _trace(grid, directives, theta, path_moves, cost, result, expansions, comple
     outcomes = _semantic_table(directives, theta)[1] if theta is not None else None
     previous, k = Move.F, 0
     for index, move in enumerate(path_moves):
-        i, j = i + 1, j + LANE_DELTA[move]
-        cells.append((i, j))
+        rows, j2 = move_rows(move, span), j + LANE_DELTA[move]
+        cells.extend((i + r, j if r <= before else j2) for r in range(1, rows + 1))
+        i, j = i + rows, j2
         if theta is None:
             categories.append(Category.NEUTRAL)
             continue
-        category, advances = outcomes[k][previous][move]  # type: ignore[index]
+        category, k2 = outcomes[k][previous][move]  # type: ignore[index]
         categories.append(category)
-        if advances:
-            xy = grid.cell_center(i, j)
-            realized.append(Realization(directives[k], index, (i, j), xy, float(grid.cell_clearance[i, j])))
-            k += 1
+        del realized[k2:]
+        if k2 > k:
+            realized.append(Realization(directives[k], index, (i, j), grid.cell_center(i, j),
+                                        float(grid.cell_clearance[i, j])))
+        k = k2
         previous = move
     return result(found=True, complete=complete, reason=reason, cells=tuple(cells), moves=tuple(path_moves),
                   categories=tuple(categories), cost=cost, realized=tuple(realized), expansions=expansions)
 
 
-def vanilla_astar(grid: LaneGrid, heuristic: Heuristic = "default", params: PlannerParams = PlannerParams()
-                  ) -> PlanResult:
-    """Vanilla A*: the same search with no directives and no semantic costs."""
-    return plan_path(grid, (), theta=None, heuristic=heuristic, params=params)
+def vanilla_astar(grid: LaneGrid, heuristic: Heuristic = "default", params: PlannerParams = PlannerParams(),
+                  *, speed: float | None = None) -> PlanResult:
+    """Vanilla A*: the same search with no directives and no semantic costs (and the same drivable moves)."""
+    return plan_path(grid, (), theta=None, heuristic=heuristic, params=params, speed=speed)
