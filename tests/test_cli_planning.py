@@ -31,12 +31,26 @@ def test_plan_json_carries_the_contract(tmp_path):
     assert data["complete"] and data["params"]["theta"] == [-5.0, 0.3, 5.0, 0.8]
     assert data["params"]["route_lane"] == 1 and data["params"]["eps"] == 1e-3
     assert [r["directive"] for r in data["realized"]] == ["right", "keep", "left"]
-    assert len(data["moves"]) == len(data["categories"]) == len(data["cells"]) - 1
+    # One category per move, one cell per row; a lane change spans transition_rows rows.
+    assert len(data["moves"]) == len(data["categories"])
+    rows = data["params"]["transition_rows"]
+    assert rows == 5 and sum(1 if m == "F" else rows for m in data["moves"]) == len(data["cells"]) - 1
     assert set(data["grid"]) >= {"rows", "lanes", "cell_length", "lane_width", "start", "goal", "blocked"}
     blocked = {tuple(c) for c in data["grid"]["blocked"]}
     assert not blocked & {tuple(c) for c in data["cells"]}
     assert all(len(row) == 5 for row in data["reference"])
     assert (tmp_path / "plan.png").stat().st_size > 10_000
+
+
+def test_plan_left_left_from_the_middle_of_three_lanes_is_partial():
+    # paper-s1: three lanes, the ego in lane 1. The wiggle left-right-left no longer counts as two lefts.
+    data = json.loads(afsp("plan", "-s", "paper-s1", "--guide", "left,left", "--json").stdout)
+    assert data["found"] and not data["complete"]
+    assert "only 1 of 2 directives can be realized" in data["reason"]
+    assert [r["directive"] for r in data["realized"]] == ["left"]
+    assert max(j for _, j in data["cells"]) == 2
+    text = afsp("plan", "-s", "paper-s1", "--guide", "left,left")
+    assert text.returncode == 0 and "complete False" in text.stdout and "reason: only 1 of 2" in text.stdout
 
 
 def test_plan_vanilla_and_dijkstra(tmp_path):

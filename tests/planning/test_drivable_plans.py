@@ -4,11 +4,11 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from afsp.planning import PlannerParams, ReferenceParams, SemanticCosts, plan_scenario
-from afsp.planning.reference import transition_length, transition_rows
+from afsp.planning.reference import drivable_speed, transition_length, transition_rows
 from afsp.scenario import Directive, load_scenario
 from afsp.scenario.generate import random_scenario
 
@@ -27,16 +27,19 @@ def reaches(ref, y_target: float, x_from: float, x_to: float) -> bool:
 
 
 def test_transition_rows_cover_the_reference_step():
-    # DESIGN §4: D₀ ≈ 12.4 m for 3 m lanes at 4.2 m/s, so a 3 m-row change spans the odd 5 rows >= 12.4 m.
+    # DESIGN §4: D₀ ≈ 12.4 m for 3 m lanes at 4.2 m/s, so a change over 3 m rows spans 5 of them (15 m).
     assert transition_length(3.0, 4.2) == pytest.approx(12.36, abs=0.01)
     assert transition_rows(3.0, 3.0, 4.2) == 5
-    # At 1 m/s the vehicle bound (0.2 /m) limits the curvature: D₀ = sqrt(5.77 · 3 / 0.2) = 9.3 m, which
-    # needs 4 rows of 3 m, rounded up to the odd 5; of 5 m rows it needs 2, rounded up to 3.
-    assert transition_rows(3.0, 3.0, 1.0) == 5 and transition_rows(5.0, 3.0, 1.0) == 3
+    # At 1 m/s the vehicle bound (0.2 /m) limits the curvature: D₀ = sqrt(5.77 · 3 / 0.2) = 9.3 m: 4 rows of
+    # 3 m, 2 rows of 5 m.
+    assert transition_rows(3.0, 3.0, 1.0) == 4 and transition_rows(5.0, 3.0, 1.0) == 2
     # At 15 m/s: κ_max = 2/225, D₀ = sqrt(5.77 · 3 / (2/225)) = 44.1 m -> 15 rows (45 m).
     assert transition_rows(3.0, 3.0, 15.0) == 15
-    # A gentler lateral-acceleration bound lengthens the change.
-    assert transition_rows(3.0, 3.0, 4.2, ReferenceParams(max_lateral_accel=1.0)) == 7
+    # A gentler lateral-acceleration bound lengthens the change: D₀ = sqrt(5.77 · 3 · 4.2² / 1) = 17.5 m.
+    assert transition_rows(3.0, 3.0, 4.2, ReferenceParams(max_lateral_accel=1.0)) == 6
+    # 4 rows (12 m) are drivable up to v with 5.77 · 3 / 12² = 2 / v²; 3 rows (9 m) would need κ > 0.2 /m.
+    assert drivable_speed(4, 3.0, 3.0) == pytest.approx(4.0777, abs=1e-4)
+    assert drivable_speed(3, 3.0, 3.0) is None
     with pytest.raises(ValueError, match="speed"):
         transition_rows(3.0, 3.0, 0.0)
     with pytest.raises(ValueError, match="transition_rows"):
@@ -59,8 +62,8 @@ def scenes(draw):
 def test_every_realized_directive_shows_in_the_reference(scene):
     scenario, guide, theta, speed = scene
     planned = plan_scenario(scenario, guide, theta, speed=speed)
-    if not planned.result.found:
-        return
+    # The last resort (one-row moves where no drivable path exists at all) promises nothing; it says so.
+    assume(planned.result.found and planned.result.speed is not None)
     grid, ref, result = planned.grid, planned.reference, planned.result
     half = 0.5 * ref.transition_length
     for r in result.realized:
@@ -74,8 +77,10 @@ def test_every_realized_directive_shows_in_the_reference(scene):
         assert reaches(ref, y_target, x_end - span, x_end + half), (
             f"{r.directive.value} realized at x={x_end:.1f} never reaches y={y_target:.1f}")
     assert np.max(np.abs(ref.curvature)) <= ref.max_curvature * (1 + 1e-6)
-    # No step had to be lengthened or moved: the lane changes are as long as the reference's own D₀.
-    assert math.isclose(ref.transition_length, transition_length(grid.lane_width, speed))
+    # No step had to be lengthened: the lane changes are as long as the reference's own D₀ at the speed the
+    # plan is drivable at (the planned one, or lower where only shorter changes fit).
+    assert result.speed <= speed
+    assert math.isclose(ref.transition_length, transition_length(grid.lane_width, result.speed))
 
 
 def test_one_row_moves_are_what_the_reference_could_not_drive():

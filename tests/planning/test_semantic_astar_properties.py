@@ -8,7 +8,8 @@ sequence of moves (F one row, FL/FR ``n`` rows), checks the cells the written ru
 import math
 
 import numpy as np
-from hypothesis import given, settings
+import pytest
+from hypothesis import given
 from hypothesis import strategies as st
 
 from afsp.planning import Category, LaneGrid, PlannerParams, SemanticCosts, plan_path, vanilla_astar
@@ -27,35 +28,44 @@ def make_grid(blocked: np.ndarray, start_lane: int, goal_lane: int, cell_length:
                     cell_clearance=np.full((rows, lanes), 5.0))
 
 
+def span(move, previous, n):
+    """(rows, rows still in the old lane): a lane change takes n rows and switches lanes after n // 2 of
+    them; right after one in the same direction it continues it, switching at once, over ceil((n+1)/2) rows."""
+    if move == "F":
+        return 1, 0
+    if move == previous:
+        return math.ceil((n + 1) / 2), 0
+    return n, n // 2
+
+
 def row_lanes(start_lane: int, moves, n: int) -> list[int]:
-    """The lane of every row: a lane change of n rows switches after its first (n - 1) // 2 rows."""
-    lanes = [start_lane]
+    """The lane of every row the moves pass."""
+    lanes, previous = [start_lane], "F"
     for move in moves:
         lane, delta = lanes[-1], LATERAL[move]
-        span = 1 if delta == 0 else n
-        lanes += [lane if r <= (span - 1) // 2 else lane + delta for r in range(1, span + 1)]
+        rows, before = span(move, previous, n)
+        lanes += [lane if r <= before else lane + delta for r in range(1, rows + 1)]
+        previous = move
     return lanes
 
 
 def sequences(grid, n):
-    """Every move sequence that ends on the goal row, with the lanes it visits, if every cell it needs is free."""
-    def extend(row, lane, moves):
+    """Every move sequence that ends on the goal row over free cells only."""
+    def extend(row, lane, previous, moves):
         if row == grid.rows - 1:
             yield tuple(moves)
             return
         for move, delta in LATERAL.items():
-            span = 1 if delta == 0 else n
-            end, new = row + span, lane + delta
+            rows, before = span(move, previous, n)
+            end, new = row + rows, lane + delta
             if end >= grid.rows or not 0 <= new < grid.lanes:
                 continue
-            # Between lanes the car needs both of them; at the end of the move only the new one.
-            needed = [(end, new)] + [(r, j) for r in range(row + 1, end) for j in (lane, new)]
-            if any(grid.blocked[c] for c in needed):
+            if any(grid.blocked[r, lane if r - row <= before else new] for r in range(row + 1, end + 1)):
                 continue
-            yield from extend(end, new, moves + [move])
+            yield from extend(end, new, move, moves + [move])
 
     if not grid.blocked[grid.start]:
-        yield from extend(0, grid.start[1], [])
+        yield from extend(0, grid.start[1], "F", [])
 
 
 def score(grid, moves, directives, costs, n, params=PlannerParams()):
@@ -64,18 +74,20 @@ def score(grid, moves, directives, costs, n, params=PlannerParams()):
     lanes = row_lanes(grid.start[1], moves, n)
     route = grid.goal[1]
     standing: list[int] = []  # indices of the directives realized and not reverted
+    # Directive q asks for the lane start + (lefts - rights) among the first q+1 directives.
+    wanted_lane = np.cumsum([LATERAL[WANTED[d]] for d in directives]) + grid.start[1]
     previous, total, row = "F", 0.0, 0
     for move in moves:
-        span = 1 if move == "F" else n
-        rows = range(row + 1, row + span + 1)
-        geometric = span * grid.cell_length if move == "F" else math.hypot(span * grid.cell_length, width)
+        length = span(move, previous, n)[0]
+        rows = range(row + 1, row + length + 1)
+        geometric = grid.cell_length if move == "F" else math.hypot(length * grid.cell_length, width)
         geometric += params.w_dev * width * sum(abs(lanes[r] - route) for r in rows)
-        row += span
+        row += length
         semantic = 0.0
         if costs is not None:
             k = len(standing)
             current = directives[k] if k < len(directives) else None
-            if current is not None and move == WANTED[current]:
+            if current is not None and move == WANTED[current] and lanes[row] == wanted_lane[k]:
                 semantic = costs.c_corr
                 standing.append(k)
             elif move == "F":
@@ -88,6 +100,16 @@ def score(grid, moves, directives, costs, n, params=PlannerParams()):
         total += max(geometric + semantic, params.eps)
         previous = move
     return total, len(standing)
+
+
+def move_end_rows(moves, n) -> list[int]:
+    """The row each move ends on."""
+    rows, row, previous = [], 0, "F"
+    for move in moves:
+        row += span(move.name, previous, n)[0]
+        rows.append(row)
+        previous = move.name
+    return rows
 
 
 def brute_force(grid, directives, costs, n):
@@ -171,7 +193,7 @@ def test_a_complete_result_realizes_the_directives_in_order(problem, heuristic):
     assert tuple(r.directive for r in result.realized) == directives
     indices = [r.index for r in result.realized]
     assert indices == sorted(set(indices))
-    end_rows = np.cumsum([1 if m.name == "F" else n for m in result.moves])
+    end_rows = move_end_rows(result.moves, n)
     for r in result.realized:
         assert result.moves[r.index].name == WANTED[r.directive]
         assert result.categories[r.index] is Category.CORRECT
@@ -188,7 +210,7 @@ def test_a_realized_lateral_directive_is_not_driven_back_before_the_guide_moves_
     if not result.complete:
         return
     lanes = [j for _, j in result.cells]
-    end_rows = [0, *np.cumsum([1 if m.name == "F" else n for m in result.moves]).tolist()]
+    end_rows = [0, *move_end_rows(result.moves, n)]
     for p, r in enumerate(result.realized):
         if r.directive is Directive.KEEP:
             continue
@@ -235,18 +257,30 @@ def test_an_infeasible_request_says_why_instead_of_raising():
         raise AssertionError("expected a ValueError naming the missing speed")
 
 
-def test_a_lane_change_needs_its_whole_span_free_in_both_lanes():
-    # Lane 0 is blocked at row 3: a 5-row change that starts at row 0 would still be half in lane 0 there.
+def test_a_lane_change_needs_its_span_and_falls_back_to_shorter_ones_at_a_lower_speed():
+    # Lane 1 is free only from row 4 on and lane 0 is blocked from row 4: the change must switch lanes
+    # between rows 3 and 4, so a 5-row change (switching after 2 rows) starts at row 1.
     blocked = np.zeros((12, 2), dtype=bool)
-    blocked[3:, 0] = True
-    blocked[:2, 1] = True
-    assert not plan_path(make_grid(blocked, 0, 1), speed=4.2).found
-    assert plan_path(make_grid(blocked, 0, 1), params=PlannerParams(transition_rows=1)).found
-    # Now a change from row 0 has rows 1-4 free in both lanes and row 5 free in lane 1.
-    blocked[3:5, 0] = blocked[1, 1] = False
-    found = plan_path(make_grid(blocked, 0, 1), speed=4.2)
-    assert found.found and [m.name for m in found.moves][0] == "FL"
-    assert found.params.transition_rows == 5
+    blocked[4:, 0] = True
+    blocked[:4, 1] = True
+    planned = plan_path(make_grid(blocked, 0, 1), speed=4.2)
+    assert planned.complete and planned.speed == 4.2 and planned.params.transition_rows == 5
+    assert [j for _, j in planned.cells][:7] == [0, 0, 0, 0, 1, 1, 1]
+    # On a 5-row grid a 5-row change cannot end on the goal row; a 4-row one can, at the speed that makes
+    # 12 m long enough: 5.77 · 3 / 12² = 2 / v².
+    short = np.zeros((5, 2), dtype=bool)
+    short[3:, 0] = True
+    short[:3, 1] = True
+    slower = plan_path(make_grid(short, 0, 1), speed=4.2)
+    assert slower.complete and slower.params.transition_rows == 4
+    assert slower.speed == pytest.approx(math.sqrt(2.0 / (10 / math.sqrt(3) * 3.0 / 12.0**2)))
+    assert [j for _, j in slower.cells] == [0, 0, 0, 1, 1]
+    # Switching after row 1 is drivable at no speed (9 m would need more than 0.2 /m): the one-row moves are
+    # the last resort, and the result says so.
+    short[2, 0], short[2, 1] = True, False
+    last = plan_path(make_grid(short, 0, 1), speed=4.2)
+    assert last.complete and last.params.transition_rows == 1 and last.speed is None
+    assert "one-row lane changes" in last.reason
 
 
 def test_paper_s1_realizes_right_where_the_reference_drives_it():
@@ -257,11 +291,11 @@ def test_paper_s1_realizes_right_where_the_reference_drives_it():
     for theta in (SemanticCosts(), SemanticCosts(-5.0, 0.3, 5.0, 0.8)):
         planned = plan_scenario(scenario, theta=theta)
         result, ref = planned.result, planned.reference
-        assert result.complete and [m.name for m in result.moves if m.name != "F"] == ["FR", "FL"]
-        # The path stays in lane 0 past both stopped vehicles, and the reference does too.
-        lanes_by_x = {planned.grid.cell_center(i, j)[0]: j for i, j in result.cells}
-        assert lanes_by_x[21.0] == 0 and lanes_by_x[48.0] == 0
+        assert result.complete and result.speed == scenario.target_speed
         right = result.realized[0]
         assert right.directive is Directive.RIGHT
         reached = ref.x[np.abs(ref.y - planned.grid.lane_y(0)) < 0.01]
         assert reached.size and reached.min() <= right.xy[0] + 1e-9
+    # With C_DELAY = 0.3 the path stays in lane 0 past the first stopped vehicle.
+    lanes_by_x = {planned.grid.cell_center(i, j)[0]: j for i, j in result.cells}
+    assert lanes_by_x[21.0] == 0

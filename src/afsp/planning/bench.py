@@ -34,15 +34,26 @@ def km_scenario(seed: int = 0) -> Scenario:
     return random_scenario(seed, length=1000.0, lanes=6, n_obstacles=40, name="1km")
 
 
+GOAL = "goal"
+"""The graph's sink: every state on the goal cell leads to it at no cost."""
+
+
 def grid_graph(grid: LaneGrid, params: PlannerParams = PlannerParams()) -> nx.DiGraph:
-    """Our vanilla search space as a networkx graph: free cells, the same (drivable) moves and weights."""
+    """Our vanilla search space as a networkx graph: nodes (i, j, previous move), since a lane change right
+    after one in the same direction is shorter, the same (drivable) moves and weights, and a sink ``GOAL``."""
     params = params.resolved(grid)
     graph = nx.DiGraph()
-    for c, successors in enumerate(_successors(grid, params, "none")):
-        if grid.blocked[divmod(c, grid.lanes)]:
+    table = _successors(grid, params, "none")
+    for index, successors in enumerate(table):
+        c, previous = divmod(index, 3)
+        i, j = divmod(c, grid.lanes)
+        if grid.blocked[i, j]:
             continue
-        for _, c2, cost, _ in successors:
-            graph.add_edge(divmod(c, grid.lanes), divmod(c2, grid.lanes), weight=max(cost, params.eps))
+        for move, c2, cost, _, _ in successors:
+            graph.add_edge((i, j, previous), (*divmod(c2, grid.lanes), move), weight=max(cost, params.eps))
+    for previous in range(3):
+        if (*grid.goal, previous) in graph:
+            graph.add_edge((*grid.goal, previous), GOAL, weight=0.0)
     return graph
 
 
@@ -77,16 +88,17 @@ def bench_planner(repeats_small: int = 300, repeats_large: int = 20, seed: int =
         guide = directives or scenario.guide or ()
         semantic = plan_path(grid, guide, params=params)
         vanilla = vanilla_astar(grid, params=params)
-        graph = grid_graph(grid, params)
+        graph = grid_graph(grid, vanilla.params)
         h = _heuristic_table(grid, params, "default")
 
         def networkx_astar(graph: nx.DiGraph = graph, grid: LaneGrid = grid, h=h) -> list:
-            return nx.astar_path(graph, grid.start, grid.goal, heuristic=lambda u, _: h[u[0], u[1]],
-                                 weight="weight")
+            return nx.astar_path(graph, (*grid.start, 0), GOAL,
+                                 heuristic=lambda u, _: 0.0 if u == GOAL else h[u[0], u[1]], weight="weight")
 
         nx_path = networkx_astar()
         nx_cost = sum(graph.edges[a, b]["weight"] for a, b in zip(nx_path, nx_path[1:], strict=False))
-        shape = {"transition_rows": semantic.params.transition_rows, "rows": grid.rows, "lanes": grid.lanes, "obstacles": len(scenario.obstacles),
+        shape = {"transition_rows": semantic.params.transition_rows, "rows": grid.rows, "lanes": grid.lanes,
+                 "obstacles": len(scenario.obstacles),
                  "directives": len(guide), "grid_build_ms": round(build_ms, 3)}
         rows.append(_row(case, "semantic", _timed(lambda g=grid, d=guide: plan_path(g, d, params=params), repeats),
                          complete=semantic.complete, expansions=semantic.expansions, cost=semantic.cost, **shape))

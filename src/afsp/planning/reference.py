@@ -67,16 +67,22 @@ def transition_length(lane_width: float, speed: float, params: ReferenceParams =
 
 def transition_rows(cell_length: float, lane_width: float, speed: float,
                     params: ReferenceParams = ReferenceParams()) -> int:
-    """How many grid rows a lane change spans at ``speed``: the smallest odd n with n·Δx >= D₀.
-
-    Odd, because the reference centres a step on the row boundary where the lane index switches: a switch
-    after the first (n-1)/2 rows of an n-row span puts the whole step, D₀ long, inside the span (for an even n
-    the centred step would reach half a row past it)."""
+    """How many grid rows a lane change spans at ``speed``: the smallest n with n·Δx >= D₀."""
     if not cell_length > 0:
         raise ValueError(f"cell_length: expected a positive length [m], got {cell_length}")
-    # The tolerance keeps a D₀ that is a whole number of rows (up to rounding) from costing two more rows.
-    n = max(1, math.ceil(transition_length(lane_width, speed, params) / cell_length - 1e-9))
-    return n if n % 2 else n + 1
+    # The tolerance keeps a D₀ that is a whole number of rows (up to rounding) from costing one more row.
+    return max(1, math.ceil(transition_length(lane_width, speed, params) / cell_length - 1e-9))
+
+
+def drivable_speed(rows: int, cell_length: float, lane_width: float,
+                   params: ReferenceParams = ReferenceParams()) -> float | None:
+    """The highest speed [m/s] at which a lane change over ``rows`` rows meets the curvature bound (its step
+    D = rows·Δx long peaks at (10/√3)·W/D² <= a_lat,max/v²), or None when even the vehicle's tightest curvature
+    is not enough."""
+    needed = SMOOTHSTEP_PEAK_CURVATURE * lane_width / (rows * cell_length) ** 2
+    if needed > params.vehicle_max_curvature * (1 + 1e-9):
+        return None
+    return math.sqrt(params.max_lateral_accel / needed)
 
 
 class ReferenceTrajectory(Reference):

@@ -54,7 +54,8 @@ def plan_scenario(
     """Plan a scenario. Directives: ``guide`` when given, else the scenario's ``guide``; ``vanilla=True`` (or no
     guide anywhere) runs vanilla A*. The reference runs at ``speed`` (default: the scenario's target speed),
     and the search's lane changes span the rows that reference needs at that speed under ``reference_params``
-    (unless ``params.transition_rows`` fixes them; 1 restores the original one-row moves)."""
+    (unless ``params.transition_rows`` fixes them; 1 restores the original one-row moves). When only shorter
+    lane changes leave a path, the reference runs at the lower speed they are drivable at (``result.speed``)."""
     grid = grid or build_grid(scenario)
     directives = tuple(guide) if guide is not None else (scenario.guide or ())
     planned_speed = reference_speed(speed, scenario)
@@ -63,7 +64,9 @@ def plan_scenario(
                        params=params, speed=planned_speed, reference_params=reference_params)
     reference = None
     if result.found:
-        reference = reference_from_cells(grid, result.cells, planned_speed, reference_params)
+        # Where only shorter lane changes leave a path, the whole reference slows to the speed they allow.
+        driven = min(planned_speed, result.speed) if result.speed is not None else planned_speed
+        reference = reference_from_cells(grid, result.cells, driven, reference_params)
     return ScenarioPlan(grid, result, reference)
 
 

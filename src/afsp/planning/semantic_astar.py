@@ -27,7 +27,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 
 from afsp.planning.grid import LaneGrid
-from afsp.planning.reference import ReferenceParams, transition_rows
+from afsp.planning.reference import ReferenceParams, drivable_speed, transition_rows
 from afsp.scenario.model import Directive
 
 
@@ -80,33 +80,51 @@ _COST_INDEX = {Category.CORRECT: 0, Category.DELAY: 1, Category.WRONG: 2, Catego
 DEFAULT_COSTS = SemanticCosts()
 
 
-def translate(directive: Directive | None, move: Move, previous: Move) -> tuple[Category, bool]:
+def translate(directive: Directive | None, move: Move, previous: Move, on_target: bool = True
+              ) -> tuple[Category, bool]:
     """Φ: the category of ``move`` under the current directive (None once all are done) and whether it
-    realizes that directive. Precedence follows the table of DESIGN §4, left to right."""
-    if directive is not None and move is REALIZING_MOVE[directive]:
+    realizes that directive. Precedence follows the table of DESIGN §4, left to right. ``on_target``: the move
+    ends in the directive's target lane (:func:`target_lanes`); only then can it realize the directive, and
+    otherwise it is judged as any other move (an F is a DELAY, a lateral move WRONG or OVERACT)."""
+    if directive is not None and move is REALIZING_MOVE[directive] and on_target:
         return Category.CORRECT, True
     if move is Move.F:
         return (Category.NEUTRAL if directive is None else Category.DELAY), False
     return (Category.OVERACT if move is previous else Category.WRONG), False
 
 
-def advance(directives: Sequence[Directive], k: int, move: Move, previous: Move) -> tuple[Category, int]:
-    """Φ with its bookkeeping: the category of ``move`` when ``k`` of ``directives`` are realized, and k after it.
+def target_lanes(directives: Sequence[Directive], start_lane: int) -> tuple[int, ...]:
+    """The lane each directive leaves the car in when the guide is followed from ``start_lane``: LEFT one lane
+    left of the previous directive's lane, RIGHT one right, KEEP the same (the first relative to the start).
+    A directive is realized only by its move into that lane, so detours the path makes in between (to pass
+    an obstacle) neither realize a directive nor cancel one: the wiggle FR, FL does not realize LEFT, and
+    LEFT, LEFT from the middle of three lanes targets a fourth lane, which does not exist."""
+    lanes, lane = [], start_lane
+    for directive in directives:
+        lane += LANE_DELTA[REALIZING_MOVE[directive]]
+        lanes.append(lane)
+    return tuple(lanes)
 
-    - A move that realizes the current directive a_{k+1} advances k by one (Φ's table, :func:`translate`).
+
+def advance(directives: Sequence[Directive], k: int, move: Move, previous: Move, on_target: bool = True
+            ) -> tuple[Category, int]:
+    """Φ with its bookkeeping: the category of ``move`` when ``k`` of ``directives`` are realized, and k after it
+    (docs/planner.md, "Reverting a realization").
+
+    - A move that realizes the current directive A[k] (its realizing move, into its target lane:
+      ``on_target``) advances k by one (Φ's table, :func:`translate`).
     - **Reverting a realization.** While a directive is still pending (k < T), a lateral move that does not
-      realize it and goes opposite to the most recent realized lateral directive A[p] (0-based: p the largest
-      index below k with A[p] LEFT or RIGHT) undoes that realization: k ← p, so A[p] and every KEEP realized
-      after it must be realized again. Its category and cost stay what the
-      table says (WRONG, or OVERACT when it repeats the previous move). Without this the wiggle FL, FR, FL
-      "realizes" LEFT, LEFT from the middle of three lanes for C_CORR + C_WRONG + C_CORR while the car ends up
-      one lane left of where it started.
+      realize it and goes opposite to the most recent realized lateral directive A[p] (p the largest index
+      below k with A[p] LEFT or RIGHT) undoes that realization: k ← p, so A[p] and every KEEP realized after
+      it must be realized again (A[p] by moving back into its target lane). Its category and cost stay what
+      the table says (WRONG, or OVERACT when it repeats the previous move). Without this the wiggle FL, FR,
+      FL would keep LEFT realized while the car drives back out of the lane it asked for.
     - Once every directive is realized (k = T) nothing is reverted: the lane change back to the route lane
       after the last directive is the ordinary end of a manoeuvre, priced by the table, and the plan stays
       complete. A realizing move never reverts (a RIGHT after a LEFT is what the guide asked for).
     """
     total = len(directives)
-    category, realizes = translate(directives[k] if k < total else None, move, previous)
+    category, realizes = translate(directives[k] if k < total else None, move, previous, on_target)
     if realizes:
         return category, k + 1
     if move is Move.F or k == total:
@@ -207,6 +225,10 @@ class PlanResult:
     time_ms: float = 0.0
     heuristic: str = "default"
     params: PlannerParams = field(default_factory=PlannerParams)
+    speed: float | None = None
+    """The speed [m/s] the path's lane changes are drivable at: the planned speed, or lower when only shorter
+    lane changes leave a path (the reference must then run at it). None when ``transition_rows`` was fixed by
+    the caller, or when only the one-row moves of the last resort leave a path (``reason`` then says so)."""
 
     @property
     def overacts(self) -> int:
@@ -221,6 +243,7 @@ class PlanResult:
             "cells": [list(c) for c in self.cells], "moves": [m.name for m in self.moves],
             "categories": [c.value for c in self.categories], "realized": [r.to_json() for r in self.realized],
             "expansions": self.expansions, "time_ms": round(self.time_ms, 4), "heuristic": self.heuristic,
+            "speed": None if self.speed is None else round(self.speed, 4),
             "params": {"theta": theta, **self.params.to_json()},
         }
 
@@ -238,24 +261,34 @@ def _heuristic_table(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic
     return params.w_goal * distance + params.w_rep * potential
 
 
-def move_rows(move: Move, transition_rows: int) -> int:
-    """Rows a move advances: one for F, ``transition_rows`` for a lane change."""
-    return 1 if move is Move.F else transition_rows
+def move_span(move: Move, previous: Move, transition_rows: int) -> tuple[int, int]:
+    """(rows the move advances, rows of it reported in the old lane) for ``move`` after ``previous``.
 
-
-def _switch_offset(transition_rows: int) -> int:
-    """Rows of a lateral move still reported in the old lane: the lane index switches after them, which is
-    where the reference centres the move's lane-change step (the middle of the span for an odd span)."""
-    return (transition_rows - 1) // 2
+    - F: one row.
+    - A lane change: n = ``transition_rows`` rows; the lane index switches after n // 2 of them, where the
+      reference centres the move's step (at most n·Δx long): the step starts no earlier than the move, so the
+      steps of consecutive moves never overlap and the first is never pushed forward by the start.
+    - A lane change right after one in the same direction continues it (a double lane change): it switches at
+      once and spans ceil((n+1)/2) rows. The reference only needs same-direction steps D/2 apart (their sum
+      keeps the single-step curvature bound), and this spacing leaves an opposite change after it a full D.
+    With n = 1 all three are the original one-row moves.
+    """
+    if move is Move.F:
+        return 1, 0
+    if move is previous:
+        return (transition_rows + 2) // 2, 0
+    return transition_rows, transition_rows // 2
 
 
 def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> list[list[tuple]]:
-    """For every cell index c = i·lanes + j: the cells a move from it reaches as (move, c', geometric cost, h(c')).
+    """For every cell index c = i·lanes + j and previous move m: at ``c·3 + m`` the cells a move reaches as
+    (move, c', geometric cost, h(c'), lane of c'); spans as :func:`move_span` says.
 
-    F goes to (i+1, j). A lateral move spans n = ``params.transition_rows`` rows to (i+n, j±1); while the car
-    is between lanes it needs both lanes, so rows i+1 … i+n-1 must be free in both and row i+n in the new lane.
-    Its geometric cost is the chord sqrt((n·Δx)² + W²) plus w_dev for each row it spans, in the lane the path
-    reports for that row, so a long move pays the same deviation as the rows it replaces.
+    The cells the path reports for the rows a move spans must be free, as every cell of a path is. (Requiring
+    both lanes over a lane change's whole span instead would close every slalom of the paper's scenes; how
+    close the smooth step passes an obstacle is judged on the reference by the refiner's acceptance and kept
+    clear by the MPC.) A lane change costs the chord sqrt((rows·Δx)² + W²) plus w_dev for each row it spans, in
+    the lane the path reports for that row, so a long move pays the same deviation as the rows it replaces.
 
     The table depends only on the grid and the (resolved) parameters, so it is built once per grid and reused
     by every search on it (like a graph library's adjacency structure)."""
@@ -263,50 +296,52 @@ def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> 
     table = grid.cache.get(cache_key)
     if table is not None:
         return table
-    span = params.transition_rows
-    assert span is not None, "resolve PlannerParams before searching"
+    n = params.transition_rows
+    assert n is not None, "resolve PlannerParams before searching"
     lanes, gj = grid.lanes, grid.goal[1]
     h = _heuristic_table(grid, params, heuristic).tolist()
     blocked = grid.blocked.tolist()
-    chord = math.hypot(span * grid.cell_length, grid.lane_width)
     deviation = params.w_dev * grid.lane_width
-    before = _switch_offset(span)
+    spans = {(m, p): move_span(m, p, n) for m in Move for p in Move}
     table = []
     for i in range(grid.rows):
         for j in range(lanes):
-            successors = []
-            if i + 1 < grid.rows and not blocked[i + 1][j]:
-                successors.append((int(Move.F), (i + 1) * lanes + j, grid.cell_length + deviation * abs(j - gj),
-                                   h[i + 1][j]))
-            end = i + span
-            if end < grid.rows:
-                for move in (Move.FL, Move.FR):
-                    j2 = j + LANE_DELTA[move]
-                    if not 0 <= j2 < lanes or blocked[end][j2]:
+            for previous in Move:
+                successors = []
+                for move in Move:
+                    rows, before = spans[move, previous]
+                    end, j2 = i + rows, j + LANE_DELTA[move]
+                    if end >= grid.rows or not 0 <= j2 < lanes:
                         continue
-                    if any(blocked[r][j] or blocked[r][j2] for r in range(i + 1, end)):
+                    if any(blocked[r][j if r - i <= before else j2] for r in range(i + 1, end + 1)):
                         continue
-                    cost = chord + deviation * (before * abs(j - gj) + (span - before) * abs(j2 - gj))
-                    successors.append((int(move), end * lanes + j2, cost, h[end][j2]))
-            table.append(successors)
+                    geometric = grid.cell_length if move is Move.F else math.hypot(rows * grid.cell_length,
+                                                                                    grid.lane_width)
+                    cost = geometric + deviation * (before * abs(j - gj) + (rows - before) * abs(j2 - gj))
+                    successors.append((int(move), end * lanes + j2, cost, h[end][j2], j2))
+                table.append(successors)
     grid.cache[cache_key] = table
     return table
 
 
 @functools.lru_cache(maxsize=256)
-def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts
-                    ) -> tuple[list[list[list[tuple]]], list[list[list[tuple[Category, int]]]]]:
-    """From Φ (:func:`advance`), for every k, previous move and move: the search's (semantic cost, k after the
-    move, state offset of (move, k') within a cell), and the (category, k') pair for tracing a path."""
+def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts) -> tuple[list, list]:
+    """From Φ (:func:`advance`), for every k, previous move and whether the move ends in A[k]'s target lane:
+    per move the search's (semantic cost, k after the move, state offset of (move, k') within a cell), and
+    the (category, k') pair for tracing a path."""
     layers = len(directives) + 1
     search, trace = [], []
     for k in range(layers):
         search_k, trace_k = [], []
         for previous in Move:
-            outcomes = [advance(directives, k, move, previous) for move in Move]
-            trace_k.append(outcomes)
-            search_k.append([(theta.of(category), k2, int(move) * layers + k2)
-                             for move, (category, k2) in zip(Move, outcomes, strict=True)])
+            both_search, both_trace = [], []
+            for on_target in (True, False):
+                outcomes = [advance(directives, k, move, previous, on_target) for move in Move]
+                both_trace.append(outcomes)
+                both_search.append([(theta.of(category), k2, int(move) * layers + k2)
+                                    for move, (category, k2) in zip(Move, outcomes, strict=True)])
+            search_k.append(both_search)
+            trace_k.append(both_trace)
         search.append(search_k)
         trace.append(trace_k)
     return search, trace
@@ -328,8 +363,10 @@ def plan_path(
     ``heuristic="none"`` makes the search Dijkstra's, which returns the minimum-cost path. Ties break on
     insertion order, so the same input always gives the same path. Lane changes span the rows the reference
     needs at ``speed`` (default: the grid's target speed) under ``reference_params``, unless
-    ``params.transition_rows`` fixes them. Never raises on an infeasible request: the result says why, and when
-    the path can realize only the first k' directives it is the best path for those k' (the rest dropped).
+    ``params.transition_rows`` fixes them; when no path fits those, shorter lane changes (down to the vehicle's
+    tightest curvature) are tried and the result's ``speed`` says how slow the path must then be driven.
+    Never raises on an infeasible request: the result says why, and when the path can realize only the first k'
+    directives it is the best path for those k' (the rest dropped).
     """
     started = time.perf_counter()
     directives = tuple(directives)
@@ -337,40 +374,76 @@ def plan_path(
         raise ValueError("directives need semantic costs: pass theta=SemanticCosts() or no directives")
     if heuristic not in ("default", "none"):
         raise ValueError(f"heuristic: expected 'default' or 'none', got {heuristic!r}")
+    derived = params.transition_rows is None
     params = params.resolved(grid, speed, reference_params)
+    spans = [params.transition_rows]
+    planned_speed = None
+    if derived:
+        planned_speed = speed if speed is not None else grid.target_speed
+        # When no path fits lane changes of the planned length, shorter ones down to the vehicle's tightest
+        # curvature are tried, each drivable at a lower speed: a slower plan beats none (or a partial one).
+        while spans[-1] > 1 and drivable_speed(spans[-1] - 1, grid.cell_length, grid.lane_width,
+                                               reference_params) is not None:
+            spans.append(spans[-1] - 1)
+        # The last resort is the original one-row move set: a path whose lane changes the reference smooths
+        # over more rows than the grid checked (the MPC then keeps the clearance). Its result says so.
+        if spans[-1] > 1:
+            spans.append(1)
     total = len(directives)
+    expansions = 0
 
     def result(**kwargs: object) -> PlanResult:
-        return PlanResult(directives=directives, theta=theta, heuristic=heuristic, params=params,
-                          time_ms=(time.perf_counter() - started) * 1e3, **kwargs)  # type: ignore[arg-type]
+        return PlanResult(directives=directives, theta=theta, heuristic=heuristic,
+                          time_ms=(time.perf_counter() - started) * 1e3, expansions=expansions,
+                          **kwargs)  # type: ignore[arg-type]
 
     (si, sj), (gi, gj) = grid.start, grid.goal
     if grid.blocked[si, sj]:
-        return result(found=False, complete=False, reason=f"start cell {grid.start} is blocked by obstacle(s) "
-                      f"{list(grid.blocked_by.get(grid.start, ()))}")
+        return result(found=False, complete=False, params=params, reason=f"start cell {grid.start} is blocked by "
+                      f"obstacle(s) {list(grid.blocked_by.get(grid.start, ()))}")
     if grid.blocked[gi, gj]:
-        return result(found=False, complete=False, reason=f"goal cell {grid.goal} is blocked by obstacle(s) "
-                      f"{list(grid.blocked_by.get(grid.goal, ()))}")
+        return result(found=False, complete=False, params=params, reason=f"goal cell {grid.goal} is blocked by "
+                      f"obstacle(s) {list(grid.blocked_by.get(grid.goal, ()))}")
 
-    successors = _successors(grid, params, heuristic)
-    moves, cost, expansions = _search(grid, successors, directives, theta, params.eps)
-    if moves is not None:
-        return _trace(grid, directives, theta, params, moves, cost, result, expansions, True, "")
-    if total == 0:
-        return result(found=False, complete=False, expansions=expansions,
-                      reason="no collision-free path reaches the goal cell")
-    # Realizing a prefix is monotone (a path that realizes k' directives also completes any shorter prefix:
-    # after the last one nothing is reverted), so the longest realizable prefix is the first one that completes.
-    for realizable in range(total - 1, -1, -1):
-        moves, cost, more = _search(grid, successors, directives[:realizable], theta, params.eps)
-        expansions += more
-        if moves is not None:
-            reason = (f"only {realizable} of {total} directives can be realized before the goal; directive "
-                      f"{realizable + 1} ({directives[realizable].value}) cannot be realized")
-            return _trace(grid, directives[:realizable], theta, params, moves, cost, result, expansions, False,
-                          reason)
-    return result(found=False, complete=False, expansions=expansions,
-                  reason="no collision-free path reaches the goal cell")
+    best: PlanResult | None = None
+    for span in spans:
+        if derived and span == 1 and spans[0] > 1 and best is not None:
+            break  # a drivable partial plan beats one the reference cannot drive
+        at = replace(params, transition_rows=span)
+        at_speed = None
+        if derived and span == spans[0]:
+            at_speed = planned_speed
+        elif derived:
+            at_speed = drivable_speed(span, grid.cell_length, grid.lane_width, reference_params)
+        successors = _successors(grid, at, heuristic)
+        # Realizing a prefix is monotone (a path that realizes k' directives also completes any shorter
+        # prefix: after the last one nothing is reverted), so the first prefix, longest first, that completes
+        # is the longest realizable one; its path is the partial plan.
+        for realizable in range(total, -1, -1):
+            moves, cost, more = _search(grid, successors, directives[:realizable], theta, at.eps)
+            expansions += more
+            if moves is None:
+                continue
+            reason = "" if realizable == total else (
+                f"only {realizable} of {total} directives can be realized before the goal; directive "
+                f"{realizable + 1} ({directives[realizable].value}) cannot be realized")
+            if derived and at_speed is None:
+                slowest = drivable_speed(spans[-2], grid.cell_length, grid.lane_width, reference_params)
+                reason = "; ".join(filter(None, (reason, (
+                    f"no path with drivable lane changes ({spans[0]} rows at {planned_speed:g} m/s, down to "
+                    f"{spans[-2]} rows at {slowest:.2f} m/s): planned with one-row lane changes, which the "
+                    f"reference smooths over more rows than the grid checked"))))
+            found = _trace(grid, directives[:realizable], theta, at, at_speed, moves, cost, result,
+                           realizable == total, reason)
+            if found.complete:
+                return found
+            if best is None or len(found.realized) > len(best.realized):
+                best = found
+            break
+    if best is not None:
+        return replace(best, directives=directives, expansions=expansions,
+                       time_ms=(time.perf_counter() - started) * 1e3)
+    return result(found=False, complete=False, params=params, reason="no collision-free path reaches the goal cell")
 
 
 def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Directive, ...],
@@ -379,10 +452,12 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
     total = len(directives)
     lanes = grid.lanes
     (si, sj), (gi, gj) = grid.start, grid.goal
-    # A state is an integer: ((cell · 3) + previous move) · (T + 1) + k. Without semantic costs the previous
-    # move changes no cost, so vanilla search keeps it at 0 and its state space is just the cells.
+    # A state is an integer: ((cell · 3) + previous move) · (T + 1) + k. The previous move sets the span of a
+    # lane change (a continued one is shorter), so vanilla search keeps it too, with k always 0.
     semantic = theta is not None
     step = _semantic_table(directives, theta)[0] if semantic else None
+    # The lane A[k] must be realized into; -1 once all are done (no lane matches, nothing more is realized).
+    targets = (*target_lanes(directives, sj), -1)
     layers = total + 1
     stride = 3 * layers
     start_cell, goal_cell = si * lanes + sj, gi * lanes + gj
@@ -407,9 +482,10 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
             break
         g = g_score[s]
         if semantic:
-            options = step[k][m_prev]  # type: ignore[index]
-            for m, c2, base, h2 in successors[c]:
-                semantic_cost, k2, offset = options[m]
+            on_target, off_target = step[k][m_prev]  # type: ignore[index]
+            target = targets[k]
+            for m, c2, base, h2, j2 in successors[c * 3 + m_prev]:
+                semantic_cost, k2, offset = (on_target if j2 == target else off_target)[m]
                 s2 = c2 * stride + offset
                 if closed[s2]:
                     continue
@@ -421,8 +497,8 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
                     counter += 1
                     push(heap, (g2 + h2, counter, s2, c2, m, k2))
         else:
-            for m, c2, base, h2 in successors[c]:
-                s2 = c2 * stride
+            for m, c2, base, h2, _ in successors[c * 3 + m_prev]:
+                s2 = c2 * stride + m
                 if closed[s2]:
                     continue
                 g2 = g + (base if base > eps else eps)
@@ -430,7 +506,7 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
                     g_score[s2] = g2
                     parent[s2] = s * 3 + m
                     counter += 1
-                    push(heap, (g2 + h2, counter, s2, c2, 0, 0))
+                    push(heap, (g2 + h2, counter, s2, c2, m, 0))
     if goal_state < 0:
         return None, math.inf, expansions
     path_moves: list[Move] = []
@@ -445,25 +521,26 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
 _MOVES = tuple(Move)
 
 
-def _trace(grid, directives, theta, params, path_moves, cost, result, expansions, complete, reason) -> PlanResult:
+def _trace(grid, directives, theta, params, speed, path_moves, cost, result, complete, reason) -> PlanResult:
     """Replay a move sequence through Φ to recover the cells (one per row), the categories and the standing
     realizations (a reverted realization is dropped; its directive is realized again later)."""
-    span = params.transition_rows
-    before = _switch_offset(span)
     i, j = grid.start
     cells = [(i, j)]
     categories: list[Category] = []
     realized: list[Realization] = []
     outcomes = _semantic_table(directives, theta)[1] if theta is not None else None
+    targets = target_lanes(directives, grid.start[1])
     previous, k = Move.F, 0
     for index, move in enumerate(path_moves):
-        rows, j2 = move_rows(move, span), j + LANE_DELTA[move]
+        (rows, before), j2 = move_span(move, previous, params.transition_rows), j + LANE_DELTA[move]
         cells.extend((i + r, j if r <= before else j2) for r in range(1, rows + 1))
         i, j = i + rows, j2
         if theta is None:
             categories.append(Category.NEUTRAL)
+            previous = move
             continue
-        category, k2 = outcomes[k][previous][move]  # type: ignore[index]
+        on_target = k < len(directives) and j == targets[k]
+        category, k2 = outcomes[k][previous][0 if on_target else 1][move]  # type: ignore[index]
         categories.append(category)
         del realized[k2:]
         if k2 > k:
@@ -472,7 +549,7 @@ def _trace(grid, directives, theta, params, path_moves, cost, result, expansions
         k = k2
         previous = move
     return result(found=True, complete=complete, reason=reason, cells=tuple(cells), moves=tuple(path_moves),
-                  categories=tuple(categories), cost=cost, realized=tuple(realized), expansions=expansions)
+                  categories=tuple(categories), cost=cost, realized=tuple(realized), params=params, speed=speed)
 
 
 def vanilla_astar(grid: LaneGrid, heuristic: Heuristic = "default", params: PlannerParams = PlannerParams(),
