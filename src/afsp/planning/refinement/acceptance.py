@@ -16,6 +16,11 @@ A trial is acceptable when all of these hold (numbers: :class:`AcceptanceRule` d
 
 Keep directives and merges (moves into a lane never driven before) carry no timing condition. The verdict
 lists every violated condition with the directive and the numbers, so a refiner can act on it.
+
+What is driven is the reference, so conditions 2-4 hold on the grid path **and** on the smooth reference when
+the feedback carries its measures (``reference_distance``, ``reference_clearance``): a plan whose grid cells
+keep 2 m from a car while its reference passes 0.3 m from it is not acceptable, and a pass that the grid
+triggers in time but the reference completes past the obstacle's rear is late.
 """
 
 from __future__ import annotations
@@ -80,6 +85,23 @@ def _obstacle(d) -> str:
     return f"{o.category} #{o.index} at x={o.x:.1f}" if o is not None else "no obstacle"
 
 
+def _timing(d, distance: float, on: str, rule: AcceptanceRule) -> list[Violation]:
+    """Conditions 2 and 3 for one directive, with ``distance`` measured on the grid path or (``on``) the
+    reference."""
+    if d.kind == "pass":
+        if distance > rule.pass_window:
+            return [Violation("premature", f"{_label(d)} triggered{on} {distance:.1f} m before the rear of "
+                              f"{_obstacle(d)} (window {rule.pass_window:g} m)", d.position)]
+        if distance < 0.0:
+            return [Violation("late", f"{_label(d)} triggered{on} {-distance:.1f} m past the rear of "
+                              f"{_obstacle(d)}", d.position)]
+    elif d.kind == "return" and distance < rule.return_margin:
+        where = f"{distance:.1f} m past" if distance >= 0 else f"{-distance:.1f} m before"
+        return [Violation("premature", f"{_label(d)} returned{on} {where} the front of {_obstacle(d)} "
+                          f"(needs >= {rule.return_margin:g} m past it)", d.position)]
+    return []
+
+
 def judge(feedback: TrialFeedback | dict, rule: AcceptanceRule = DEFAULT_RULE) -> Verdict:
     """Acceptable(feedback) with the reasons (module docstring). Takes the feedback or its JSON form."""
     if isinstance(feedback, dict):
@@ -94,25 +116,15 @@ def judge(feedback: TrialFeedback | dict, rule: AcceptanceRule = DEFAULT_RULE) -
     if steps != sorted(steps):
         violations.append(Violation("order", "directives were realized out of order"))
     for d in feedback.directives:
-        if not d.realized or d.distance is None or d.obstacle is None:
+        if not d.realized or d.obstacle is None:
             continue
-        if d.kind == "pass":
-            if d.distance > rule.pass_window:
-                violations.append(Violation(
-                    "premature", f"{_label(d)} triggered {d.distance:.1f} m before the rear of {_obstacle(d)} "
-                    f"(window {rule.pass_window:g} m)", d.position))
-            elif d.distance < 0.0:
-                violations.append(Violation(
-                    "late", f"{_label(d)} triggered {-d.distance:.1f} m past the rear of {_obstacle(d)}",
-                    d.position))
-        elif d.kind == "return" and d.distance < rule.return_margin:
-            where = (f"{d.distance:.1f} m past" if d.distance >= 0 else f"{-d.distance:.1f} m before")
-            violations.append(Violation(
-                "premature", f"{_label(d)} returned {where} the front of {_obstacle(d)} "
-                f"(needs >= {rule.return_margin:g} m past it)", d.position))
-    if feedback.min_clearance is not None and feedback.min_clearance < rule.min_clearance:
-        violations.append(Violation("clearance", f"path clearance {feedback.min_clearance:.2f} m is below "
-                                    f"{rule.min_clearance:g} m"))
+        for distance, on in ((d.distance, ""), (d.reference_distance, " on the reference")):
+            if distance is not None:
+                violations.extend(_timing(d, distance, on, rule))
+    for clearance, what in ((feedback.min_clearance, "path"), (feedback.reference_clearance, "reference")):
+        if clearance is not None and clearance < rule.min_clearance:
+            violations.append(Violation("clearance", f"{what} clearance {clearance:.2f} m is below "
+                                        f"{rule.min_clearance:g} m"))
     if feedback.overacts > rule.max_overacts:
         violations.append(Violation("overact", f"{feedback.overacts} OVERACT move(s) (repeated lateral moves)"))
     return Verdict(not violations, tuple(violations))

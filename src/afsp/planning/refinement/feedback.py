@@ -17,6 +17,12 @@ cells in the planner's grid; x extents are the true footprints'):
 * **merge** — a move towards the route lane into a lane never driven before: the first obstacle ahead in it,
   ``distance`` = obstacle rear − trigger x; no timing is judged.
 * **keep** — the nearest obstacle to the trigger point; ``distance`` = Euclidean clearance [m].
+
+What is driven is the smooth reference, not the grid path, so when the trial's reference is given the same
+measures are taken on it too: ``reference_distance`` uses, instead of the grid's trigger cell, the first point
+where the reference reaches the target lane's centre (within ``LANE_REACHED`` m) after the realizing move
+starts, with the same obstacle and sign; ``reference_clearance`` is the smallest distance from the reference
+(between the start and the goal) to a true obstacle. Acceptance judges both.
 """
 
 from __future__ import annotations
@@ -26,12 +32,17 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from afsp.planning.grid import Footprint, LaneGrid
-from afsp.planning.semantic_astar import Category, Move, PlanResult, SemanticCosts
+from afsp.planning.reference import ReferenceTrajectory
+from afsp.planning.semantic_astar import LANE_DELTA, REALIZING_MOVE, Category, Move, PlanResult, SemanticCosts
 from afsp.scenario.model import Directive
 
 DirectiveKind = Literal["pass", "return", "merge", "keep"]
-FEEDBACK_VERSION = 1
+FEEDBACK_VERSION = 2
+LANE_REACHED = 0.05
+"""[m] how close to a lane's centre the reference must be to count as having reached that lane."""
 _CLEARANCE_SAMPLES = 6
 """Points per move segment at which the path's clearance is measured (cell centres included)."""
 
@@ -71,6 +82,9 @@ class DirectiveFeedback:
     """[m], sign convention by ``kind``."""
     clearance: float | None = None
     """Distance [m] from the trigger point to the nearest true obstacle."""
+    reference_distance: float | None = None
+    """``distance`` measured where the reference reaches the target lane (None: no reference, or it never
+    reaches it)."""
 
     def to_json(self) -> dict:
         return {
@@ -80,6 +94,7 @@ class DirectiveFeedback:
             "obstacle": self.obstacle.to_json() if self.obstacle else None,
             "distance": None if self.distance is None else round(self.distance, 3),
             "clearance": None if self.clearance is None or math.isinf(self.clearance) else round(self.clearance, 3),
+            "reference_distance": None if self.reference_distance is None else round(self.reference_distance, 3),
         }
 
 
@@ -104,6 +119,8 @@ class TrialFeedback:
     categories: dict[str, int] = field(default_factory=dict)
     cost: float | None = None
     artifact: str | None = None
+    reference_clearance: float | None = None
+    """Smallest distance [m] from the reference, between the start and the goal, to a true obstacle."""
 
     def to_json(self) -> dict:
         return {
@@ -114,6 +131,7 @@ class TrialFeedback:
             "overacts": self.overacts, "contradictions": self.contradictions, "detours": self.detours,
             "categories": dict(self.categories), "cost": None if self.cost is None else round(self.cost, 4),
             "artifact": self.artifact,
+            "reference_clearance": None if self.reference_clearance is None else round(self.reference_clearance, 3),
         }
 
     @classmethod
@@ -127,14 +145,14 @@ class TrialFeedback:
                 kind=d["kind"], step=d.get("step"), cell=tuple(d["cell"]) if d.get("cell") else None,
                 xy=tuple(d["xy"]) if d.get("xy") else None,
                 obstacle=RelatedObstacle(**o) if o else None, distance=d.get("distance"),
-                clearance=d.get("clearance")))
+                clearance=d.get("clearance"), reference_distance=d.get("reference_distance")))
         return cls(trial=int(data["trial"]), theta=SemanticCosts(*data["theta"]),
                    guidance=tuple(Directive(g) for g in data.get("guidance", [])), found=bool(data["found"]),
                    complete=bool(data["complete"]), reason=data.get("reason", ""), directives=tuple(directives),
                    min_clearance=data.get("min_clearance"), overacts=int(data.get("overacts", 0)),
                    contradictions=int(data.get("contradictions", 0)), detours=int(data.get("detours", 0)),
                    categories=dict(data.get("categories", {})), cost=data.get("cost"),
-                   artifact=data.get("artifact"))
+                   artifact=data.get("artifact"), reference_clearance=data.get("reference_clearance"))
 
 
 def x_extent(f: Footprint) -> tuple[float, float]:
@@ -171,8 +189,29 @@ def path_clearance(grid: LaneGrid, cells: tuple[tuple[int, int], ...]) -> float 
     return best
 
 
-def build_feedback(grid: LaneGrid, result: PlanResult, trial: int, artifact: str | None = None) -> TrialFeedback:
-    """Turn a plan into the trial's feedback (module docstring)."""
+def reference_clearance(grid: LaneGrid, reference: ReferenceTrajectory | None) -> float | None:
+    """Minimum clearance [m] of the reference's samples between the start and the goal (the reference is
+    sampled at most 0.5 m apart); None without a reference or obstacles."""
+    if reference is None or not grid.obstacles:
+        return None
+    x_goal = grid.cell_center(*grid.goal)[0]
+    inside = (reference.x >= grid.origin_x) & (reference.x <= x_goal)
+    if not np.any(inside):
+        return None
+    xs, ys = reference.x[inside], reference.y[inside]
+    return float(min(np.min(f.distance_field(xs, ys)) for f in grid.obstacles))
+
+
+def reference_arrival(grid: LaneGrid, reference: ReferenceTrajectory, lane: int, after_x: float) -> float | None:
+    """The first x [m] at or after ``after_x`` where the reference is at ``lane``'s centre; None if never."""
+    at = (reference.x >= after_x) & (np.abs(reference.y - grid.lane_y(lane)) <= LANE_REACHED)
+    hits = np.flatnonzero(at)
+    return float(reference.x[hits[0]]) if hits.size else None
+
+
+def build_feedback(grid: LaneGrid, result: PlanResult, trial: int, artifact: str | None = None,
+                   reference: ReferenceTrajectory | None = None) -> TrialFeedback:
+    """Turn a plan (and, when given, its reference) into the trial's feedback (module docstring)."""
     directives = result.directives
     theta = result.theta if result.theta is not None else SemanticCosts()
     if not result.found:
@@ -192,7 +231,7 @@ def build_feedback(grid: LaneGrid, result: PlanResult, trial: int, artifact: str
         r = result.realized[p]
         step, (_, tj) = r.index, r.cell
         tx, ty = r.xy
-        _, j0 = cells[step]
+        j0 = tj - LANE_DELTA[REALIZING_MOVE[d]]
         if d is Directive.KEEP:
             nearest = min(grid.obstacles, key=lambda f: f.distance(tx, ty), default=None)
             entries.append(DirectiveFeedback(p, d, True, "keep", step, r.cell, r.xy,
@@ -205,7 +244,7 @@ def build_feedback(grid: LaneGrid, result: PlanResult, trial: int, artifact: str
             distance = x_extent(obstacle)[0] - tx if obstacle else None
             kind: DirectiveKind = "pass"
         else:
-            departure = next((m for m in range(step - 1, -1, -1)
+            departure = next((m for m in range(r.cell[0] - 1, -1, -1)
                               if cells[m][1] == tj and cells[m + 1][1] != tj), None)
             if departure is None:
                 ahead = [f for f in by_lane.get(tj, []) if x_extent(f)[1] > tx]
@@ -222,8 +261,17 @@ def build_feedback(grid: LaneGrid, result: PlanResult, trial: int, artifact: str
                     obstacle = min(candidates, key=lambda f: x_extent(f)[0], default=None)
                 distance = tx - x_extent(obstacle)[1] if obstacle else None
                 kind = "return"
+        reference_distance = None
+        if reference is not None and obstacle is not None:
+            # The realizing move starts on the last row before the realization that is not yet in lane tj.
+            start_row = next((m for m in range(r.cell[0] - 1, -1, -1) if cells[m][1] != tj), 0)
+            arrival = reference_arrival(grid, reference, tj, grid.cell_center(*cells[start_row])[0])
+            if arrival is not None:
+                rear, front = x_extent(obstacle)
+                reference_distance = arrival - front if kind == "return" else rear - arrival
         entries.append(DirectiveFeedback(p, d, True, kind, step, r.cell, r.xy,
-                                         _related(obstacle) if obstacle else None, distance, r.clearance))
+                                         _related(obstacle) if obstacle else None, distance, r.clearance,
+                                         reference_distance))
     # Φ's categories already say which lateral moves were contradictions (before k = T) or extra weaving.
     done_at = result.realized[-1].index if result.complete and result.realized else -1
     contradictions = detours = 0
@@ -239,4 +287,5 @@ def build_feedback(grid: LaneGrid, result: PlanResult, trial: int, artifact: str
         directives=tuple(entries), min_clearance=path_clearance(grid, cells), overacts=result.overacts,
         contradictions=contradictions, detours=detours,
         categories=dict(Counter(c.value for c in result.categories)),
-        cost=None if math.isinf(result.cost) else result.cost, artifact=artifact)
+        cost=None if math.isinf(result.cost) else result.cost, artifact=artifact,
+        reference_clearance=reference_clearance(grid, reference))

@@ -224,7 +224,7 @@ class ToolBox:
         # Timings differ between runs; the id depends only on what determines the path.
         key = {"guidance": [d.value for d in directives], "theta": list(costs), "cells": data["cells"]}
         artifact = self.artifacts.put(f"{self.scene}-t{trial}", data, key)
-        feedback = build_feedback(self.grid, planned.result, trial, artifact)
+        feedback = build_feedback(self.grid, planned.result, trial, artifact, planned.reference)
         verdict = judge(feedback, self.rule)
         self.trials.append(TrialRecord(feedback, verdict, planned))
         log.info("trial %d theta %s acceptable %s", trial, list(costs), verdict.acceptable)
