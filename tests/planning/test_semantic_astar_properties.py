@@ -96,6 +96,8 @@ def score(grid, moves, directives, costs, n, params=PlannerParams()):
                 semantic = costs.c_over if move == previous else costs.c_wrong
                 lateral = [p for p in standing if directives[p] is not Directive.KEEP]
                 if current is not None and lateral and LATERAL[WANTED[directives[lateral[-1]]]] == -LATERAL[move]:
+                    undone = standing[standing.index(lateral[-1]):]
+                    semantic -= len(undone) * costs.c_corr  # their rewards are taken back
                     del standing[standing.index(lateral[-1]):]
         total += max(geometric + semantic, params.eps)
         previous = move

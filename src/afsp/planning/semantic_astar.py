@@ -116,9 +116,11 @@ def advance(directives: Sequence[Directive], k: int, move: Move, previous: Move,
     - **Reverting a realization.** While a directive is still pending (k < T), a lateral move that does not
       realize it and goes opposite to the most recent realized lateral directive A[p] (p the largest index
       below k with A[p] LEFT or RIGHT) undoes that realization: k ← p, so A[p] and every KEEP realized after
-      it must be realized again (A[p] by moving back into its target lane). Its category and cost stay what
-      the table says (WRONG, or OVERACT when it repeats the previous move). Without this the wiggle FL, FR,
-      FL would keep LEFT realized while the car drives back out of the lane it asked for.
+      it must be realized again (A[p] by moving back into its target lane). Its category is what the table
+      says (WRONG, or OVERACT when it repeats the previous move), and its cost adds back the C_CORR each
+      undone realization earned (:func:`semantic_cost`): undoing and redoing a directive costs C_WRONG, not
+      C_WRONG + C_CORR = 0. Without this the wiggle FL, FR, FL would keep LEFT realized while the car drives
+      back out of the lane it asked for.
     - Once every directive is realized (k = T) nothing is reverted: the lane change back to the route lane
       after the last directive is the ordinary end of a manoeuvre, priced by the table, and the plan stays
       complete. A realizing move never reverts (a RIGHT after a LEFT is what the guide asked for).
@@ -324,6 +326,13 @@ def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> 
     return table
 
 
+def semantic_cost(theta: SemanticCosts, category: Category, k: int, k_after: int) -> float:
+    """The semantic cost of a move that takes k to ``k_after``: θ of its category, and for a move that reverts
+    realizations (k_after < k) their rewards back, -C_CORR each, so that every directive earns C_CORR once,
+    for the realization that stands, and undoing one costs its category's price on top of the reward lost."""
+    return theta.of(category) - max(k - k_after, 0) * theta.c_corr
+
+
 @functools.lru_cache(maxsize=256)
 def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts) -> tuple[list, list]:
     """From Φ (:func:`advance`), for every k, previous move and whether the move ends in A[k]'s target lane:
@@ -338,7 +347,7 @@ def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts) -> 
             for on_target in (True, False):
                 outcomes = [advance(directives, k, move, previous, on_target) for move in Move]
                 both_trace.append(outcomes)
-                both_search.append([(theta.of(category), k2, int(move) * layers + k2)
+                both_search.append([(semantic_cost(theta, category, k, k2), k2, int(move) * layers + k2)
                                     for move, (category, k2) in zip(Move, outcomes, strict=True)])
             search_k.append(both_search)
             trace_k.append(both_trace)
