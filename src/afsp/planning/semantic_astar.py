@@ -429,7 +429,8 @@ def plan_path(
         # prefix: after the last one nothing is reverted), so the first prefix, longest first, that completes
         # is the longest realizable one; its path is the partial plan.
         for realizable in range(total, -1, -1):
-            moves, cost, more = _search(grid, successors, directives[:realizable], theta, at.eps)
+            moves, cost, more = _search(grid, successors, directives[:realizable], theta, at.eps,
+                                        heuristic == "default")
             expansions += more
             if moves is None:
                 continue
@@ -456,8 +457,13 @@ def plan_path(
 
 
 def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Directive, ...],
-            theta: SemanticCosts | None, eps: float) -> tuple[list[Move] | None, float, int]:
-    """A* (Dijkstra with h ≡ 0) to a goal state with k = T: its moves and cost, or None, and the expansions."""
+            theta: SemanticCosts | None, eps: float, guided: bool = True) -> tuple[list[Move] | None, float, int]:
+    """A* (Dijkstra with h ≡ 0) to a goal state with k = T: its moves and cost, or None, and the expansions.
+
+    ``guided``: the heuristic also counts the rewards still to come, (T - k)·C_CORR, so that a state that has
+    realized fewer directives is not judged worse for rewards it will still earn; without it the search runs
+    down whichever branch realized its directives first (with lane changes spanning several rows, the first
+    goal it pops is then far from the cheapest)."""
     total = len(directives)
     lanes = grid.lanes
     (si, sj), (gi, gj) = grid.start, grid.goal
@@ -465,6 +471,7 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
     # lane change (a continued one is shorter), so vanilla search keeps it too, with k always 0.
     semantic = theta is not None
     step = _semantic_table(directives, theta)[0] if semantic else None
+    pending = [(total - k) * theta.c_corr if semantic and guided else 0.0 for k in range(total + 1)]
     # The lane A[k] must be realized into; -1 once all are done (no lane matches, nothing more is realized).
     targets = (*target_lanes(directives, sj), -1)
     layers = total + 1
@@ -504,7 +511,7 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
                     g_score[s2] = g2
                     parent[s2] = s * 3 + m
                     counter += 1
-                    push(heap, (g2 + h2, counter, s2, c2, m, k2))
+                    push(heap, (g2 + h2 + pending[k2], counter, s2, c2, m, k2))
         else:
             for m, c2, base, h2, _ in successors[c * 3 + m_prev]:
                 s2 = c2 * stride + m
