@@ -68,8 +68,9 @@ def sequences(grid, n):
         yield from extend(0, grid.start[1], "F", [])
 
 
-def score(grid, moves, directives, costs, n, params=PlannerParams()):
-    """(cost, realized k at the end) of a move sequence, straight from the written rules."""
+def score(grid, moves, directives, costs, n, params=PlannerParams(), legacy=False):
+    """(cost, realized k at the end) of a move sequence, straight from the written rules (``legacy``: the
+    original table alone, without target lanes or reverting)."""
     width = grid.lane_width
     lanes = row_lanes(grid.start[1], moves, n)
     route = grid.goal[1]
@@ -87,7 +88,7 @@ def score(grid, moves, directives, costs, n, params=PlannerParams()):
         if costs is not None:
             k = len(standing)
             current = directives[k] if k < len(directives) else None
-            if current is not None and move == WANTED[current] and lanes[row] == wanted_lane[k]:
+            if current is not None and move == WANTED[current] and (legacy or lanes[row] == wanted_lane[k]):
                 semantic = costs.c_corr
                 standing.append(k)
             elif move == "F":
@@ -95,7 +96,8 @@ def score(grid, moves, directives, costs, n, params=PlannerParams()):
             else:
                 semantic = costs.c_over if move == previous else costs.c_wrong
                 lateral = [p for p in standing if directives[p] is not Directive.KEEP]
-                if current is not None and lateral and LATERAL[WANTED[directives[lateral[-1]]]] == -LATERAL[move]:
+                reverts = lateral and LATERAL[WANTED[directives[lateral[-1]]]] == -LATERAL[move]
+                if current is not None and reverts and not legacy:
                     undone = standing[standing.index(lateral[-1]):]
                     semantic -= len(undone) * costs.c_corr  # their rewards are taken back
                     del standing[standing.index(lateral[-1]):]
@@ -155,6 +157,32 @@ def test_dijkstra_returns_the_brute_force_minimum(problem):
             # The partial path realizes the longest realizable prefix (at least what any path keeps at the end).
             assert result.found and len(result.realized) >= best
             assert f"only {len(result.realized)} of {len(directives)}" in result.reason
+
+
+@given(problems())
+def test_the_legacy_switch_is_the_original_search(problem):
+    grid, directives, costs, _ = problem
+    result = plan_path(grid, directives, costs, heuristic="none", params=PlannerParams(legacy=True))
+    assert result.params.transition_rows == 1
+    scored = [(score(grid, m, directives, costs, 1, legacy=True), m) for m in sequences(grid, 1)
+              if row_lanes(grid.start[1], m, 1)[-1] == grid.goal[1]]
+    complete = [c for (c, k), _ in scored if k == len(directives)]
+    assert result.complete == bool(complete)
+    if complete:
+        assert math.isclose(result.cost, min(complete), rel_tol=1e-9, abs_tol=1e-9)
+
+
+def test_the_legacy_switch_reproduces_the_original_paths():
+    """Paths and costs printed by the search before issue 14 (commit 824a9ff) on the paper's scenes."""
+    from afsp.planning import plan_scenario
+    from afsp.scenario import load_scenario
+
+    recorded = {"paper-s1": (85.388, "10012222222222222211111111111"),
+                "paper-s2": (108.459, "10000122221111122221000000111"),
+                "paper-s3": (108.159, "10000122211111122210000001111")}
+    for name, (cost, lanes) in recorded.items():
+        result = plan_scenario(load_scenario(name), params=PlannerParams(legacy=True)).result
+        assert round(result.cost, 3) == cost and "".join(str(j) for _, j in result.cells) == lanes
 
 
 @given(problems())

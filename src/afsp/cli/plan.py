@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from afsp.cli.app import app, print_json, user_errors
-from afsp.planning import SemanticCosts, parse_guide, plan_scenario
+from afsp.planning import PlannerParams, SemanticCosts, parse_guide, plan_scenario
 from afsp.scenario import load_scenario
 
 
@@ -21,6 +21,11 @@ def plan(
     heuristic: str = typer.Option("default", "--heuristic", help="default (distance + repulsive potential) or "
                                   "none (Dijkstra: exact minimum cost)."),
     vanilla: bool = typer.Option(False, "--vanilla", help="Vanilla A*: no directives, no semantic costs."),
+    transition_rows: int | None = typer.Option(None, "--transition-rows", help="Rows a lane change spans "
+                                               "(default: what the reference needs at the target speed; 1: the "
+                                               "original one-row moves)."),
+    legacy: bool = typer.Option(False, "--legacy", help="The original search exactly (one-row moves, no target "
+                                "lanes, no reverting), for regression runs."),
     plot: Path | None = typer.Option(None, "--plot", help="Write a figure of the grid, obstacles and path."),
     json_out: bool = typer.Option(False, "--json", help="Print the plan as JSON (DESIGN §9)."),
 ) -> None:
@@ -30,7 +35,9 @@ def plan(
     loaded = load_scenario(scenario)
     costs = SemanticCosts.parse(theta) if theta else SemanticCosts()
     directives = parse_guide(guide) if guide else None
-    planned = plan_scenario(loaded, directives, costs, vanilla=vanilla, heuristic=heuristic)  # type: ignore[arg-type]
+    params = PlannerParams(transition_rows=transition_rows, legacy=legacy)
+    planned = plan_scenario(loaded, directives, costs, vanilla=vanilla, heuristic=heuristic,  # type: ignore[arg-type]
+                            params=params)
     result = planned.result
     if plot is not None:
         from afsp.experiments.plots import PlanDrawing, save_plan_figure
@@ -45,6 +52,8 @@ def plan(
     typer.echo(f"scenario {loaded.name}  directives {directives_text}  heuristic {heuristic}")
     typer.echo(f"found {result.found}  complete {result.complete}  cost {result.cost:.3f}  "
                f"expansions {result.expansions}  time {result.time_ms:.3f} ms")
+    drivable = f", drivable at {result.speed:g} m/s" if result.speed is not None else ""
+    typer.echo(f"lane changes span {result.params.transition_rows} rows{drivable}")
     if result.reason:
         typer.echo(f"reason: {result.reason}")
     if result.found:

@@ -160,6 +160,11 @@ class PlannerParams:
     1 is the one-row move set of the original search, which the reference cannot drive at speed (kept for
     regression runs of the old behaviour)."""
 
+    legacy: bool = False
+    """The original search, exactly, for regression runs of the old behaviour: one-row moves (whatever
+    ``transition_rows`` says), Φ without target lanes or reverting, and the heuristic without the pending
+    rewards. Its paths realize directives the reference cannot drive and let a wiggle realize LEFT, LEFT."""
+
     def __post_init__(self) -> None:
         rows = self.transition_rows
         if rows is not None and (isinstance(rows, bool) or not isinstance(rows, int) or rows < 1):
@@ -167,12 +172,14 @@ class PlannerParams:
 
     def to_json(self) -> dict:
         return {"eps": self.eps, "w_dev": self.w_dev, "w_goal": self.w_goal, "w_rep": self.w_rep,
-                "influence": self.influence, "transition_rows": self.transition_rows}
+                "influence": self.influence, "transition_rows": self.transition_rows, "legacy": self.legacy}
 
     def resolved(self, grid: LaneGrid, speed: float | None = None,
                  reference_params: ReferenceParams = ReferenceParams()) -> PlannerParams:
         """These parameters with ``transition_rows`` fixed: kept when set, else derived at ``speed`` (default:
         the grid's target speed)."""
+        if self.legacy:
+            return replace(self, transition_rows=1)
         if self.transition_rows is not None:
             return self
         speed = speed if speed is not None else grid.target_speed
@@ -326,6 +333,11 @@ def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> 
     return table
 
 
+def _legacy_advance(directives: Sequence[Directive], k: int, move: Move, previous: Move) -> tuple[Category, int]:
+    category, realizes = translate(directives[k] if k < len(directives) else None, move, previous)
+    return category, k + int(realizes)
+
+
 def semantic_cost(theta: SemanticCosts, category: Category, k: int, k_after: int) -> float:
     """The semantic cost of a move that takes k to ``k_after``: θ of its category, and for a move that reverts
     realizations (k_after < k) their rewards back, -C_CORR each, so that every directive earns C_CORR once,
@@ -334,7 +346,8 @@ def semantic_cost(theta: SemanticCosts, category: Category, k: int, k_after: int
 
 
 @functools.lru_cache(maxsize=256)
-def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts) -> tuple[list, list]:
+def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts, legacy: bool = False
+                    ) -> tuple[list, list]:
     """From Φ (:func:`advance`), for every k, previous move and whether the move ends in A[k]'s target lane:
     per move the search's (semantic cost, k after the move, state offset of (move, k') within a cell), and
     the (category, k') pair for tracing a path."""
@@ -345,7 +358,10 @@ def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts) -> 
         for previous in Move:
             both_search, both_trace = [], []
             for on_target in (True, False):
-                outcomes = [advance(directives, k, move, previous, on_target) for move in Move]
+                if legacy:  # the original Φ: any realizing move realizes, nothing is reverted
+                    outcomes = [_legacy_advance(directives, k, move, previous) for move in Move]
+                else:
+                    outcomes = [advance(directives, k, move, previous, on_target) for move in Move]
                 both_trace.append(outcomes)
                 both_search.append([(semantic_cost(theta, category, k, k2), k2, int(move) * layers + k2)
                                     for move, (category, k2) in zip(Move, outcomes, strict=True)])
@@ -383,7 +399,7 @@ def plan_path(
         raise ValueError("directives need semantic costs: pass theta=SemanticCosts() or no directives")
     if heuristic not in ("default", "none"):
         raise ValueError(f"heuristic: expected 'default' or 'none', got {heuristic!r}")
-    derived = params.transition_rows is None
+    derived = params.transition_rows is None and not params.legacy
     params = params.resolved(grid, speed, reference_params)
     spans = [params.transition_rows]
     planned_speed = None
@@ -414,50 +430,52 @@ def plan_path(
         return result(found=False, complete=False, params=params, reason=f"goal cell {grid.goal} is blocked by "
                       f"obstacle(s) {list(grid.blocked_by.get(grid.goal, ()))}")
 
-    best: PlanResult | None = None
-    for span in spans:
-        if derived and span == 1 and spans[0] > 1 and best is not None:
-            break  # a drivable partial plan beats one the reference cannot drive
+    def attempt(span: int, realizable: int) -> PlanResult | None:
+        """The best path with lane changes over ``span`` rows realizing the first ``realizable`` directives."""
+        nonlocal expansions
         at = replace(params, transition_rows=span)
+        moves, cost, more = _search(grid, _successors(grid, at, heuristic), directives[:realizable], theta,
+                                    at.eps, heuristic == "default" and not at.legacy, at.legacy)
+        expansions += more
+        if moves is None:
+            return None
         at_speed = None
         if derived and span == spans[0]:
             at_speed = planned_speed
         elif derived:
             at_speed = drivable_speed(span, grid.cell_length, grid.lane_width, reference_params)
-        successors = _successors(grid, at, heuristic)
-        # Realizing a prefix is monotone (a path that realizes k' directives also completes any shorter
-        # prefix: after the last one nothing is reverted), so the first prefix, longest first, that completes
-        # is the longest realizable one; its path is the partial plan.
-        for realizable in range(total, -1, -1):
-            moves, cost, more = _search(grid, successors, directives[:realizable], theta, at.eps,
-                                        heuristic == "default")
-            expansions += more
-            if moves is None:
-                continue
-            reason = "" if realizable == total else (
-                f"only {realizable} of {total} directives can be realized before the goal; directive "
-                f"{realizable + 1} ({directives[realizable].value}) cannot be realized")
-            if derived and at_speed is None:
-                slowest = drivable_speed(spans[-2], grid.cell_length, grid.lane_width, reference_params)
-                reason = "; ".join(filter(None, (reason, (
-                    f"no path with drivable lane changes ({spans[0]} rows at {planned_speed:g} m/s, down to "
-                    f"{spans[-2]} rows at {slowest:.2f} m/s): planned with one-row lane changes, which the "
-                    f"reference smooths over more rows than the grid checked"))))
-            found = _trace(grid, directives[:realizable], theta, at, at_speed, moves, cost, result,
-                           realizable == total, reason)
-            if found.complete:
-                return found
-            if best is None or len(found.realized) > len(best.realized):
-                best = found
-            break
-    if best is not None:
-        return replace(best, directives=directives, expansions=expansions,
-                       time_ms=(time.perf_counter() - started) * 1e3)
+        reason = "" if realizable == total else (
+            f"only {realizable} of {total} directives can be realized before the goal; directive "
+            f"{realizable + 1} ({directives[realizable].value}) cannot be realized")
+        if derived and span == 1 and spans[0] > 1:
+            slowest = drivable_speed(spans[-2], grid.cell_length, grid.lane_width, reference_params)
+            reason = "; ".join(filter(None, (reason, (
+                f"no path with drivable lane changes ({spans[0]} rows at {planned_speed:g} m/s, down to "
+                f"{spans[-2]} rows at {slowest:.2f} m/s): planned with one-row lane changes, which the "
+                f"reference smooths over more rows than the grid checked"))))
+        return _trace(grid, directives[:realizable], theta, at, at_speed, moves, cost, result,
+                      realizable == total, reason)
+
+    # Preference, first found wins: every directive with drivable lane changes (the longest span first, i.e.
+    # the fastest); then the longest prefix of them with drivable lane changes (realizing a prefix is
+    # monotone: a path that realizes k' directives also completes any shorter prefix, since after the last
+    # one nothing is reverted); only then, where nothing is drivable, the one-row moves of the last resort.
+    drivable = [span for span in spans if span > 1 or not derived or spans[0] == 1]
+    last_resort = [span for span in spans if span not in drivable]
+    order = [(span, total) for span in drivable]
+    order += [(span, k) for k in range(total - 1, -1, -1) for span in drivable]
+    order += [(span, k) for span in last_resort for k in range(total, -1, -1)]
+    for span, realizable in order:
+        found = attempt(span, realizable)
+        if found is not None:
+            return replace(found, directives=directives, expansions=expansions,
+                           time_ms=(time.perf_counter() - started) * 1e3)
     return result(found=False, complete=False, params=params, reason="no collision-free path reaches the goal cell")
 
 
 def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Directive, ...],
-            theta: SemanticCosts | None, eps: float, guided: bool = True) -> tuple[list[Move] | None, float, int]:
+            theta: SemanticCosts | None, eps: float, guided: bool = True, legacy: bool = False
+            ) -> tuple[list[Move] | None, float, int]:
     """A* (Dijkstra with h ≡ 0) to a goal state with k = T: its moves and cost, or None, and the expansions.
 
     ``guided``: the heuristic also counts the rewards still to come, (T - k)·C_CORR, so that a state that has
@@ -470,7 +488,7 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
     # A state is an integer: ((cell · 3) + previous move) · (T + 1) + k. The previous move sets the span of a
     # lane change (a continued one is shorter), so vanilla search keeps it too, with k always 0.
     semantic = theta is not None
-    step = _semantic_table(directives, theta)[0] if semantic else None
+    step = _semantic_table(directives, theta, legacy)[0] if semantic else None
     pending = [(total - k) * theta.c_corr if semantic and guided else 0.0 for k in range(total + 1)]
     # The lane A[k] must be realized into; -1 once all are done (no lane matches, nothing more is realized).
     targets = (*target_lanes(directives, sj), -1)
@@ -544,7 +562,7 @@ def _trace(grid, directives, theta, params, speed, path_moves, cost, result, com
     cells = [(i, j)]
     categories: list[Category] = []
     realized: list[Realization] = []
-    outcomes = _semantic_table(directives, theta)[1] if theta is not None else None
+    outcomes = _semantic_table(directives, theta, params.legacy)[1] if theta is not None else None
     targets = target_lanes(directives, grid.start[1])
     previous, k = Move.F, 0
     for index, move in enumerate(path_moves):
