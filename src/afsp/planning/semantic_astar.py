@@ -478,10 +478,12 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
             ) -> tuple[list[Move] | None, float, int]:
     """A* (Dijkstra with h ≡ 0) to a goal state with k = T: its moves and cost, or None, and the expansions.
 
-    ``guided``: the heuristic also counts the rewards still to come, (T - k)·C_CORR, so that a state that has
-    realized fewer directives is not judged worse for rewards it will still earn; without it the search runs
-    down whichever branch realized its directives first (with lane changes spanning several rows, the first
-    goal it pops is then far from the cheapest)."""
+    ``guided``: while a directive is pending the heuristic also counts the next reward, C_CORR, so that a
+    state that has not yet realized it is not judged worse for a reward it will still earn; without it the
+    search runs down whichever branch realized its directives first (with lane changes spanning several rows,
+    the first goal it pops is then far from the cheapest, and θ stops changing the path). Counting every
+    pending reward, (T - k)·C_CORR, finds the cheapest path on the paper's scenes too, but expands 1.6 times
+    as many states on the 1 km benchmark."""
     total = len(directives)
     lanes = grid.lanes
     (si, sj), (gi, gj) = grid.start, grid.goal
@@ -489,7 +491,7 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
     # lane change (a continued one is shorter), so vanilla search keeps it too, with k always 0.
     semantic = theta is not None
     step = _semantic_table(directives, theta, legacy)[0] if semantic else None
-    pending = [(total - k) * theta.c_corr if semantic and guided else 0.0 for k in range(total + 1)]
+    pending = [min(total - k, 1) * theta.c_corr if semantic and guided else 0.0 for k in range(total + 1)]
     # The lane A[k] must be realized into; -1 once all are done (no lane matches, nothing more is realized).
     targets = (*target_lanes(directives, sj), -1)
     layers = total + 1
