@@ -52,13 +52,15 @@ def test_path_generate_returns_feedback_not_the_path_and_stores_the_plan():
     for d in (left, right):
         assert d["obstacle"]["index"] == 0
         assert (d["obstacle"]["rear"], d["obstacle"]["front"]) == (28.0, 32.0)
-        assert d["xy"][0] == pytest.approx(3.0 * (d["step"] + 1))
+        # The trigger is the centre of the cell the realizing move leads to (a lane change spans several rows).
+        assert d["xy"][0] == pytest.approx(3.0 * d["cell"][0])
+        assert d["reference_distance"] is not None
     assert left["distance"] == pytest.approx(28.0 - left["xy"][0])
     assert right["distance"] == pytest.approx(right["xy"][0] - 32.0)
     # The pass happens in lane 1 and the return lands back in lane 0.
     assert left["cell"][1] == 1 and right["cell"][1] == 0
     plan = box.artifacts.get(out["artifact"])
-    assert plan["cells"][left["step"] + 1] == left["cell"]
+    assert plan["cells"][left["cell"][0]] == left["cell"]  # cells: one per row
     assert [r["cell"] for r in plan["realized"]] == [left["cell"], right["cell"]]
 
 
