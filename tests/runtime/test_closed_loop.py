@@ -65,6 +65,22 @@ def test_metrics_of_a_hand_made_straight_drive():
     assert record["missed_deadlines"] == 0 and record["mpc_ms_median"] == 1.0
 
 
+def test_metrics_of_a_hand_made_weaving_drive():
+    # A trace whose lateral offset and speed vary, so that mean and max, |.| and signed, population and sample
+    # deviation all differ; every expectation below is worked out by hand from the four states.
+    trace = _straight_trace(offset=0.0, speed=4.0, steps=4)
+    trace.states[:, 0] = [0.0, 3.0, 6.0, 9.0]
+    trace.states[:, 1] = 3.0 + np.array([0.0, 4.0, -2.0, 0.0])  # offsets from the start lane's centre y = 3
+    trace.states[:, 3] = [3.0, 5.0, 3.0, 5.0]
+    trace.clearance[:] = [4.0, 1.5, 2.5, 3.0]
+    record = run_record(trace)
+    assert record["tlen"] == pytest.approx(5.0 + math.sqrt(45.0) + math.sqrt(13.0))  # (3, 4), (3, -6), (3, 2)
+    assert record["avg_ld"] == pytest.approx(6.0 / 4)  # (0 + 4 + 2 + 0) / 4
+    assert record["mlat"] == pytest.approx(4.0)
+    assert record["svar"] == pytest.approx(1.0)  # every speed is 1 m/s from the mean 4 m/s
+    assert record["min_clearance"] == 1.5
+
+
 def test_a_slow_step_counts_as_a_missed_deadline():
     trace = _straight_trace(offset=0.0, speed=4.0)
     trace.step_ms[[3, 7]] = 150.0
@@ -106,3 +122,36 @@ def test_the_plan_verification_outcome_of_each_decision_is_counted():
     fixed = run_record(run_closed_loop(load_scenario("paper-s1"), RunConfig(
         stack=StackConfig("afsp", guide=(Directive.RIGHT,)), seed=0, simulator="kinematic", max_time=2.0)))
     assert fixed["plan_verification"] == {}
+
+
+def _failed_trace(speeds: np.ndarray, collided: bool = False) -> RunTrace:
+    trace = _straight_trace(offset=0.0, speed=4.0, steps=len(speeds))
+    trace.states[:, 3] = speeds
+    trace.reached_goal, trace.goal_time, trace.collided = False, None, collided
+    return trace
+
+
+def test_a_failed_run_names_why_it_failed():
+    moving = np.full(80, 2.0)
+    assert run_record(_failed_trace(moving))["failure"] == "timeout"
+    # standing still (below 0.3 m/s) through the last 3 s of the run is a stall; 2.9 s of it is not
+    stopped = np.concatenate([np.full(49, 2.0), np.full(31, 0.1)])
+    assert run_record(_failed_trace(stopped))["failure"] == "stall"
+    almost = np.concatenate([np.full(51, 2.0), np.full(29, 0.1)])
+    assert run_record(_failed_trace(almost))["failure"] == "timeout"
+    assert run_record(_failed_trace(stopped, collided=True))["failure"] == "collision"
+    assert run_record(_straight_trace(offset=0.0, speed=4.0))["failure"] is None
+
+
+def test_the_exp3_summary_counts_failures_by_reason():
+    from afsp.experiments.exp3 import summarize
+
+    base = {"scenario": "paper-s1", "method": "mpc", "collisions": 0, "ftime": None, "tlen": 60.0, "avg_ld": 1.0,
+            "svar": 0.5, "mlat": 3.0}
+    records = [{**base, "success": False, "failure": "stall"}, {**base, "success": False, "failure": "stall"},
+               {**base, "success": False, "failure": "timeout"}, {**base, "success": True, "failure": None,
+                                                                   "ftime": 20.0}]
+    (row,) = summarize(records)
+    assert row["success"] == 1 and row["runs"] == 4
+    assert row["failures"] == {"collision": 0, "stall": 2, "timeout": 1}
+    assert row["ftime"] == 20.0  # FTime over the successful run only

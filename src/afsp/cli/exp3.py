@@ -6,11 +6,20 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from afsp.cli.app import app, ensure_out_dir, print_json, user_errors
-from afsp.cli.options import parse_latencies, parse_methods, runtime_config, stack_config
+from afsp.cli.options import (
+    ASTAR_HEURISTIC_HELP,
+    MPC_SIDE_HELP,
+    mpc_config,
+    parse_latencies,
+    parse_methods,
+    runtime_config,
+    stack_config,
+)
+from afsp.cli.paths import check_out_dir
+from afsp.cli.progress import progress
 from afsp.experiments.exp3 import (
     SCENARIOS,
     Exp3Result,
@@ -33,15 +42,19 @@ def _fmt(mean: float | None, std: float | None) -> str:
 def print_exp3(result: Exp3Result) -> None:
     out = Console(width=140)
     table = Table(title=f"Experiment 3 ({len(result.records)} runs; paper's value in brackets)")
-    for column in ("scenario", "method", "success", "coll.", "FTime s", "TLen m", "AvgLD m", "SVar m/s", "MLat m"):
+    for column in ("scenario", "method", "success", "failures", "FTime s", "TLen m", "AvgLD m", "SVar m/s",
+                   "MLat m"):
         table.add_column(column)
     for row in result.summary:
         paper = row.get("paper") or {}
         cells = [f"{_fmt(row[k], row[f'{k}_std'])} [{paper[k]:.2f}]" if k in paper else _fmt(row[k], row[f"{k}_std"])
                  for k in ("ftime", "tlen", "avg_ld", "svar", "mlat")]
-        table.add_row(row["scenario"], stack_label(row["method"]), f"{row['success']}/{row['runs']}",
-                      str(row["collisions"]), *cells)
+        failures = ", ".join(f"{kind} {n}" for kind, n in row["failures"].items() if n) or "-"
+        table.add_row(row["scenario"], stack_label(row["method"]), f"{row['success']}/{row['runs']}", failures,
+                      *cells)
     out.print(table)
+    out.print("Means over all runs; FTime over successful runs only. Failures: collision, stall (ended standing "
+              "still), timeout (still moving at --max-time).")
     for name, change in result.relative.items():
         ours = "-" if change["ours_pct"] is None else f"{change['ours_pct']:+.1f} %"
         paper = "-" if change["paper_pct"] is None else f"{change['paper_pct']:+.1f} %"
@@ -91,24 +104,25 @@ def exp3(
                                      "planner-fail)."),
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Refine theta in afsp's slow layer."),
     jpeg: bool = typer.Option(True, "--jpeg/--no-jpeg", help="Record the JPEG size of each decision's front frame."),
+    mpc_side: str = typer.Option("commit", "--mpc-side", help=MPC_SIDE_HELP),
+    astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     out: Path = typer.Option(Path("afsp-out/exp3"), "--out", help="Directory for records, CSV and figures."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run MPC, A*-MPC and AFSP on the paper's three scenarios; print the paper's table and write the plots."""
+    check_out_dir(out)  # now, not after a sweep of minutes
     config = RunConfig(stack=stack_config("afsp", theta=theta, guide=guide, decider=decider, base_url=base_url,
-                                          model=model, cassette=cassette, refine=refine),
-                       simulator=sim, runtime=runtime_config(latency=latency, slow_delay=slow_delay, fault=fault,
-                                                             jpeg_compare=jpeg))
+                                          model=model, cassette=cassette, refine=refine,
+                                          astar_heuristic=astar_heuristic),
+                       simulator=sim, mpc=mpc_config(mpc_side),
+                       runtime=runtime_config(latency=latency, slow_delay=slow_delay, fault=fault, jpeg_compare=jpeg))
     names = [s.strip() for s in scenarios.split(",") if s.strip()]
     stacks = parse_methods(methods)
     latencies = parse_latencies(latency_sweep) if latency_sweep is not None else None
     total = len(names) * len(stacks) * repeats * (len(latencies) if latencies else 1)
     if latencies:  # a stack without slow work runs once, not at every latency
         total -= sum(not has_slow_work(m) for m in stacks) * len(names) * repeats * (len(latencies) - 1)
-    with Progress(TextColumn("exp3"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console,
-                  transient=json_out) as bar:
-        task = bar.add_task("runs", total=total)
-        tick = lambda done, _total: bar.update(task, completed=done)  # noqa: E731
+    with progress("exp3", total, "runs", transient=json_out, console=console) as tick:
         if latencies:
             sweep = run_latency_sweep(latencies, names, stacks, repeats, config, workers or None, progress=tick)
         else:
@@ -134,13 +148,17 @@ def exp3(
 def demo(
     out: Path = typer.Option(Path("afsp-demo"), "--out", help="Directory for the figure and the AFSP GIF."),
     scenario: str = typer.Option("paper-s1", "--scenario", "-s", help="Scenario to drive."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the runs."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the runs."),
+    mpc_side: str = typer.Option("commit", "--mpc-side", help=MPC_SIDE_HELP),
+    astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the three run records as JSON."),
 ) -> None:
     """MPC, A*-MPC and AFSP on paper-s1 with the embedded defaults: records side by side, a figure and a GIF."""
     from afsp.experiments.demo import run_demo
 
-    result = run_demo(ensure_out_dir(out), scenario, seed)
+    check_out_dir(out)
+    config = RunConfig(stack=stack_config(astar_heuristic=astar_heuristic), mpc=mpc_config(mpc_side))
+    result = run_demo(ensure_out_dir(out), scenario, seed, config)
     if json_out:
         print_json(result)
         return

@@ -34,10 +34,14 @@ from afsp.decision.scene import LaneModel
 from afsp.perception.detector import NoiseModel, OracleDetector, ego_from_scenario, objects_from_scenario
 from afsp.perception.render import jpeg_bytes, render_frame
 from afsp.scenario.generate import random_scenario
-from afsp.scenario.loader import builtin_names, load_scenario
+from afsp.scenario.loader import load_scenario
 from afsp.scenario.model import Scenario
 
 log = logging.getLogger(__name__)
+
+EXP1_WORLDS = ("exp2", "paper-s1", "paper-s2", "paper-s3", "refine-case")
+"""The built-in scenarios Experiment 1 takes its hand-made scenes from (fixed, so that adding a scenario to the
+library does not change the experiment)."""
 
 EXP1_VERSION = 1
 
@@ -120,7 +124,7 @@ def collect_scenes(config: Exp1Config) -> list[Scene]:
         return True
 
     if config.builtins:
-        for index, name in enumerate(builtin_names()):
+        for index, name in enumerate(EXP1_WORLDS):
             add(name, load_scenario(name), config.seed + index)
     found, seed = 0, config.seed
     while found < config.scenes and seed < config.seed + 20 * max(config.scenes, 1):
@@ -188,16 +192,26 @@ def summarise(rows: list[SceneResult], name_a: str, name_b: str) -> dict:
 
 
 def _histogram(path: Path, series: dict[str, list[float]], xlabel: str, bins: int | np.ndarray) -> None:
-    fig = Figure(figsize=(6.4, 4.0), dpi=100)
+    """Every series over the same bins, side by side within each bin: overlaid, one series hid another
+    (A and B of equal deciders coincide exactly), and separately binned they could not be compared."""
+    fig = Figure(figsize=(6.4, 4.0), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    for label, values in series.items():
-        if values:
-            ax.hist(values, bins=bins, alpha=0.6, label=label)
+    shown = {label: np.asarray(values, dtype=float) for label, values in series.items() if len(values)}
+    if isinstance(bins, int) and shown:
+        every = np.concatenate(list(shown.values()))
+        low, high = float(every.min()), float(every.max())
+        if low > 0 and high / low > 50:  # latencies span decades: log-spaced bins on a log axis
+            bins = np.geomspace(low, high * (1 + 1e-9), bins + 1)
+            ax.set_xscale("log")
+        else:
+            bins = np.linspace(low, high if high > low else low + 1.0, bins + 1)
+    if shown:
+        ax.hist(list(shown.values()), bins=bins, label=list(shown), color=["#1f77b4", "#ff7f0e"][:len(shown)]
+                if len(shown) <= 2 else None, edgecolor="black", linewidth=0.3)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("count")
     ax.legend()
-    fig.tight_layout()
     fig.savefig(path)
 
 

@@ -8,8 +8,10 @@ refinement outcomes) or where the network needs more than the library does:
 * :class:`DecideBody` is a :class:`DecisionRequest` whose ``topology`` may also be the paper's text form;
 * every body refuses non-finite numbers (JSON has none, but Python's parser accepts ``NaN``/``Infinity``),
   free-text labels that could carry prompt text into an LLM (scene names are identifiers, at most 64
-  characters), and sizes that would turn one request into minutes of planning (:data:`MAX_ROWS` grid rows,
-  :data:`MAX_OBJECTS` objects).
+  characters), and sizes that would turn one request into minutes of work: every number and size has the range
+  of :mod:`afsp.scenario.limits` (lanes, lane width, goal distance — :data:`MAX_ROWS` grid rows on every
+  path, a scene sent or one rebuilt from a topology —, speeds, sizes, :data:`MAX_OBJECTS` objects, strings and
+  lists), the same ranges a scenario file has.
 
 Where the planner's scene comes from (:func:`afsp.service.engine.planner_scenario`): either the vehicle sends it
 (``scenario``: its map with the ego and the observed objects where it saw them — the same
@@ -32,16 +34,30 @@ from afsp.perception import TopologyGraph, parse_topology
 from afsp.planning import LaneGrid, PlannerParams, PlanResult, ReferenceTrajectory, ScenarioPlan, build_grid
 from afsp.planning.semantic_astar import Category, Move, Realization, SemanticCosts
 from afsp.scenario import Directive, Scenario
+from afsp.scenario import limits as L
+from afsp.scenario.model import GridSpec
 
 API_VERSION = 1
-MAX_OBJECTS = 200
+MAX_OBJECTS = L.MAX_OBSTACLES
 """Most topology nodes or scenario obstacles one request may carry."""
-MAX_ROWS = 2000
+MAX_ROWS = L.MAX_ROWS
 """Most grid rows a planning request may ask for (6 km of road at 3 m cells)."""
+MAX_GOAL_DISTANCE_M = MAX_ROWS * GridSpec().cell_length
+"""Farthest goal of a topology request [m]: a scene rebuilt from it is planned on the default cells, so this is
+:data:`MAX_ROWS` rows too."""
 MAX_RETRIES = 10
 """Most re-plans a refinement request may ask for."""
 LABEL = re.compile(r"^[A-Za-z0-9_.:\-]{0,64}$")
 """What a scene label or scenario name may be: an identifier, so no prompt text can ride in it."""
+
+
+def refuse_non_finite(data: Any) -> Any:
+    """``data`` unchanged, or a ValueError naming the first NaN or infinity in it (the one check every body
+    that arrives from the network passes, before field validation)."""
+    where = _non_finite(data, "")
+    if where:
+        raise ValueError(f"{where}: expected a finite number, got NaN or Infinity")
+    return data
 
 
 def _non_finite(value: Any, path: str) -> str | None:
@@ -68,16 +84,28 @@ def _check_label(value: str, field: str) -> str:
     return value
 
 
+def _builtin_or_object(value: Any) -> Any:
+    """``"paper-s1"`` for the built-in scenario of that name, so a first request need not spell out a whole
+    scenario. Only built-in names: a string is never read as a path on the service's machine."""
+    if not isinstance(value, str):
+        return value
+    from afsp.scenario import builtin_names, load_scenario
+
+    if value not in builtin_names():
+        raise ValueError(f"expected a scenario object or a built-in scenario name ({', '.join(builtin_names())}), "
+                         f"got {value[:40]!r}")
+    return load_scenario(value)
+
+
+SCENARIO_HELP = "the planner's scene: a Scenario object or the name of a built-in scenario such as paper-s1"
+
+
 def _check_scenario(scenario: Scenario) -> Scenario:
+    # Sizes, numbers and grid rows are the scenario model's own checks (afsp.scenario.limits); the service adds
+    # what keeps text out of an LLM's prompt.
     _check_label(scenario.name, "scenario.name")
     if len(scenario.description) > 500:
         raise ValueError("scenario.description: expected at most 500 characters")
-    if len(scenario.obstacles) > MAX_OBJECTS:
-        raise ValueError(f"scenario.obstacles: expected at most {MAX_OBJECTS}, got {len(scenario.obstacles)}")
-    rows = (scenario.goal.x - scenario.ego.x) / scenario.grid.cell_length
-    if rows > MAX_ROWS:
-        raise ValueError(f"scenario: expected at most {MAX_ROWS} grid rows between ego.x and goal.x, got "
-                         f"{rows:.0f} (goal {scenario.goal.x:g} m, cell {scenario.grid.cell_length:g} m)")
     # The description is free text that no planner needs; dropping it keeps it out of any LLM prompt.
     return scenario.with_changes(description="") if scenario.description else scenario
 
@@ -87,13 +115,7 @@ class _Body(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    @model_validator(mode="before")
-    @classmethod
-    def _finite(cls, data: Any) -> Any:
-        where = _non_finite(data, "")
-        if where:
-            raise ValueError(f"{where}: expected a finite number, got NaN or Infinity")
-        return data
+    _finite = model_validator(mode="before")(classmethod(lambda cls, data: refuse_non_finite(data)))
 
 
 class DecideBody(DecisionRequest):
@@ -102,14 +124,26 @@ class DecideBody(DecisionRequest):
 
     topology: TopologyGraph | str = Field(  # type: ignore[assignment]
         description="the topology graph: its JSON form, or its text form as one string")
+    # The library's request leaves sizes open (its callers build it from a checked scenario); a request from
+    # the network is bounded here: the rules decider's work grows with lanes and objects, the rebuilt scene's
+    # grid with the goal distance.
+    ego_lane: int = Field(ge=0, lt=L.MAX_LANES)
+    lanes: int = Field(ge=1, le=L.MAX_LANES)
+    lane_width: float = Field(ge=L.MIN_LANE_WIDTH_M, le=L.MAX_LANE_WIDTH_M, description="[m]")
+    goal_lane: int = Field(ge=0, lt=L.MAX_LANES)
+    goal_distance: float = Field(gt=0.0, le=MAX_GOAL_DISTANCE_M,
+                                 description="goal distance ahead of the ego along the road [m]")
+    target_speed: float = Field(gt=0.0, le=L.MAX_SPEED_MPS, description="[m/s]")
+    ego_offset: float = Field(0.0, ge=-L.MAX_LANE_WIDTH_M, le=L.MAX_LANE_WIDTH_M,
+                              description="ego lateral offset from its lane centre [m], positive left")
+    ego_heading: float = Field(0.0, ge=-L.MAX_HEADING_RAD, le=L.MAX_HEADING_RAD,
+                               description="ego heading relative to the road [rad]")
+    ego_length: float = Field(5.0, gt=0.0, le=L.MAX_SIZE_M, description="[m]")
+    ego_width: float = Field(2.0, gt=0.0, le=L.MAX_SIZE_M, description="[m]")
+    sample: int = Field(0, ge=0, le=1_000_000, description="index of a repeated sample of the same scene")
+    scene: str = Field("", max_length=64, description="a label for logs and records (an identifier)")
 
-    @model_validator(mode="before")
-    @classmethod
-    def _finite(cls, data: Any) -> Any:
-        where = _non_finite(data, "")
-        if where:
-            raise ValueError(f"{where}: expected a finite number, got NaN or Infinity")
-        return data
+    _finite = model_validator(mode="before")(classmethod(lambda cls, data: refuse_non_finite(data)))
 
     @field_validator("topology", mode="after")
     @classmethod
@@ -117,6 +151,9 @@ class DecideBody(DecisionRequest):
         graph = parse_topology(value) if isinstance(value, str) else value
         if len(graph.nodes) > MAX_OBJECTS:
             raise ValueError(f"expected at most {MAX_OBJECTS} objects, got {len(graph.nodes)}")
+        far = [n.distance for n in graph.nodes if n.distance > L.MAX_TOPOLOGY_DISTANCE_M]
+        if far:
+            raise ValueError(f"distance: expected at most {L.MAX_TOPOLOGY_DISTANCE_M:g} m, got {far[0]:g}")
         return graph
 
     @field_validator("scene")
@@ -137,7 +174,7 @@ class PlanBody(_Body):
     scene, sent by the vehicle) or ``request`` (the topology, from which the service rebuilds the scene)."""
 
     version: Literal[1] = API_VERSION
-    scenario: Scenario | None = None
+    scenario: Scenario | None = Field(None, description=SCENARIO_HELP)
     request: DecideBody | None = None
     directives: list[Directive] | None = Field(
         None, max_length=10, description="the directives (default: the scenario's guide); none: vanilla A*")
@@ -146,6 +183,8 @@ class PlanBody(_Body):
     heuristic: Literal["default", "none"] = "default"
     speed: float | None = Field(None, gt=0.0, le=60.0, description="reference speed [m/s] (default: the "
                                                                      "scenario's target speed)")
+
+    _scenario_name = field_validator("scenario", mode="before")(_builtin_or_object)
 
     @model_validator(mode="after")
     def _one_scene(self) -> PlanBody:
@@ -173,13 +212,15 @@ class SlowBody(_Body):
 
     version: Literal[1] = API_VERSION
     request: DecideBody | None = None
-    scenario: Scenario | None = None
+    scenario: Scenario | None = Field(None, description=SCENARIO_HELP)
     guide: list[Directive] | None = Field(None, min_length=0, max_length=10,
                                           description="fixed directives: no decision maker is asked")
     theta: Theta | None = Field(None, description="fixed θ: no refinement")
     refine: bool = True
     max_retries: int = Field(5, ge=0, le=MAX_RETRIES)
     vanilla: bool = False
+
+    _scenario_name = field_validator("scenario", mode="before")(_builtin_or_object)
 
     @model_validator(mode="after")
     def _inputs(self) -> SlowBody:
@@ -196,8 +237,10 @@ class NearestBody(_Body):
     """Which accepted memory row a scene would warm-start from."""
 
     version: Literal[1] = API_VERSION
-    scenario: Scenario
+    scenario: Scenario = Field(description=SCENARIO_HELP)
     guidance: list[Directive] = Field(min_length=1, max_length=10)
+
+    _scenario_name = field_validator("scenario", mode="before")(_builtin_or_object)
 
     @field_validator("scenario")
     @classmethod
