@@ -262,7 +262,7 @@ def test_a_grid_reused_by_other_requests_still_gives_the_brute_force_minimum(pro
     plan_path(grid, directives, costs, heuristic="none", params=PlannerParams(w_dev=2.5, transition_rows=n))
     plan_path(grid, directives[::-1] + (Directive.LEFT,), SemanticCosts(-0.2, 0.0, 2.0, 3.0), heuristic="none",
               params=PlannerParams(transition_rows=max(1, n - 1)))
-    vanilla_astar(grid, heuristic="none")
+    vanilla_astar(grid, heuristic="none", params=params)
     plan_path(grid, directives, costs, heuristic="default", params=params)
     result = plan_path(grid, directives, costs, heuristic="none", params=params)
     complete_costs = [c for c, _, k in brute_force(grid, directives, costs, n) if k == len(directives)]

@@ -19,7 +19,7 @@ from afsp.scenario import load_scenario
 from afsp.stacks import StackConfig
 
 FIXTURE = json.loads((Path(__file__).parent.parent / "fixtures" / "stack_regression.json").read_text())
-LEGACY_STACK = {"astar_heuristic": "potential"}
+LEGACY_STACK = {"astar_heuristic": "potential", "planner_moves": "legacy"}
 LEGACY_MPC = {"side_rule": "commit"}
 """The options that restore the behaviour of the fixture's commit, where the defaults have since changed to the
 paper's definitions of the baselines (``--astar-heuristic potential --mpc-side commit``)."""

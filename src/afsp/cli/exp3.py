@@ -12,6 +12,7 @@ from afsp.cli.app import app, ensure_out_dir, print_json, user_errors
 from afsp.cli.options import (
     ASTAR_HEURISTIC_HELP,
     MPC_SIDE_HELP,
+    PLANNER_MOVES_HELP,
     mpc_config,
     parse_latencies,
     parse_methods,
@@ -106,6 +107,7 @@ def exp3(
     jpeg: bool = typer.Option(True, "--jpeg/--no-jpeg", help="Record the JPEG size of each decision's front frame."),
     mpc_side: str = typer.Option("commit", "--mpc-side", help=MPC_SIDE_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
+    planner_moves: str = typer.Option("drivable", "--planner-moves", help=PLANNER_MOVES_HELP),
     out: Path = typer.Option(Path("afsp-out/exp3"), "--out", help="Directory for records, CSV and figures."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
@@ -113,7 +115,7 @@ def exp3(
     check_out_dir(out)  # now, not after a sweep of minutes
     config = RunConfig(stack=stack_config("afsp", theta=theta, guide=guide, decider=decider, base_url=base_url,
                                           model=model, cassette=cassette, refine=refine,
-                                          astar_heuristic=astar_heuristic),
+                                          astar_heuristic=astar_heuristic, planner_moves=planner_moves),
                        simulator=sim, mpc=mpc_config(mpc_side),
                        runtime=runtime_config(latency=latency, slow_delay=slow_delay, fault=fault, jpeg_compare=jpeg))
     names = [s.strip() for s in scenarios.split(",") if s.strip()]
@@ -151,13 +153,15 @@ def demo(
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the runs."),
     mpc_side: str = typer.Option("commit", "--mpc-side", help=MPC_SIDE_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
+    planner_moves: str = typer.Option("drivable", "--planner-moves", help=PLANNER_MOVES_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the three run records as JSON."),
 ) -> None:
     """MPC, A*-MPC and AFSP on paper-s1 with the embedded defaults: records side by side, a figure and a GIF."""
     from afsp.experiments.demo import run_demo
 
     check_out_dir(out)
-    config = RunConfig(stack=stack_config(astar_heuristic=astar_heuristic), mpc=mpc_config(mpc_side))
+    config = RunConfig(stack=stack_config(astar_heuristic=astar_heuristic, planner_moves=planner_moves),
+                       mpc=mpc_config(mpc_side))
     result = run_demo(ensure_out_dir(out), scenario, seed, config)
     if json_out:
         print_json(result)

@@ -68,12 +68,14 @@ MPC_SIDE_HELP = ("How the MPC picks the side to pass a stopped obstacle on: comm
                  "avoidance).")
 ASTAR_HEURISTIC_HELP = ("The A* stack's heuristic: plain (default: distance only, the classical A*) or potential "
                         "(plus the repulsive field the Semantic-Guided A* keeps).")
+PLANNER_MOVES_HELP = ("The planners' move set: drivable (default: a lane change spans the rows its smooth reference "
+                      "needs, docs/planner.md) or legacy (the original one-row moves and Phi's table alone).")
 
 
 def stack_config(method: str = "afsp", *, theta: str | None = None, guide: str | None = None,
                  decider: str = "rules", base_url: str | None = None, model: str | None = None,
                  cassette: str | None = None, refine: bool = True, detector: str = "oracle",
-                 astar_heuristic: str = "plain") -> StackConfig:
+                 astar_heuristic: str = "plain", planner_moves: str = "drivable") -> StackConfig:
     """The StackConfig of the stack options of ``afsp run`` / ``afsp exp3`` / ``afsp demo``."""
     if guide:
         source: dict = {"guide": parse_guide(guide)}
@@ -81,7 +83,7 @@ def stack_config(method: str = "afsp", *, theta: str | None = None, guide: str |
         options = decider_options(decider, base_url, model, cassette)
         source = {"decider": decider, "decider_options": tuple(sorted(options.items()))}
     return StackConfig(parse_method(method), theta=parse_theta(theta), refine=RefineConfig(enabled=refine),
-                       detector=detector, astar_heuristic=astar_heuristic, **source)
+                       detector=detector, astar_heuristic=astar_heuristic, planner_moves=planner_moves, **source)
 
 
 def mpc_config(side: str = "commit") -> MPCConfig:

@@ -7,7 +7,14 @@ from pathlib import Path
 import typer
 
 from afsp.cli.app import app, print_json, user_errors
-from afsp.cli.options import ASTAR_HEURISTIC_HELP, MPC_SIDE_HELP, mpc_config, runtime_config, stack_config
+from afsp.cli.options import (
+    ASTAR_HEURISTIC_HELP,
+    MPC_SIDE_HELP,
+    PLANNER_MOVES_HELP,
+    mpc_config,
+    runtime_config,
+    stack_config,
+)
 from afsp.cli.paths import FIGURE_SUFFIXES, check_out_dir, check_out_file
 from afsp.experiments.metrics import run_record
 from afsp.runtime import RunConfig, check_components, run_closed_loop
@@ -59,6 +66,7 @@ def run(
                                  "(your own, with detect(objects, ego))."),
     mpc_side: str = typer.Option("commit", "--mpc-side", help=MPC_SIDE_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
+    planner_moves: str = typer.Option("drivable", "--planner-moves", help=PLANNER_MOVES_HELP),
     timeline: Path | None = typer.Option(None, "--timeline", help="Write a PNG of z_t and the reference age."),
     gif: Path | None = typer.Option(None, "--gif", help="Write an animated GIF of the top-down view."),
     out: Path | None = typer.Option(None, "--out", help="Directory to write the run record (run.json) into."),
@@ -70,7 +78,8 @@ def run(
     check_out_file(timeline, "--timeline", FIGURE_SUFFIXES)
     loaded = load_scenario(scenario)
     stack = stack_config(method, theta=theta, guide=guide, decider=decider, base_url=base_url, model=model,
-                         cassette=cassette, refine=refine, detector=detector, astar_heuristic=astar_heuristic)
+                         cassette=cassette, refine=refine, detector=detector, astar_heuristic=astar_heuristic,
+                         planner_moves=planner_moves)
     config = RunConfig(stack=stack, seed=seed, simulator=sim, max_time=max_time, record_frames=gif is not None,
                        mpc=mpc_config(mpc_side),
                        runtime=runtime_config(clock=clock, latency=latency, slow_delay=slow_delay, fault=fault,

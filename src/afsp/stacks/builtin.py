@@ -87,6 +87,16 @@ class ObservingStack(BaseStack):
 
 
 ASTAR_HEURISTICS = ("plain", "potential")
+PLANNER_MOVES = ("drivable", "legacy")
+
+
+def planner_params(moves: str = "drivable", **changes: float) -> PlannerParams:
+    """The planner parameters of ``--planner-moves``: ``drivable`` (default) spans each lane change over the
+    rows the reference needs to drive it, with target lanes and reverting in Φ (docs/planner.md);
+    ``legacy`` is the original search (one-row moves, Φ's table alone), for regression runs."""
+    if moves not in PLANNER_MOVES:
+        raise ValueError(f"--planner-moves: expected one of {', '.join(PLANNER_MOVES)}, got {moves!r}")
+    return PlannerParams(legacy=moves == "legacy", **changes)
 
 
 class AStarStack(ObservingStack):
@@ -98,12 +108,12 @@ class AStarStack(ObservingStack):
 
     name, label = "astar", "A*"
 
-    def __init__(self, detector: str = "oracle", heuristic: str = "plain") -> None:
+    def __init__(self, detector: str = "oracle", heuristic: str = "plain", moves: str = "drivable") -> None:
         super().__init__(detector)
         if heuristic not in ASTAR_HEURISTICS:
             raise ValueError(f"--astar-heuristic: expected one of {', '.join(ASTAR_HEURISTICS)}, got {heuristic!r}")
         self.heuristic = heuristic
-        planner = PlannerParams(w_rep=0.0) if heuristic == "plain" else PlannerParams()
+        planner = planner_params(moves, w_rep=0.0) if heuristic == "plain" else planner_params(moves)
         self.pipeline = SlowPipeline(vanilla=True, planner=planner)
 
     def plan(self, observation: Observation, *, job: int = 0, sink: StageSink = NULL_SINK) -> StackResult:
@@ -121,8 +131,9 @@ class AFSPStack(ObservingStack):
 
     def __init__(self, *, decider: str = "rules", decider_options: Sequence[tuple[str, DeciderOption]] = (),
                  guide: Sequence[Directive] | None = None, theta: SemanticCosts | None = None,
-                 refine: RefineConfig = RefineConfig(), detector: str = "oracle") -> None:
+                 refine: RefineConfig = RefineConfig(), detector: str = "oracle", moves: str = "drivable") -> None:
         super().__init__(detector)
+        self.planner = planner_params(moves)
         self.decider, self.decider_options = decider, tuple(decider_options)
         self.guide = tuple(guide) if guide is not None else None
         self.theta, self.refine = theta, refine
@@ -155,7 +166,7 @@ class AFSPStack(ObservingStack):
         policy = self.theta_policy()
         if isinstance(policy, RefinedTheta) and self.refine.memory is None:
             self._temp = tempfile.TemporaryDirectory(prefix="afsp-memory-")
-        self.pipeline = SlowPipeline(decide=decide, theta=policy, source=self.decider)
+        self.pipeline = SlowPipeline(decide=decide, theta=policy, source=self.decider, planner=self.planner)
 
     def _memory_path(self) -> Path | None:
         if self.refine.memory is not None:
@@ -167,7 +178,8 @@ class AFSPStack(ObservingStack):
 
         path = self._memory_path()
         memory = Memory.open(path) if path is not None else None
-        return refine_theta(scene, directives, self.refine.refiner, memory, self.refine.max_retries)
+        return refine_theta(scene, directives, self.refine.refiner, memory, self.refine.max_retries,
+                            planner=self.planner)
 
     def plan(self, observation: Observation, *, job: int = 0, sink: StageSink = NULL_SINK) -> StackResult:
         assert self.pipeline is not None, "AFSPStack.plan before setup"

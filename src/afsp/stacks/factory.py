@@ -13,7 +13,15 @@ from dataclasses import KW_ONLY, dataclass, field
 from afsp.planning import SemanticCosts
 from afsp.scenario import Directive
 from afsp.stacks.base import Stack
-from afsp.stacks.builtin import ASTAR_HEURISTICS, AFSPStack, AStarStack, DeciderOption, MPCStack, RefineConfig
+from afsp.stacks.builtin import (
+    ASTAR_HEURISTICS,
+    PLANNER_MOVES,
+    AFSPStack,
+    AStarStack,
+    DeciderOption,
+    MPCStack,
+    RefineConfig,
+)
 
 BUILTIN_STACKS: tuple[str, ...] = ("mpc", "astar", "afsp")
 LABELS = {"mpc": "MPC", "astar": "A*", "afsp": "AFSP"}
@@ -43,6 +51,9 @@ class StackConfig:
     astar_heuristic: str = "plain"
     """The A* stack's heuristic: ``plain`` (distance only, the classical A*) or ``potential`` (plus the
     repulsive field the Semantic-Guided A* keeps)."""
+    planner_moves: str = "drivable"
+    """The move set of both planners: ``drivable`` (lane changes span the rows the reference drives them in) or
+    ``legacy`` (the original one-row moves and Φ's table alone; docs/planner.md)."""
 
     def __post_init__(self) -> None:
         if not self.name or (self.name not in BUILTIN_STACKS and ":" not in self.name):
@@ -53,6 +64,9 @@ class StackConfig:
         if self.astar_heuristic not in ASTAR_HEURISTICS:
             raise ValueError(f"--astar-heuristic: expected one of {', '.join(ASTAR_HEURISTICS)}, "
                              f"got {self.astar_heuristic!r}")
+        if self.planner_moves not in PLANNER_MOVES:
+            raise ValueError(f"--planner-moves: expected one of {', '.join(PLANNER_MOVES)}, "
+                             f"got {self.planner_moves!r}")
 
 
 def make_stack(config: StackConfig) -> Stack:
@@ -60,10 +74,11 @@ def make_stack(config: StackConfig) -> Stack:
     if config.name == "mpc":
         return MPCStack()
     if config.name == "astar":
-        return AStarStack(config.detector, config.astar_heuristic)
+        return AStarStack(config.detector, config.astar_heuristic, config.planner_moves)
     if config.name == "afsp":
         return AFSPStack(decider=config.decider, decider_options=config.decider_options, guide=config.guide,
-                         theta=config.theta, refine=config.refine, detector=config.detector)
+                         theta=config.theta, refine=config.refine, detector=config.detector,
+                         moves=config.planner_moves)
     return _user_stack(config.name)
 
 

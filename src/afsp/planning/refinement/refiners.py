@@ -36,7 +36,7 @@ from afsp.planning.refinement.acceptance import DEFAULT_RULE, AcceptanceRule, Ve
 from afsp.planning.refinement.feedback import TrialFeedback
 from afsp.planning.refinement.memory import Memory
 from afsp.planning.refinement.tools import THETA_NAMES, ArtifactStore, ToolBox, TrialRecord
-from afsp.planning.semantic_astar import SemanticCosts
+from afsp.planning.semantic_astar import PlannerParams, SemanticCosts
 from afsp.scenario.model import Directive, Scenario
 
 if TYPE_CHECKING:  # the agent imports this module
@@ -257,7 +257,8 @@ def make_refiner(name: str, llm: LLMConfig | None = None) -> Refiner:
 def refine_theta(scenario: Scenario, guide: tuple[Directive, ...] | list[Directive] | None = None,
                  refiner: str | Refiner = "rules", memory: Memory | None = None,
                  max_retries: int = DEFAULT_MAX_RETRIES, *, rule: AcceptanceRule = DEFAULT_RULE,
-                 artifacts: Path | ArtifactStore | None = None, llm: LLMConfig | None = None) -> RefinementOutcome:
+                 artifacts: Path | ArtifactStore | None = None, llm: LLMConfig | None = None,
+                 planner: PlannerParams = PlannerParams()) -> RefinementOutcome:
     """Refine θ for a scenario (the closed loop's slow-layer entry point).
 
     ``guide``: the directives (default: the scenario's guide). ``memory``: warm start and save (None: start
@@ -268,6 +269,7 @@ def refine_theta(scenario: Scenario, guide: tuple[Directive, ...] | list[Directi
         raise ValueError("guide: expected directives to refine theta for (the scenario has no guide)")
     store = artifacts if isinstance(artifacts, ArtifactStore) else ArtifactStore(artifacts)
     chosen = make_refiner(refiner, llm) if isinstance(refiner, str) else refiner
-    toolbox = ToolBox(scenario, directives, memory=memory, artifacts=store, rule=rule, source=chosen.name)
+    toolbox = ToolBox(scenario, directives, memory=memory, artifacts=store, rule=rule, source=chosen.name,
+                      planner=planner)
     return chosen.refine(toolbox, max_retries)
 

@@ -27,7 +27,7 @@ from afsp.planning.refinement.features import SceneFeatures, scene_features
 from afsp.planning.refinement.feedback import TrialFeedback, build_feedback
 from afsp.planning.refinement.memory import Memory, MemoryRow
 from afsp.planning.scenario_plan import ScenarioPlan, plan_scenario
-from afsp.planning.semantic_astar import DEFAULT_COSTS, SemanticCosts
+from afsp.planning.semantic_astar import DEFAULT_COSTS, PlannerParams, SemanticCosts
 from afsp.safe_names import SAFE_STEM, short_hash, slug
 from afsp.scenario.model import Directive, Scenario
 
@@ -181,6 +181,8 @@ class ToolBox:
     source: str = "rules"
     max_distance: float = math.inf
     """Memory neighbours farther than this (scaled feature distance) are not used for warm starts."""
+    planner: PlannerParams = PlannerParams()
+    """The planner the trials run (the stack's move set), so that θ is refined for the path that is driven."""
     trials: list[TrialRecord] = field(default_factory=list)
     saved: list[int] = field(default_factory=list)
     grid: LaneGrid = field(init=False)
@@ -222,7 +224,7 @@ class ToolBox:
         costs = parse_theta_argument(theta)
         if isinstance(trial, bool) or not isinstance(trial, int) or trial < 1:
             raise ToolError(f"trial: expected an integer >= 1, got {trial!r}")
-        planned = plan_scenario(self.scenario, directives, costs, grid=self.grid)
+        planned = plan_scenario(self.scenario, directives, costs, grid=self.grid, params=self.planner)
         data = planned.to_json()
         # Timings differ between runs; the id depends only on what determines the path.
         key = {"guidance": [d.value for d in directives], "theta": list(costs), "cells": data["cells"]}
