@@ -12,11 +12,13 @@ from refine_llm_server import Reply, ScriptedServer
 
 from afsp.planning.refinement import Memory, ToolBox, refine_theta
 from afsp.planning.refinement.agent import LLMConfig, LLMRefiner
-from afsp.planning.semantic_astar import SemanticCosts
+from afsp.planning.semantic_astar import PlannerParams, SemanticCosts
 from afsp.scenario import load_scenario
 from afsp.scenario.model import Directive
 
 GUIDE = ["right", "keep", "left"]
+PAPER_SEARCH = PlannerParams(legacy=True)
+"""The search the paper's case study (C_DELAY 1 -> 0.5 -> 0.3) that the scripted model plays is stated for."""
 
 
 def generate(theta: list[float], trial: int) -> tuple[str, str]:
@@ -45,7 +47,7 @@ def test_the_model_drives_the_tools_through_a_bad_call_and_a_timeout(tmp_path, m
     ]
     with ScriptedServer(script) as server:
         outcome = refine_theta(load_scenario("refine-case"), refiner="llm", memory=memory,
-                               llm=config(server))
+                               llm=config(server), planner=PAPER_SEARCH)
         requests = server.requests
         # The malformed call was answered with the error, as the tool's result of that call.
         bad_answer = server.tool_messages(2)[-1]
@@ -76,7 +78,8 @@ def test_trials_beyond_max_retries_are_refused_and_the_best_theta_kept():
     script = [Reply(calls=[generate([-5, 1, 5, 0.8], 1)]), Reply(calls=[generate([-5, 0.5, 5, 0.8], 2)]),
               Reply(calls=[generate([-5, 0.3, 5, 0.8], 3)]), Reply(text="I give up.")]
     with ScriptedServer(script) as server:
-        toolbox = ToolBox(load_scenario("refine-case"), (Directive.RIGHT, Directive.KEEP, Directive.LEFT))
+        toolbox = ToolBox(load_scenario("refine-case"), (Directive.RIGHT, Directive.KEEP, Directive.LEFT),
+                          planner=PAPER_SEARCH)
         outcome = LLMRefiner(config(server)).refine(toolbox, max_retries=1)
         refusal = json.loads(server.tool_messages(3)[-1]["content"])
     assert "trial budget spent" in refusal["error"]
@@ -87,7 +90,8 @@ def test_trials_beyond_max_retries_are_refused_and_the_best_theta_kept():
 def test_a_model_that_never_answers_in_time_stops_the_loop_cleanly():
     script = [Reply(delay_s=1.0), Reply(delay_s=1.0), Reply(delay_s=1.0)]
     with ScriptedServer(script) as server:
-        toolbox = ToolBox(load_scenario("refine-case"), (Directive.RIGHT, Directive.KEEP, Directive.LEFT))
+        toolbox = ToolBox(load_scenario("refine-case"), (Directive.RIGHT, Directive.KEEP, Directive.LEFT),
+                          planner=PAPER_SEARCH)
         outcome = LLMRefiner(config(server, timeout_s=0.3, max_retries=1)).refine(toolbox)
     assert outcome.trials == [] and not outcome.accepted
     assert "failed 2 times" in outcome.stop_reason and len(outcome.events) == 2
@@ -98,7 +102,8 @@ def test_the_time_budget_bounds_the_loop():
     script = [Reply(calls=[generate([-5, 1, 5, 0.8], 1)], delay_s=0.2)] * 1 + \
              [Reply(calls=[generate([-5, 0.5, 5, 0.8], 2)], delay_s=0.2) for _ in range(5)]
     with ScriptedServer(script) as server:
-        toolbox = ToolBox(load_scenario("refine-case"), (Directive.RIGHT, Directive.KEEP, Directive.LEFT))
+        toolbox = ToolBox(load_scenario("refine-case"), (Directive.RIGHT, Directive.KEEP, Directive.LEFT),
+                          planner=PAPER_SEARCH)
         outcome = LLMRefiner(config(server, time_budget_s=0.3, timeout_s=1.0)).refine(toolbox)
     assert "time budget" in outcome.stop_reason
     assert len(server.requests) <= 2

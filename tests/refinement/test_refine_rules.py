@@ -5,16 +5,18 @@ from __future__ import annotations
 import pytest
 
 from afsp.planning.refinement import Memory, RulesRefiner, ToolBox, TrialFeedback, judge, propose, refine_theta
-from afsp.planning.semantic_astar import SemanticCosts
+from afsp.planning.semantic_astar import PlannerParams, SemanticCosts
 from afsp.scenario import load_scenario
 from afsp.scenario.model import Directive
 
 GUIDE = (Directive.RIGHT, Directive.KEEP, Directive.LEFT)
+PAPER_SEARCH = PlannerParams(legacy=True)
+"""The paper's search (one-row moves): its refinement case study, C_DELAY 1 -> 0.5 -> 0.3, is stated for it."""
 
 
 def test_case_study_lowers_c_delay_step_by_step_until_acceptable_then_saves(tmp_path):
     memory = Memory.open(tmp_path / "m.sqlite")
-    outcome = refine_theta(load_scenario("refine-case"), refiner="rules", memory=memory)
+    outcome = refine_theta(load_scenario("refine-case"), refiner="rules", memory=memory, planner=PAPER_SEARCH)
     assert [t.theta.c_delay for t in outcome.trials] == [1.0, 0.5, 0.3]  # the paper: 1 -> 0.5 -> 0.3
     assert [t.acceptable for t in outcome.trials] == [False, False, True]
     for t in outcome.trials:
@@ -37,22 +39,43 @@ def test_case_study_lowers_c_delay_step_by_step_until_acceptable_then_saves(tmp_
     rows = memory.rows(accepted=True)
     assert len(rows) == 1 and rows[0].theta == (-5.0, 0.3, 5.0, 0.8) and rows[0].source == "rules"
 
-    second = refine_theta(load_scenario("refine-case"), refiner="rules", memory=memory)
+    second = refine_theta(load_scenario("refine-case"), refiner="rules", memory=memory, planner=PAPER_SEARCH)
     assert second.warm_start["source"] == "memory"
     assert len(second.trials) == 1 and second.trials[0].acceptable
     assert second.theta == SemanticCosts(-5.0, 0.3, 5.0, 0.8)
 
 
+def test_with_drivable_moves_the_case_study_returns_after_the_corridor_in_fewer_steps():
+    # With lane changes that span the rows the reference needs, theta0 no longer returns before the first car:
+    # it returns between the two cars (12.8 m before the second one's rear) and weaves round the second through
+    # the upper lane. That return comes before the blocked corridor ends, so it is premature (acceptance,
+    # condition 3), and lowering C_DELAY -- the paper's remedy -- keeps the path in the lower corridor.
+    outcome = refine_theta(load_scenario("refine-case"), refiner="rules")
+    first, last = outcome.trials[0], outcome.trials[-1]
+    left = first.feedback["directives"][2]
+    assert left["kind"] == "return" and 0 < left["ahead"] < 20.0
+    assert any(v["kind"] == "premature" and "corridor" in v["message"] for v in first.violations)
+    assert first.feedback["overacts"] == 1 and "lower C_DELAY 1 -> 0.5" in first.why
+    delays = [t.theta.c_delay for t in outcome.trials]
+    assert delays == sorted(delays, reverse=True) and delays[0] == 1.0 and len(delays) >= 2
+    assert outcome.accepted and [t.acceptable for t in outcome.trials][-1] and not any(
+        t.acceptable for t in outcome.trials[:-1])
+    assert last.feedback["directives"][2]["obstacle"]["index"] == 1  # returns after the second car
+    assert last.feedback["directives"][2]["ahead"] is None and last.feedback["overacts"] == 0
+
+
 def test_the_warm_start_carries_over_to_a_similar_scene(tmp_path):
     memory = Memory.open(tmp_path / "m.sqlite")
-    refine_theta(load_scenario("refine-case"), memory=memory)
-    outcome = refine_theta(load_scenario("paper-s1"), memory=memory)
+    refine_theta(load_scenario("refine-case"), memory=memory, planner=PAPER_SEARCH)
+    outcome = refine_theta(load_scenario("paper-s1"), memory=memory, planner=PAPER_SEARCH)
     assert outcome.warm_start["neighbour"]["scene"] == "refine-case"
-    assert len(outcome.trials) == 1 and outcome.accepted
+    # The first trial starts from the neighbour's accepted theta, not from theta0. (paper-s1 itself is then not
+    # accepted: its smooth reference passes 1.06 m from the second car, below the 1.1 m clearance.)
+    assert outcome.trials[0].theta == SemanticCosts(-5.0, 0.3, 5.0, 0.8)
 
 
 def test_without_memory_nothing_is_saved_and_max_retries_bounds_the_trials():
-    outcome = refine_theta(load_scenario("refine-case"), max_retries=1)
+    outcome = refine_theta(load_scenario("refine-case"), max_retries=1, planner=PAPER_SEARCH)
     assert len(outcome.trials) == 2 and not outcome.accepted and not outcome.saved
     assert "1 retries" in outcome.stop_reason
     assert outcome.theta in {t.theta for t in outcome.trials}
@@ -118,7 +141,7 @@ def test_one_refiner_reused_across_scenes_still_follows_the_papers_case_study():
     # A refiner used on another scene first (paper-s2 walks C_DELAY further down) must carry nothing over: on
     # refine-case it must again take the paper's steps C_DELAY 1 -> 0.5 -> 0.3, accepting only the last.
     refiner = RulesRefiner()
-    refiner.refine(ToolBox(load_scenario("paper-s2"), GUIDE))
-    outcome = refiner.refine(ToolBox(load_scenario("refine-case"), GUIDE))
+    refiner.refine(ToolBox(load_scenario("paper-s2"), GUIDE, planner=PAPER_SEARCH))
+    outcome = refiner.refine(ToolBox(load_scenario("refine-case"), GUIDE, planner=PAPER_SEARCH))
     assert [t.theta for t in outcome.trials] == [SemanticCosts(-5.0, d, 5.0, 0.8) for d in (1.0, 0.5, 0.3)]
     assert [t.acceptable for t in outcome.trials] == [False, False, True]

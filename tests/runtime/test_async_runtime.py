@@ -202,7 +202,10 @@ def test_a_newly_seen_obstacle_blocks_the_reference_and_triggers_a_replan_around
 
 
 def test_refinement_is_part_of_the_afsp_slow_layer_and_recorded():
-    record = run_record(run_closed_loop(load_scenario("paper-s1"), _config(max_time=3.0)))
+    # The paper's search, for which its case study's C_DELAY steps hold (drivable moves: docs/planner.md).
+    paper = _config(max_time=3.0)
+    paper = replace(paper, stack=replace(paper.stack, planner_moves="legacy"))
+    record = run_record(run_closed_loop(load_scenario("paper-s1"), paper))
     assert record["refine_trials"] >= 2 and record["refine_accepted"] is True
     assert record["theta"][1] < 1.0  # C_DELAY lowered from θ0, as in the paper's case study
     assert record["slow_jobs"][0]["theta"] == record["theta"]

@@ -8,8 +8,9 @@ from pathlib import Path
 import typer
 
 from afsp.cli.app import app, configure_logging, print_json, user_errors
+from afsp.cli.options import PLANNER_MOVES_HELP
 from afsp.cli.paths import FIGURE_SUFFIXES, check_memory_file, check_out_dir, check_out_file
-from afsp.planning import parse_guide
+from afsp.planning import parse_guide, planner_params
 from afsp.planning.refinement import DEFAULT_MAX_RETRIES, Memory, RefinementOutcome, default_memory_path, refine_theta
 from afsp.planning.refinement.tools import ArtifactStore
 from afsp.scenario import load_scenario
@@ -87,6 +88,7 @@ def refine(
     model: str | None = typer.Option(None, "--model", help="llm: model name (default deepseek-chat)."),
     time_budget: float = typer.Option(300.0, "--time-budget", help="llm: limit on the whole refinement, seconds."),
     request_timeout: float = typer.Option(60.0, "--request-timeout", help="llm: limit on one request, seconds."),
+    planner_moves: str = typer.Option("drivable", "--planner-moves", help=PLANNER_MOVES_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the outcome as JSON (DESIGN §9)."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log each step."),
 ) -> None:
@@ -100,6 +102,7 @@ def refine(
         raise ValueError("--time-budget/--request-timeout: expected positive seconds")
     check_out_file(plot, "--plot", FIGURE_SUFFIXES)
     check_out_dir(artifacts, "--artifacts")
+    planner = planner_params(planner_moves)
     loaded = load_scenario(scenario)
     directives = parse_guide(guide) if guide else None
     store = None if no_memory else _open_memory(memory, reset_memory)
@@ -113,7 +116,7 @@ def refine(
         llm = LLMConfig(model=model or DEFAULT_MODEL, base_url=base_url, time_budget_s=time_budget,
                         timeout_s=request_timeout)
     outcome = refine_theta(loaded, directives, refiner, store, max_retries, artifacts=ArtifactStore(artifacts),
-                           llm=llm)
+                           llm=llm, planner=planner)
     if plot is not None:
         from afsp.experiments.plots import COLORS, PlanDrawing, save_plan_figure
 

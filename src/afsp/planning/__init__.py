@@ -6,6 +6,7 @@ from afsp.planning.reference import ReferenceParams, ReferenceTrajectory, lane_s
 from afsp.planning.scenario_plan import ScenarioPlan, parse_guide, plan_scenario, reference_speed
 from afsp.planning.semantic_astar import (
     DEFAULT_COSTS,
+    PLANNER_MOVES,
     Category,
     Move,
     PlannerParams,
@@ -13,13 +14,15 @@ from afsp.planning.semantic_astar import (
     Realization,
     SemanticCosts,
     plan_path,
+    planner_params,
     translate,
     vanilla_astar,
 )
 
 __all__ = [
-    "DEFAULT_COSTS", "Category", "Footprint", "LaneGrid", "Move", "PlanResult", "PlannerParams", "Realization",
+    "DEFAULT_COSTS", "PLANNER_MOVES", "Category", "Footprint", "LaneGrid", "Move", "PlanResult", "PlannerParams",
+    "Realization",
     "ReferenceParams", "ReferenceTrajectory", "ScenarioPlan", "SemanticCosts", "lane_sequence_reference",
     "parse_guide", "plan_scenario", "reference_from_cells", "reference_speed", "build_grid", "plan_path",
-    "translate", "vanilla_astar",
+    "planner_params", "translate", "vanilla_astar",
 ]

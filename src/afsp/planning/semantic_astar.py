@@ -196,6 +196,18 @@ class PlannerParams:
         return replace(self, transition_rows=rows)
 
 
+PLANNER_MOVES = ("drivable", "legacy")
+
+
+def planner_params(moves: str = "drivable", **changes: float) -> PlannerParams:
+    """The planner parameters of ``--planner-moves``: ``drivable`` (default) spans each lane change over the
+    rows the reference needs to drive it, with target lanes and reverting in Φ (docs/planner.md);
+    ``legacy`` is the original search (one-row moves, Φ's table alone), for regression runs."""
+    if moves not in PLANNER_MOVES:
+        raise ValueError(f"--planner-moves: expected one of {', '.join(PLANNER_MOVES)}, got {moves!r}")
+    return PlannerParams(legacy=moves == "legacy", **changes)
+
+
 Heuristic = Literal["default", "none"]
 
 

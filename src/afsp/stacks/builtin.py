@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from afsp.decision import DecisionRequest
-from afsp.planning import PlannerParams, SemanticCosts
+from afsp.planning import SemanticCosts, planner_params
 from afsp.scenario import Directive
 from afsp.stacks.base import BaseStack, RunSetup
 from afsp.stacks.observation import Observation
@@ -87,16 +87,6 @@ class ObservingStack(BaseStack):
 
 
 ASTAR_HEURISTICS = ("plain", "potential")
-PLANNER_MOVES = ("drivable", "legacy")
-
-
-def planner_params(moves: str = "drivable", **changes: float) -> PlannerParams:
-    """The planner parameters of ``--planner-moves``: ``drivable`` (default) spans each lane change over the
-    rows the reference needs to drive it, with target lanes and reverting in Φ (docs/planner.md);
-    ``legacy`` is the original search (one-row moves, Φ's table alone), for regression runs."""
-    if moves not in PLANNER_MOVES:
-        raise ValueError(f"--planner-moves: expected one of {', '.join(PLANNER_MOVES)}, got {moves!r}")
-    return PlannerParams(legacy=moves == "legacy", **changes)
 
 
 class AStarStack(ObservingStack):

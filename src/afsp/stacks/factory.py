@@ -10,12 +10,11 @@ from __future__ import annotations
 
 from dataclasses import KW_ONLY, dataclass, field
 
-from afsp.planning import SemanticCosts
+from afsp.planning import PLANNER_MOVES, SemanticCosts
 from afsp.scenario import Directive
 from afsp.stacks.base import Stack
 from afsp.stacks.builtin import (
     ASTAR_HEURISTICS,
-    PLANNER_MOVES,
     AFSPStack,
     AStarStack,
     DeciderOption,

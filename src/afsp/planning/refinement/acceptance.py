@@ -9,7 +9,9 @@ A trial is acceptable when all of these hold (numbers: :class:`AcceptanceRule` d
 3. **returns after the obstacle** — a lane change back towards the route lane triggers (the ego centre reaches
    the centre of the lane it returns to) only ``return_margin`` = 2.0 m or more past the front of the obstacle
    it passed (``distance >= 2.0``; with the ego's 2.5 m half length its rear is then about level with the
-   obstacle's front); earlier is *premature*;
+   obstacle's front); earlier is *premature*. A return is premature too when the lane it returns to is blocked
+   again within ``pass_window`` ahead (``ahead < 20``): the path then has to leave that lane again at once, so
+   the return came before the end of the blocked corridor;
 4. **clearance** — the path keeps at least ``min_clearance`` = 1.1 m from every true obstacle (ego centre to
    obstacle boundary: the ego half width 1.0 m plus 0.1 m);
 5. **no OVERACT** — at most ``max_overacts`` = 0 repeated lateral moves.
@@ -102,6 +104,14 @@ def _timing(d, distance: float, on: str, rule: AcceptanceRule) -> list[Violation
     return []
 
 
+def _corridor(d, rule: AcceptanceRule) -> list[Violation]:
+    """Condition 3's second half: a return into a lane blocked again within the pass window."""
+    if d.kind == "return" and d.ahead is not None and d.ahead < rule.pass_window:
+        return [Violation("premature", f"{_label(d)} returned {d.ahead:.1f} m before the next obstacle of the lane "
+                          f"it returns to (window {rule.pass_window:g} m): the corridor has not ended", d.position)]
+    return []
+
+
 def judge(feedback: TrialFeedback | dict, rule: AcceptanceRule = DEFAULT_RULE) -> Verdict:
     """Acceptable(feedback) with the reasons (module docstring). Takes the feedback or its JSON form."""
     if isinstance(feedback, dict):
@@ -121,6 +131,7 @@ def judge(feedback: TrialFeedback | dict, rule: AcceptanceRule = DEFAULT_RULE) -
         for distance, on in ((d.distance, ""), (d.reference_distance, " on the reference")):
             if distance is not None:
                 violations.extend(_timing(d, distance, on, rule))
+        violations.extend(_corridor(d, rule))
     for clearance, what in ((feedback.min_clearance, "path"), (feedback.reference_clearance, "reference")):
         if clearance is not None and clearance < rule.min_clearance:
             violations.append(Violation("clearance", f"{what} clearance {clearance:.2f} m is below "

@@ -13,7 +13,10 @@ cells in the planner's grid; x extents are the true footprints'):
 * **return** — a move towards the route lane, into a lane the path left earlier: the last obstacle of that lane
   the path has passed since leaving it (or, when it has passed none, the first one ahead of the departure).
   ``distance`` = trigger x − obstacle front [m]: how far past the obstacle's front the ego centre is when it
-  reaches the centre of the lane it returns to (negative: it returned before passing it).
+  reaches the centre of the lane it returns to (negative: it returned before passing it). ``ahead`` = rear of
+  the next obstacle in that lane before the goal − trigger x [m] (None: the lane is free to the goal): a return
+  into a lane that is blocked again soon after is a return before the corridor ends, which the path must leave
+  again (the paper's "premature trigger" of the refinement case study).
 * **merge** — a move towards the route lane into a lane never driven before: the first obstacle ahead in it,
   ``distance`` = obstacle rear − trigger x; no timing is judged.
 * **keep** — the nearest obstacle to the trigger point; ``distance`` = Euclidean clearance [m].
@@ -85,6 +88,9 @@ class DirectiveFeedback:
     reference_distance: float | None = None
     """``distance`` measured where the reference reaches the target lane (None: no reference, or it never
     reaches it)."""
+    ahead: float | None = None
+    """Returns only: how far [m] past the trigger x the next obstacle of the lane returned to begins (None: free
+    to the goal)."""
 
     def to_json(self) -> dict:
         return {
@@ -95,6 +101,7 @@ class DirectiveFeedback:
             "distance": None if self.distance is None else round(self.distance, 3),
             "clearance": None if self.clearance is None or math.isinf(self.clearance) else round(self.clearance, 3),
             "reference_distance": None if self.reference_distance is None else round(self.reference_distance, 3),
+            "ahead": None if self.ahead is None else round(self.ahead, 3),
         }
 
 
@@ -145,7 +152,8 @@ class TrialFeedback:
                 kind=d["kind"], step=d.get("step"), cell=tuple(d["cell"]) if d.get("cell") else None,
                 xy=tuple(d["xy"]) if d.get("xy") else None,
                 obstacle=RelatedObstacle(**o) if o else None, distance=d.get("distance"),
-                clearance=d.get("clearance"), reference_distance=d.get("reference_distance")))
+                clearance=d.get("clearance"), reference_distance=d.get("reference_distance"),
+                ahead=d.get("ahead")))
         return cls(trial=int(data["trial"]), theta=SemanticCosts(*data["theta"]),
                    guidance=tuple(Directive(g) for g in data.get("guidance", [])), found=bool(data["found"]),
                    complete=bool(data["complete"]), reason=data.get("reason", ""), directives=tuple(directives),
@@ -261,6 +269,11 @@ def build_feedback(grid: LaneGrid, result: PlanResult, trial: int, artifact: str
                     obstacle = min(candidates, key=lambda f: x_extent(f)[0], default=None)
                 distance = tx - x_extent(obstacle)[1] if obstacle else None
                 kind = "return"
+        ahead = None
+        if kind == "return":
+            x_goal = grid.cell_center(*grid.goal)[0]
+            rears = [x_extent(f)[0] for f in by_lane.get(tj, []) if tx < x_extent(f)[0] <= x_goal]
+            ahead = min(rears) - tx if rears else None
         reference_distance = None
         if reference is not None and obstacle is not None:
             # The realizing move starts on the last row before the realization that is not yet in lane tj.
@@ -271,7 +284,7 @@ def build_feedback(grid: LaneGrid, result: PlanResult, trial: int, artifact: str
                 reference_distance = arrival - front if kind == "return" else rear - arrival
         entries.append(DirectiveFeedback(p, d, True, kind, step, r.cell, r.xy,
                                          _related(obstacle) if obstacle else None, distance, r.clearance,
-                                         reference_distance))
+                                         reference_distance, ahead))
     # Φ's categories already say which lateral moves were contradictions (before k = T) or extra weaving.
     done_at = result.realized[-1].index if result.complete and result.realized else -1
     contradictions = detours = 0
