@@ -12,6 +12,16 @@ blocked when that inflated shape overlaps the cell's drivable line: the segment 
 cell, where the ego centre drives. Testing the whole 3 m × 3 m cell rectangle instead would let a lane-centred
 car block three lanes (0.99 m half-width + 1.0 m ego half-width > 1.5 m half-lane), leaving no lane to pass in.
 Touching is not overlapping.
+
+Moving obstacles (space–time blocking). The ego reaches row i at t_i = i·Δx / v, v the planned speed (the
+scenario's target speed unless the caller names another), so a row is also a moment. An obstacle with a speed
+blocks cell (i, j) when its footprint *predicted at t_i* (constant velocity along its heading) overlaps the
+cell's drivable line. The prediction is grown, because neither the object's speed nor its lane is known
+exactly, by ``Prediction``: along its heading by the distance it covers while the ego crosses one row plus
+``longitudinal_growth``·t_i (capped at ``max_longitudinal``), across by ``lateral_growth``·t_i (capped at
+``max_lateral``). Row 0 is where the ego is now: a moving object never blocks it (keeping the distance to a
+lead car close ahead is the controller's headway, not a reason to have no plan). Static obstacles block as
+before, so a scene without speeds gives the same grid at every planned speed.
 """
 
 from __future__ import annotations
@@ -97,6 +107,43 @@ class Footprint:
         return t0 < t1
 
 
+@dataclass(frozen=True)
+class Prediction:
+    """How moving obstacles are predicted onto the grid (module docstring)."""
+
+    longitudinal_growth: float = 0.25
+    """[m per s of look-ahead] along the object's heading: a speed uncertainty of 0.25 m/s."""
+    max_longitudinal: float = 5.0
+    """[m] cap of the longitudinal growth."""
+    lateral_growth: float = 0.05
+    """[m per s of look-ahead] across the object's heading (a slow drift within its lane)."""
+    max_lateral: float = 0.3
+    """[m] cap of the lateral growth: the 1.0 m left between a lane-centred car and the next lane's centre is
+    not closed by uncertainty alone."""
+
+    def __post_init__(self) -> None:
+        for name in ("longitudinal_growth", "max_longitudinal", "lateral_growth", "max_lateral"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"Prediction.{name}: expected a finite number >= 0, got {value!r}")
+
+
+DEFAULT_PREDICTION = Prediction()
+
+
+def predicted_footprint(f: Footprint, speed: float, t: float, cell_time: float = 0.0,
+                        prediction: Prediction = DEFAULT_PREDICTION) -> Footprint:
+    """``f`` moved at ``speed`` along its heading for ``t`` seconds and grown as :class:`Prediction` says
+    (plus half the way it covers in ``cell_time``, the time the ego takes to cross one row)."""
+    along = abs(speed) * 0.5 * cell_time + min(prediction.longitudinal_growth * t, prediction.max_longitudinal)
+    across = min(prediction.lateral_growth * t, prediction.max_lateral)
+    x = f.x + speed * math.cos(f.heading) * t
+    y = f.y + speed * math.sin(f.heading) * t
+    if f.radius is not None:
+        return Footprint(f.index, f.category, x, y, f.heading, radius=f.radius + max(along, across))
+    return Footprint(f.index, f.category, x, y, f.heading, f.half_length + along, f.half_width + across)
+
+
 def true_footprint(index: int, obstacle: Obstacle, lane_width: float) -> Footprint:
     """Where the obstacle is in the world, uninflated."""
     half_length, half_width = obstacle.half_extents()
@@ -149,6 +196,10 @@ class LaneGrid:
     target_speed: float | None = None
     """The scenario's target speed [m/s]: the speed a plan on this grid is made for unless the caller names
     another (it sets how many rows a drivable lane change spans)."""
+    planned_speed: float | None = None
+    """The speed [m/s] the rows' arrival times were computed at (space–time blocking of moving obstacles)."""
+    moving: tuple[int, ...] = ()
+    """Indices of the obstacles with a speed, blocked where they will be (module docstring)."""
     cache: dict = field(default_factory=dict, compare=False, repr=False)
     """Search tables derived from this (immutable) grid, keyed by the parameters they depend on."""
 
@@ -177,8 +228,12 @@ class LaneGrid:
                 "blocked": [list(c) for c in self.blocked_cells()]}
 
 
-def build_grid(scenario: Scenario) -> LaneGrid:
-    """The lane grid of a scenario with its planner-side perturbation applied (see the module docstring)."""
+def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Prediction = DEFAULT_PREDICTION,
+               followed: int | None = None) -> LaneGrid:
+    """The lane grid of a scenario with its planner-side perturbation applied, moving obstacles predicted at the
+    time the ego reaches each row at ``speed`` (default: the target speed; module docstring). ``followed``: the
+    index of a lead car the plan follows at its speed; it is predicted without growth, since the controller's
+    headway, not the plan, absorbs its speed changes."""
     dx, dy = scenario.perturbation.map_shift
     cell_length = scenario.grid.cell_length
     lane_width = scenario.road.lane_width
@@ -186,29 +241,54 @@ def build_grid(scenario: Scenario) -> LaneGrid:
     rows, lanes = goal_row + 1, scenario.road.lanes
     origin_x = scenario.ego.x + dx
     margin = 0.5 * scenario.ego.width
+    planned = speed if speed is not None else scenario.target_speed
+    if not (math.isfinite(planned) and planned > 0):
+        raise ValueError(f"speed: expected a planned speed > 0 m/s, got {planned!r}")
+    cell_time = cell_length / planned
     true_shapes = true_footprints(scenario)
     inflated = tuple(planner_footprint(k, o, scenario) for k, o in enumerate(scenario.obstacles))
     blocked = np.zeros((rows, lanes), dtype=bool)
     hits: dict[tuple[int, int], list[int]] = {}
-    for f in inflated:
-        # Only the rows whose cells reach the obstacle's x-extent can overlap it.
-        lo, hi = f.x_extent(margin)
-        first = max(0, math.ceil((lo - origin_x) / cell_length - 0.5))
-        last = min(rows - 1, math.floor((hi - origin_x) / cell_length + 0.5))
-        for i in range(first, last + 1):
-            cx = origin_x + i * cell_length
+    row_x = origin_x + np.arange(rows) * cell_length
+
+    def block(f: Footprint, rows_to_test: range) -> None:
+        for i in rows_to_test:
+            cx = float(row_x[i])
             for j in range(lanes):
                 if f.overlaps_segment(cx - 0.5 * cell_length, cx + 0.5 * cell_length, dy + j * lane_width, margin):
                     blocked[i, j] = True
                     hits.setdefault((i, j), []).append(f.index)
-    blocked_by = {cell: tuple(indices) for cell, indices in sorted(hits.items())}
-    xs = origin_x + np.arange(rows)[:, None] * cell_length
+
+    moving = [o.speed != 0.0 for o in scenario.obstacles]
+    for f, moves in zip(inflated, moving, strict=True):
+        v = scenario.obstacles[f.index].speed
+        if moves:
+            exact = Prediction(0.0, 0.0, 0.0, 0.0) if f.index == followed else prediction
+            for i in range(1, rows):
+                block(predicted_footprint(f, v, i * cell_time, cell_time, exact), range(i, i + 1))
+            continue
+        # Only the rows whose cells reach the obstacle's x-extent can overlap it.
+        lo, hi = f.x_extent(margin)
+        first = max(0, math.ceil((lo - origin_x) / cell_length - 0.5))
+        last = min(rows - 1, math.floor((hi - origin_x) / cell_length + 0.5))
+        block(f, range(first, last + 1))
+    blocked_by = {cell: tuple(sorted(set(indices))) for cell, indices in sorted(hits.items())}
+    xs = row_x[:, None]
     ys = dy + np.arange(lanes)[None, :] * lane_width
     xs, ys = np.broadcast_arrays(xs, ys)
     clearance = np.full((rows, lanes), np.inf)
-    for f in true_shapes:
-        clearance = np.minimum(clearance, f.distance_field(xs, ys))
+    times = np.arange(rows)[:, None] * cell_time
+    for f, moves in zip(true_shapes, moving, strict=True):
+        if moves:  # where the object is when the ego gets there (its true footprint, not grown)
+            v = scenario.obstacles[f.index].speed
+            at = Footprint(f.index, f.category, 0.0, 0.0, f.heading, f.half_length, f.half_width, f.radius)
+            px = xs - (f.x + v * math.cos(f.heading) * times)
+            py = ys - (f.y + v * math.sin(f.heading) * times)
+            clearance = np.minimum(clearance, at.distance_field(px, py))
+        else:
+            clearance = np.minimum(clearance, f.distance_field(xs, ys))
     return LaneGrid(rows=rows, lanes=lanes, cell_length=cell_length, lane_width=lane_width, origin_x=origin_x,
                     lateral_offset=dy, start=(0, scenario.ego.lane), goal=(goal_row, scenario.goal.lane),
                     blocked=blocked, obstacles=true_shapes, inflated=inflated, ego_half_width=margin,
-                    blocked_by=blocked_by, cell_clearance=clearance, target_speed=scenario.target_speed)
+                    blocked_by=blocked_by, cell_clearance=clearance, target_speed=scenario.target_speed,
+                    planned_speed=planned, moving=tuple(k for k, m in enumerate(moving) if m))

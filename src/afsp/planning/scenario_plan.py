@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-from afsp.planning.grid import LaneGrid, build_grid
+from afsp.planning.grid import DEFAULT_PREDICTION, LaneGrid, Prediction, build_grid
 from afsp.planning.reference import ReferenceParams, ReferenceTrajectory, reference_from_cells
 from afsp.planning.semantic_astar import (
     DEFAULT_COSTS,
@@ -39,6 +39,23 @@ def reference_speed(style_speed: float | None, scenario: Scenario) -> float:
     return style_speed or scenario.target_speed
 
 
+MIN_FOLLOW_SPEED = 0.5
+"""[m/s] The slowest speed a plan follows a lead car at (slower leads: the controller brakes behind them)."""
+
+
+def lead_vehicle(scenario: Scenario, speed: float) -> tuple[int, float] | None:
+    """(index, speed) of the nearest obstacle ahead in the ego's lane that moves forward slower than ``speed``;
+    None when there is none. Its lane is the one its centre is in."""
+    width = scenario.road.lane_width
+    ego_y = scenario.ego.lane * width
+    ahead = [(o.x, k, o.speed) for k, o in enumerate(scenario.obstacles)
+             if o.x > scenario.ego.x and 0.0 < o.speed < speed and abs(o.y_world(width) - ego_y) < 0.5 * width]
+    if not ahead:
+        return None
+    _, index, lead_speed = min(ahead)
+    return index, lead_speed
+
+
 def plan_scenario(
     scenario: Scenario,
     guide: Sequence[Directive] | None = None,
@@ -50,18 +67,39 @@ def plan_scenario(
     reference_params: ReferenceParams = ReferenceParams(),
     speed: float | None = None,
     grid: LaneGrid | None = None,
+    prediction: Prediction = DEFAULT_PREDICTION,
 ) -> ScenarioPlan:
     """Plan a scenario. Directives: ``guide`` when given, else the scenario's ``guide``; ``vanilla=True`` (or no
     guide anywhere) runs vanilla A*. The reference runs at ``speed`` (default: the scenario's target speed),
     and the search's lane changes span the rows that reference needs at that speed under ``reference_params``
     (unless ``params.transition_rows`` fixes them; 1 restores the original one-row moves). When only shorter
-    lane changes leave a path, the reference runs at the lower speed they are drivable at (``result.speed``)."""
-    grid = grid or build_grid(scenario)
+    lane changes leave a path, the reference runs at the lower speed they are drivable at (``result.speed``).
+
+    Moving obstacles block the cells where they will be when the ego gets there (:mod:`afsp.planning.grid`), so
+    the search passes a slower car where a gap lets it. Where none does (no complete plan) and a slower car is
+    ahead in the ego's lane, the plan follows it: grid and search again at the lead's speed, which the
+    reference then runs at (``reason`` says so)."""
     directives = tuple(guide) if guide is not None else (scenario.guide or ())
     planned_speed = reference_speed(speed, scenario)
+    grid = grid or build_grid(scenario, speed=planned_speed, prediction=prediction)
     vanilla = vanilla or not directives
-    result = plan_path(grid, () if vanilla else directives, theta=None if vanilla else theta, heuristic=heuristic,
-                       params=params, speed=planned_speed, reference_params=reference_params)
+
+    def search(on: LaneGrid, at: float) -> PlanResult:
+        return plan_path(on, () if vanilla else directives, theta=None if vanilla else theta, heuristic=heuristic,
+                         params=params, speed=at, reference_params=reference_params)
+
+    result = search(grid, planned_speed)
+    lead = lead_vehicle(scenario, planned_speed) if grid.moving and not result.complete else None
+    if lead is not None:
+        # No way past the slower car ahead at the planned speed (no gap): follow it at its speed instead.
+        index, lead_speed = lead
+        follow_speed = max(lead_speed, MIN_FOLLOW_SPEED)
+        follow_grid = build_grid(scenario, speed=follow_speed, prediction=prediction, followed=index)
+        following = search(follow_grid, follow_speed)
+        if following.found and (following.complete or not result.found):
+            why = (f"following vehicle {index} at {follow_speed:g} m/s: no gap to pass it at {planned_speed:g} m/s"
+                   + (f"; {following.reason}" if following.reason else ""))
+            grid, result, planned_speed = follow_grid, replace(following, reason=why), follow_speed
     reference = None
     if result.found:
         # Where only shorter lane changes leave a path, the whole reference slows to the speed they allow.

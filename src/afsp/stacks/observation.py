@@ -77,6 +77,9 @@ def planner_view(world: Scenario, observation: Observation, threshold: float) ->
                                                        observation.time, threshold)}
     if observation.step == 0 and not changed:
         return world
+    # A moving object is planned from where it is now (the grid predicts it onwards from there), not from where
+    # the scenario started it.
+    changed.update({o.object_id: o for o in observation.objects if o.speed != 0.0 and o.object_id not in changed})
     obstacles = list(world.obstacles)
     for object_id, obj in sorted(changed.items()):
         if 0 <= object_id < len(obstacles):

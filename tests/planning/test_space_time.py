@@ -1,0 +1,150 @@
+"""Space–time blocking: moving obstacles block the cells where they will be when the ego gets there, and a plan
+passes a slower car where a gap lets it and follows it otherwise."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_semantic_astar_properties import brute_force
+
+from afsp.planning import DEFAULT_COSTS, PlannerParams, build_grid, plan_path, plan_scenario
+from afsp.planning.grid import Prediction
+from afsp.scenario import Scenario, load_scenario
+
+EXACT = Prediction(0.0, 0.0, 0.0, 0.0)
+
+
+def scene(*obstacles: dict, lanes: int = 3, goal_x: float = 90.0, ego_lane: int = 1, speed: float = 4.0,
+          guide: list[str] | None = None) -> Scenario:
+    data = {"name": "st", "road": {"length": goal_x + 30.0, "lanes": lanes, "lane_width": 3.0},
+            "ego": {"lane": ego_lane, "x": 0.0, "speed": speed}, "goal": {"lane": ego_lane, "x": goal_x},
+            "target_speed": speed, "obstacles": list(obstacles)}
+    if guide:
+        data["guide"] = guide
+    return Scenario.model_validate(data)
+
+
+def car(x: float, lane: int, speed: float = 0.0) -> dict:
+    return {"category": "vehicle", "x": x, "lane": lane, "length": 4.5, "width": 1.8, "speed": speed}
+
+
+def test_a_moving_car_blocks_the_rows_where_the_ego_meets_it():
+    # Ego 4 m/s, rows 3 m apart: row i is reached at t = 0.75 i. A car at x = 30 m going 2 m/s is at 30 + 1.5 i
+    # then. Row i's drivable line [3i - 1.5, 3i + 1.5] overlaps the car grown by its inflated half length
+    # (2.475 m), the ego half width (1.0 m) and half the way it covers while the ego crosses a row (0.75 m):
+    # |3i - (30 + 1.5 i)| < 1.5 + 2.475 + 1.0 + 0.75  ->  16.18 < i < 23.82.
+    grid = build_grid(scene(car(30.0, 1, 2.0)), prediction=EXACT)
+    assert [i for i in range(grid.rows) if grid.blocked[i, 1]] == list(range(17, 24))
+    assert not grid.blocked[:, 0].any() and not grid.blocked[:, 2].any()
+    assert grid.moving == (0,) and grid.planned_speed == 4.0
+
+
+def test_the_prediction_grows_with_the_look_ahead():
+    exact = build_grid(scene(car(30.0, 1, 2.0)), prediction=EXACT)
+    grown = build_grid(scene(car(30.0, 1, 2.0)))
+    assert grown.blocked.sum() > exact.blocked.sum()
+    assert np.all(grown.blocked >= exact.blocked)  # growing never frees a cell
+    with pytest.raises(ValueError, match="lateral_growth"):
+        Prediction(lateral_growth=math.nan)
+
+
+def test_a_car_as_fast_as_the_ego_never_meets_it_and_an_oncoming_one_sooner():
+    same = build_grid(scene(car(30.0, 1, 4.0)), prediction=EXACT)
+    assert not same.blocked.any()
+    # Oncoming at 2 m/s from x = 60: meets the ego row when |3i - (60 - 1.5 i)| < 5.725 -> 12.06 < i < 14.61.
+    oncoming = build_grid(scene({**car(60.0, 1, 2.0), "heading": math.pi}), prediction=EXACT)
+    assert [i for i in range(oncoming.rows) if oncoming.blocked[i, 1]] == [13, 14]
+
+
+def test_a_scene_without_speeds_gives_the_same_grid_at_every_planned_speed():
+    world = load_scenario("paper-s1")
+    base = build_grid(world)
+    for speed in (1.0, 2.5, 9.0):
+        other = build_grid(world, speed=speed)
+        assert np.array_equal(other.blocked, base.blocked) and other.blocked_by == base.blocked_by
+        assert np.array_equal(other.cell_clearance, base.cell_clearance)
+
+
+def test_a_lead_car_close_ahead_does_not_block_the_start_cell():
+    grid = build_grid(scene(car(3.5, 1, 3.0)))
+    assert not grid.blocked[0, 1]
+    static = build_grid(scene(car(3.5, 1, 0.0)))
+    assert static.blocked[0, 1]  # a stopped car there does: the ego is touching it
+
+
+def test_the_search_passes_a_slower_car_where_a_lane_is_free():
+    world = scene(car(20.0, 1, 2.0), goal_x=100.0)
+    plan = plan_scenario(world, vanilla=True)
+    assert plan.result.complete and not plan.result.reason
+    lanes = [j for _, j in plan.result.cells]
+    assert set(lanes) - {1}  # it leaves the lane to pass
+    assert plan.reference is not None and np.max(plan.reference.speed) <= world.target_speed + 1e-9
+
+
+def test_with_no_gap_the_plan_follows_the_lead_at_its_speed():
+    # Both lanes of a two-lane road are taken by 2.5 m/s cars side by side ahead: no way past.
+    world = scene(car(12.0, 0, 2.5), car(10.0, 1, 2.5), lanes=2, ego_lane=0, speed=4.2, goal_x=100.0)
+    plan = plan_scenario(world, vanilla=True)
+    assert plan.result.complete and "following vehicle 0 at 2.5 m/s" in plan.result.reason
+    assert [j for _, j in plan.result.cells] == [0] * plan.grid.rows
+    assert plan.grid.planned_speed == 2.5
+    assert np.max(plan.reference.speed) <= 2.5 + 1e-9
+
+
+def _inside(box_x, box_y, heading, half_length, half_width, px, py) -> bool:
+    c, s = math.cos(heading), math.sin(heading)
+    lx, ly = c * (px - box_x) + s * (py - box_y), -s * (px - box_x) + c * (py - box_y)
+    return abs(lx) < half_length and abs(ly) < half_width
+
+
+@st.composite
+def moving_scenes(draw):
+    lanes = draw(st.integers(2, 3))
+    obstacles = []
+    for _ in range(draw(st.integers(1, 3))):
+        obstacles.append(car(draw(st.floats(6.0, 60.0)), draw(st.integers(0, lanes - 1)),
+                             draw(st.sampled_from([0.0, 1.0, 2.0, 3.0, 5.0]))))
+    return scene(*obstacles, lanes=lanes, ego_lane=draw(st.integers(0, lanes - 1)), goal_x=60.0,
+                 speed=draw(st.sampled_from([3.0, 4.2, 6.0])))
+
+
+@settings(max_examples=40, deadline=None)
+@given(moving_scenes())
+def test_no_cell_of_a_returned_path_is_occupied_at_its_arrival_time(world):
+    # Independent check: each obstacle's planner box (x 1.1), moved to where it is when the ego reaches the row
+    # and grown by the ego half width, must not contain any point of the row's lane-centre stretch.
+    plan = plan_scenario(world, vanilla=True)
+    if not plan.result.found:
+        return
+    grid = plan.grid
+    dt = grid.cell_length / grid.planned_speed
+    for i, j in plan.result.cells[1:]:
+        cx, cy = grid.cell_center(i, j)
+        t = i * dt
+        for o in world.obstacles:
+            half_length, half_width = o.length * 0.55 + 1.0, o.width * 0.55 + 1.0
+            ox = o.x + o.speed * math.cos(o.heading) * t
+            oy = o.y_world(3.0) + o.speed * math.sin(o.heading) * t
+            for px in np.linspace(cx - 1.5, cx + 1.5, 13):
+                assert not _inside(ox, oy, o.heading, half_length, half_width, px, cy), (i, j, o)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.floats(4.0, 24.0), st.integers(0, 2), st.sampled_from([0.0, 1.0, 2.5, 6.0])),
+                min_size=1, max_size=3),
+       st.lists(st.sampled_from(["left", "right", "keep"]), max_size=2), st.sampled_from([1, 2, 3]))
+def test_dijkstra_on_the_time_indexed_grid_returns_the_brute_force_minimum(cars, guide, n):
+    # A row is a moment, so the time-indexed grid is one blocked array and the brute force of the search's
+    # property tests (every drivable move sequence over free cells, scored from the written rules) applies.
+    world = scene(*(car(x, lane, v) for x, lane, v in cars), goal_x=21.0, guide=guide or None)
+    grid = build_grid(world)
+    directives = tuple(world.guide or ())
+    result = plan_path(grid, directives, DEFAULT_COSTS, heuristic="none", params=PlannerParams(transition_rows=n))
+    complete = [c for c, _, k in brute_force(grid, directives, DEFAULT_COSTS, n) if k == len(directives)]
+    assert result.complete == bool(complete)
+    if complete:
+        assert math.isclose(result.cost, min(complete), rel_tol=1e-9, abs_tol=1e-9)
