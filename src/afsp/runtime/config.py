@@ -27,6 +27,9 @@ class TriggerConfig:
     and heading) put it now."""
     period_s: float | None = None
     """Re-plan at this period [s] as well (None: no periodic re-planning)."""
+    on_predicted: bool = True
+    """Re-plan when a moving object, predicted at constant velocity, will be on the reference in use at the time
+    the ego gets there (within the switching look-ahead); the reference stays in use until the new one comes."""
     max_in_flight: int = 1
     """At most this many slow jobs outstanding at once."""
     job_timeout_s: float = 12.0

@@ -28,7 +28,7 @@ import numpy as np
 from afsp.runtime.config import RuntimeConfig
 from afsp.runtime.scheduler import TIME_EPS, Resolved, SimScheduler, WallScheduler
 from afsp.runtime.slow import SlowJob, SlowOutcome
-from afsp.runtime.switching import CloudReference, Status, reference_status
+from afsp.runtime.switching import CloudReference, Status, predicted_conflict, reference_status
 from afsp.stacks.observation import Observation, changed_objects
 
 log = logging.getLogger(__name__)
@@ -80,6 +80,7 @@ class SlowLayer:
         self._followed: int | None = None
         self._still_since: float | None = None
         self._stalled: set[int] = set()
+        self._conflicted: int | None = None
 
     def step(self, obs: Observation) -> None:
         """Deliver what resolved by ``obs.time``, then request a new reference if a trigger fires."""
@@ -135,6 +136,12 @@ class SlowLayer:
         if (self.current is not None and self.status not in (None, Status.VALID)
                 and self._invalidated != self.current.job):
             return str(self.status)
+        if (self.triggers.on_predicted and self.current is not None and self.status is Status.VALID
+                and self._conflicted != self.current.job
+                and predicted_conflict(self.current.reference, obs.objects, obs.ego.x, self.switching.lookahead_m,
+                                       self.ego_half_width + self.switching.block_margin_m) is not None):
+            self._conflicted = self.current.job  # once per reference: the next plan accounts for the motion
+            return "predicted"
         period = self.triggers.period_s
         if period is not None and obs.time - self._last_request.time >= period - TIME_EPS:
             return "period"

@@ -17,6 +17,9 @@ evaluated every control step (Δt = 0.1 s) with the defaults of :class:`~afsp.ru
    else 0. Afterwards, while valid z rises by Δt / 1.0 s per step (a 1 s linear blend from τ_local); when stale
    it falls by Δt / 1.0 s per step; when ended, lost, blocked or stalled, or without a cloud reference, z = 0 at once
    (fall back to τ_local). A newer valid reference replaces the one in use without changing z.
+
+:func:`predicted_conflict` is not a status: a moving object that will be on a valid reference when the ego gets
+there asks the slow layer for a new plan (the ``predicted`` trigger) while the reference stays in use.
 """
 
 from __future__ import annotations
@@ -72,6 +75,29 @@ def _blocks(reference: Reference, objects: list[ObjectState], ego_x: float, look
         if gap < size + clearance:
             return True
     return False
+
+
+def predicted_conflict(reference: Reference, objects: list[ObjectState] | tuple[ObjectState, ...], ego_x: float,
+                       lookahead: float, clearance: float) -> int | None:
+    """The id of a moving object that, predicted at constant velocity, comes within its size + ``clearance`` of
+    the reference at the time the ego reaches each sample ahead (within ``lookahead`` m, at the reference's
+    speeds); None when none does. Objects at rest are the ``blocked`` status's concern."""
+    ahead = (reference.x >= ego_x) & (reference.x <= ego_x + lookahead)
+    moving = [o for o in objects if o.speed != 0.0]
+    if not moving or int(ahead.sum()) < 2:
+        return None
+    x, y = reference.x[ahead], reference.y[ahead]
+    speed = np.maximum(reference.speed[ahead], 0.1)
+    step = np.hypot(np.diff(x), np.diff(y))
+    t = np.concatenate([[0.0], np.cumsum(step / (0.5 * (speed[1:] + speed[:-1])))])
+    t += (x[0] - ego_x) / speed[0]
+    for obj in moving:
+        size = obj.radius if obj.radius is not None else 0.5 * math.hypot(obj.length, obj.width)
+        px = obj.x + obj.speed * math.cos(obj.heading) * t
+        py = obj.y + obj.speed * math.sin(obj.heading) * t
+        if np.min(np.hypot(x - px, y - py)) < size + clearance:
+            return obj.object_id
+    return None
 
 
 def reference_status(ref: CloudReference, obs: Observation, lane_width: float, ego_half_width: float,
