@@ -1,10 +1,14 @@
 """Semantic-Guided A* (DESIGN §4; the paper's Algorithm 1).
 
 The search runs over states s = (i, j, m_prev, k): the cell, the previous move and how many of the directives
-A = (a_1 … a_T) are realized. Each move advances one row: F keeps the lane, FL moves one lane left (+y), FR one
-lane right. The translation logic Φ turns (current directive, move, previous move) into a semantic category
-whose cost θ is added to the move's geometric cost; a step never costs less than ε, so the search stays a
-shortest-path problem on positive costs. A goal state is the goal cell with k = T.
+A = (a_1 … a_T) are realized. F keeps the lane and advances one row; FL moves one lane left (+y), FR one lane
+right, and a lateral move spans ``transition_rows`` rows (see :class:`PlannerParams`): the rows its smooth
+lane-change step needs at the planned speed, so every path the search returns can be driven and every directive
+it realizes shows in the reference. The translation logic Φ turns (current directive, move, previous move) into
+a semantic category whose cost θ is added to the move's geometric cost, and says how k moves: up by one when
+the move realizes the current directive, back when it reverts an earlier realization (:func:`advance`). A step
+never costs less than ε, so the search stays a shortest-path problem on positive costs. A goal state is the
+goal cell with k = T.
 
 Vanilla A* is the same search with no directives and the semantic costs switched off.
 """
@@ -16,13 +20,14 @@ import heapq
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum, StrEnum
 from typing import Literal, NamedTuple
 
 import numpy as np
 
 from afsp.planning.grid import LaneGrid
+from afsp.planning.reference import ReferenceParams, drivable_speed, transition_rows
 from afsp.scenario.model import Directive
 
 
@@ -81,14 +86,63 @@ _COST_INDEX = {Category.CORRECT: 0, Category.DELAY: 1, Category.WRONG: 2, Catego
 DEFAULT_COSTS = SemanticCosts()
 
 
-def translate(directive: Directive | None, move: Move, previous: Move) -> tuple[Category, bool]:
+def translate(directive: Directive | None, move: Move, previous: Move, on_target: bool = True
+              ) -> tuple[Category, bool]:
     """Φ: the category of ``move`` under the current directive (None once all are done) and whether it
-    realizes that directive. Precedence follows the table of DESIGN §4, left to right."""
-    if directive is not None and move is REALIZING_MOVE[directive]:
+    realizes that directive. Precedence follows the table of DESIGN §4, left to right. ``on_target``: the move
+    ends in the directive's target lane (:func:`target_lanes`); only then can it realize the directive, and
+    otherwise it is judged as any other move (an F is a DELAY, a lateral move WRONG or OVERACT)."""
+    if directive is not None and move is REALIZING_MOVE[directive] and on_target:
         return Category.CORRECT, True
     if move is Move.F:
         return (Category.NEUTRAL if directive is None else Category.DELAY), False
     return (Category.OVERACT if move is previous else Category.WRONG), False
+
+
+def target_lanes(directives: Sequence[Directive], start_lane: int) -> tuple[int, ...]:
+    """The lane each directive leaves the car in when the guide is followed from ``start_lane``: LEFT one lane
+    left of the previous directive's lane, RIGHT one right, KEEP the same (the first relative to the start).
+    A directive is realized only by its move into that lane, so detours the path makes in between (to pass
+    an obstacle) neither realize a directive nor cancel one: the wiggle FR, FL does not realize LEFT, and
+    LEFT, LEFT from the middle of three lanes targets a fourth lane, which does not exist."""
+    lanes, lane = [], start_lane
+    for directive in directives:
+        lane += LANE_DELTA[REALIZING_MOVE[directive]]
+        lanes.append(lane)
+    return tuple(lanes)
+
+
+def advance(directives: Sequence[Directive], k: int, move: Move, previous: Move, on_target: bool = True
+            ) -> tuple[Category, int]:
+    """Φ with its bookkeeping: the category of ``move`` when ``k`` of ``directives`` are realized, and k after it
+    (docs/planner.md, "Reverting a realization").
+
+    - A move that realizes the current directive A[k] (its realizing move, into its target lane:
+      ``on_target``) advances k by one (Φ's table, :func:`translate`).
+    - **Reverting a realization.** While a directive is still pending (k < T), a lateral move that does not
+      realize it and goes opposite to the most recent realized lateral directive A[p] (p the largest index
+      below k with A[p] LEFT or RIGHT) undoes that realization: k ← p, so A[p] and every KEEP realized after
+      it must be realized again (A[p] by moving back into its target lane). Its category is what the table
+      says (WRONG, or OVERACT when it repeats the previous move), and its cost adds back the C_CORR each
+      undone realization earned (:func:`semantic_cost`): undoing and redoing a directive costs C_WRONG, not
+      C_WRONG + C_CORR = 0. Without this the wiggle FL, FR, FL would keep LEFT realized while the car drives
+      back out of the lane it asked for.
+    - Once every directive is realized (k = T) nothing is reverted: the lane change back to the route lane
+      after the last directive is the ordinary end of a manoeuvre, priced by the table, and the plan stays
+      complete. A realizing move never reverts (a RIGHT after a LEFT is what the guide asked for).
+    """
+    total = len(directives)
+    category, realizes = translate(directives[k] if k < total else None, move, previous, on_target)
+    if realizes:
+        return category, k + 1
+    if move is Move.F or k == total:
+        return category, k
+    for p in range(k - 1, -1, -1):
+        if directives[p] is not Directive.KEEP:
+            if LANE_DELTA[REALIZING_MOVE[directives[p]]] == -LANE_DELTA[move]:
+                return category, p
+            break
+    return category, k
 
 
 @dataclass(frozen=True)
@@ -105,10 +159,53 @@ class PlannerParams:
     """Heuristic weight of the obstacles' repulsive potential."""
     influence: float = 3.0
     """Distance [m] beyond which an obstacle adds no repulsive potential."""
+    transition_rows: int | None = None
+    """Rows a lateral move (FL, FR) spans. None (default): derived from the planned speed, the lane width, the
+    cell length and the reference's curvature bound (:func:`afsp.planning.reference.transition_rows`; 5 rows
+    for 3 m cells and lanes at 4.2 m/s), so that the lane-change step of the reference fits inside the move.
+    1 is the one-row move set of the original search, which the reference cannot drive at speed (kept for
+    regression runs of the old behaviour)."""
+
+    legacy: bool = False
+    """The original search, exactly, for regression runs of the old behaviour: one-row moves (whatever
+    ``transition_rows`` says), Φ without target lanes or reverting, and the heuristic without the pending
+    rewards. Its paths realize directives the reference cannot drive and let a wiggle realize LEFT, LEFT."""
+
+    def __post_init__(self) -> None:
+        rows = self.transition_rows
+        if rows is not None and (isinstance(rows, bool) or not isinstance(rows, int) or rows < 1):
+            raise ValueError(f"transition_rows: expected a whole number of rows >= 1 or None, got {rows!r}")
 
     def to_json(self) -> dict:
         return {"eps": self.eps, "w_dev": self.w_dev, "w_goal": self.w_goal, "w_rep": self.w_rep,
-                "influence": self.influence}
+                "influence": self.influence, "transition_rows": self.transition_rows, "legacy": self.legacy}
+
+    def resolved(self, grid: LaneGrid, speed: float | None = None,
+                 reference_params: ReferenceParams = ReferenceParams()) -> PlannerParams:
+        """These parameters with ``transition_rows`` fixed: kept when set, else derived at ``speed`` (default:
+        the grid's target speed)."""
+        if self.legacy:
+            return replace(self, transition_rows=1)
+        if self.transition_rows is not None:
+            return self
+        speed = speed if speed is not None else grid.target_speed
+        if speed is None:
+            raise ValueError("transition_rows: a drivable lane change depends on the planned speed; pass speed= "
+                             "or PlannerParams(transition_rows=...)")
+        rows = transition_rows(grid.cell_length, grid.lane_width, speed, reference_params)
+        return replace(self, transition_rows=rows)
+
+
+PLANNER_MOVES = ("drivable", "legacy")
+
+
+def planner_params(moves: str = "drivable", **changes: float) -> PlannerParams:
+    """The planner parameters of ``--planner-moves``: ``drivable`` (default) spans each lane change over the
+    rows the reference needs to drive it, with target lanes and reverting in Φ (docs/planner.md);
+    ``legacy`` is the original search (one-row moves, Φ's table alone), for regression runs."""
+    if moves not in PLANNER_MOVES:
+        raise ValueError(f"--planner-moves: expected one of {', '.join(PLANNER_MOVES)}, got {moves!r}")
+    return PlannerParams(legacy=moves == "legacy", **changes)
 
 
 Heuristic = Literal["default", "none"]
@@ -116,8 +213,9 @@ Heuristic = Literal["default", "none"]
 
 @dataclass(frozen=True)
 class Realization:
-    """Where a directive was realized: the move's index, the cell it leads to, its world position and the
-    clearance [m] to the nearest true obstacle there."""
+    """Where a directive was realized: the move's index, the cell it leads to (for a lane change: the end of
+    its span, where the car is at the new lane's centre), its world position and the clearance [m] to the
+    nearest true obstacle there."""
 
     directive: Directive
     index: int
@@ -134,7 +232,11 @@ class Realization:
 @dataclass(frozen=True)
 class PlanResult:
     """The outcome of one search. ``found``: a path to the goal cell; ``complete``: it realizes every directive
-    (k = T). When not complete, ``reason`` says why, and the path (if any) realizes as many as possible."""
+    (k = T). When not complete, ``reason`` says why, and the path (if any) realizes as many as possible.
+
+    ``cells`` has one cell per grid row (a lane change reports the old lane for the first half of its span and
+    the new lane after); ``moves`` and ``categories`` have one entry per move, and a lateral move spans
+    ``params.transition_rows`` rows (``params`` is resolved: the number of rows used is always set)."""
 
     found: bool
     complete: bool
@@ -150,6 +252,10 @@ class PlanResult:
     time_ms: float = 0.0
     heuristic: str = "default"
     params: PlannerParams = field(default_factory=PlannerParams)
+    speed: float | None = None
+    """The speed [m/s] the path's lane changes are drivable at: the planned speed, or lower when only shorter
+    lane changes leave a path (the reference must then run at it). None when ``transition_rows`` was fixed by
+    the caller, or when only the one-row moves of the last resort leave a path (``reason`` then says so)."""
 
     @property
     def overacts(self) -> int:
@@ -164,6 +270,7 @@ class PlanResult:
             "cells": [list(c) for c in self.cells], "moves": [m.name for m in self.moves],
             "categories": [c.value for c in self.categories], "realized": [r.to_json() for r in self.realized],
             "expansions": self.expansions, "time_ms": round(self.time_ms, 4), "heuristic": self.heuristic,
+            "speed": None if self.speed is None else round(self.speed, 4),
             "params": {"theta": theta, **self.params.to_json()},
         }
 
@@ -181,50 +288,103 @@ def _heuristic_table(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic
     return params.w_goal * distance + params.w_rep * potential
 
 
-def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> list[list[tuple]]:
-    """For every cell index c = i·lanes + j: the free cells one row ahead as (move, c', geometric cost, h(c')).
+def move_span(move: Move, previous: Move, transition_rows: int) -> tuple[int, int]:
+    """(rows the move advances, rows of it reported in the old lane) for ``move`` after ``previous``.
 
-    The table depends only on the grid and the parameters, so it is built once per grid and reused by every
-    search on it (like a graph library's adjacency structure)."""
+    - F: one row.
+    - A lane change: n = ``transition_rows`` rows; the lane index switches after n // 2 of them, where the
+      reference centres the move's step (at most n·Δx long): the step starts no earlier than the move, so the
+      steps of consecutive moves never overlap and the first is never pushed forward by the start.
+    - A lane change right after one in the same direction continues it (a double lane change): it switches at
+      once and spans ceil((n+1)/2) rows. The reference only needs same-direction steps D/2 apart (their sum
+      keeps the single-step curvature bound), and this spacing leaves an opposite change after it a full D.
+    With n = 1 all three are the original one-row moves.
+    """
+    if move is Move.F:
+        return 1, 0
+    if move is previous:
+        return (transition_rows + 2) // 2, 0
+    return transition_rows, transition_rows // 2
+
+
+def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> list[list[tuple]]:
+    """For every cell index c = i·lanes + j and previous move m: at ``c·3 + m`` the cells a move reaches as
+    (move, c', geometric cost, h(c'), lane of c'); spans as :func:`move_span` says.
+
+    The cells the path reports for the rows a move spans must be free, as every cell of a path is. (Requiring
+    both lanes over a lane change's whole span instead would close every slalom of the paper's scenes; how
+    close the smooth step passes an obstacle is judged on the reference by the refiner's acceptance and kept
+    clear by the MPC.) A lane change costs the chord sqrt((rows·Δx)² + W²) plus w_dev for each row it spans, in
+    the lane the path reports for that row, so a long move pays the same deviation as the rows it replaces.
+
+    The table depends only on the grid and the (resolved) parameters, so it is built once per grid and reused
+    by every search on it (like a graph library's adjacency structure)."""
     cache_key = ("successors", heuristic, params)
     table = grid.cache.get(cache_key)
     if table is not None:
         return table
+    n = params.transition_rows
+    assert n is not None, "resolve PlannerParams before searching"
     lanes, gj = grid.lanes, grid.goal[1]
     h = _heuristic_table(grid, params, heuristic).tolist()
     blocked = grid.blocked.tolist()
-    diagonal = math.hypot(grid.cell_length, grid.lane_width)
-    geometric = (grid.cell_length, diagonal, diagonal)
+    deviation = params.w_dev * grid.lane_width
+    spans = {(m, p): move_span(m, p, n) for m in Move for p in Move}
     table = []
     for i in range(grid.rows):
         for j in range(lanes):
-            successors = []
-            if i + 1 < grid.rows:
-                for move in (Move.F, Move.FL, Move.FR):
-                    j2 = j + LANE_DELTA[move]
-                    if 0 <= j2 < lanes and not blocked[i + 1][j2]:
-                        cost = geometric[move] + params.w_dev * abs(j2 - gj) * grid.lane_width
-                        successors.append((int(move), (i + 1) * lanes + j2, cost, h[i + 1][j2]))
-            table.append(successors)
+            for previous in Move:
+                successors = []
+                for move in Move:
+                    rows, before = spans[move, previous]
+                    end, j2 = i + rows, j + LANE_DELTA[move]
+                    if end >= grid.rows or not 0 <= j2 < lanes:
+                        continue
+                    if any(blocked[r][j if r - i <= before else j2] for r in range(i + 1, end + 1)):
+                        continue
+                    geometric = grid.cell_length if move is Move.F else math.hypot(rows * grid.cell_length,
+                                                                                    grid.lane_width)
+                    cost = geometric + deviation * (before * abs(j - gj) + (rows - before) * abs(j2 - gj))
+                    successors.append((int(move), end * lanes + j2, cost, h[end][j2], j2))
+                table.append(successors)
     grid.cache[cache_key] = table
     return table
 
 
+def _legacy_advance(directives: Sequence[Directive], k: int, move: Move, previous: Move) -> tuple[Category, int]:
+    category, realizes = translate(directives[k] if k < len(directives) else None, move, previous)
+    return category, k + int(realizes)
+
+
+def semantic_cost(theta: SemanticCosts, category: Category, k: int, k_after: int) -> float:
+    """The semantic cost of a move that takes k to ``k_after``: θ of its category, and for a move that reverts
+    realizations (k_after < k) their rewards back, -C_CORR each, so that every directive earns C_CORR once,
+    for the realization that stands, and undoing one costs its category's price on top of the reward lost."""
+    return theta.of(category) - max(k - k_after, 0) * theta.c_corr
+
+
 @functools.lru_cache(maxsize=256)
-def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts
-                    ) -> tuple[list[list[list[tuple]]], list[list[list[tuple[Category, bool]]]]]:
-    """From Φ, for every k, previous move and move: the search's (semantic cost, k after the move, state offset
-    of (move, k') within a cell), and the (category, advances) pair for tracing a path."""
+def _semantic_table(directives: tuple[Directive, ...], theta: SemanticCosts, legacy: bool = False
+                    ) -> tuple[list, list]:
+    """From Φ (:func:`advance`), for every k, previous move and whether the move ends in A[k]'s target lane:
+    per move the search's (semantic cost, k after the move, state offset of (move, k') within a cell), and
+    the (category, k') pair for tracing a path."""
     layers = len(directives) + 1
     search, trace = [], []
     for k in range(layers):
-        directive = directives[k] if k < len(directives) else None
         search_k, trace_k = [], []
         for previous in Move:
-            outcomes = [translate(directive, move, previous) for move in Move]
-            trace_k.append(outcomes)
-            search_k.append([(theta.of(category), k + int(advances), int(move) * layers + k + int(advances))
-                             for move, (category, advances) in zip(Move, outcomes, strict=True)])
+            both_search, both_trace = [], []
+            for on_target in (True, False):
+                if legacy:  # the original Φ: any realizing move realizes, nothing is reverted
+                    outcomes = [_legacy_advance(directives, k, move, previous) for move in Move]
+                else:
+                    outcomes = [advance(directives, k, move, previous, on_target) for move in Move]
+                both_trace.append(outcomes)
+                both_search.append([(semantic_cost(theta, category, k, k2), k2, int(move) * layers + k2)
+                                    for move, (category, k2) in zip(Move, outcomes, strict=True)])
+            search_k.append(both_search)
+            trace_k.append(both_trace)
         search.append(search_k)
         trace.append(trace_k)
     return search, trace
@@ -236,13 +396,20 @@ def plan_path(
     theta: SemanticCosts | None = DEFAULT_COSTS,
     heuristic: Heuristic = "default",
     params: PlannerParams = PlannerParams(),
+    *,
+    speed: float | None = None,
+    reference_params: ReferenceParams = ReferenceParams(),
 ) -> PlanResult:
     """Search the lane grid for a path to the goal that realizes ``directives`` in order.
 
     ``theta=None`` switches the semantic costs off (vanilla A*, which must be given no directives).
     ``heuristic="none"`` makes the search Dijkstra's, which returns the minimum-cost path. Ties break on
-    insertion order, so the same input always gives the same path. Never raises on an infeasible request: the
-    result says why.
+    insertion order, so the same input always gives the same path. Lane changes span the rows the reference
+    needs at ``speed`` (default: the grid's target speed) under ``reference_params``, unless
+    ``params.transition_rows`` fixes them; when no path fits those, shorter lane changes (down to the vehicle's
+    tightest curvature) are tried and the result's ``speed`` says how slow the path must then be driven.
+    Never raises on an infeasible request: the result says why, and when the path can realize only the first k'
+    directives it is the best path for those k' (the rest dropped).
     """
     started = time.perf_counter()
     directives = tuple(directives)
@@ -250,27 +417,101 @@ def plan_path(
         raise ValueError("directives need semantic costs: pass theta=SemanticCosts() or no directives")
     if heuristic not in ("default", "none"):
         raise ValueError(f"heuristic: expected 'default' or 'none', got {heuristic!r}")
+    derived = params.transition_rows is None and not params.legacy
+    params = params.resolved(grid, speed, reference_params)
+    spans = [params.transition_rows]
+    planned_speed = None
+    if derived:
+        planned_speed = speed if speed is not None else grid.target_speed
+        # When no path fits lane changes of the planned length, shorter ones down to the vehicle's tightest
+        # curvature are tried, each drivable at a lower speed: a slower plan beats none (or a partial one).
+        while spans[-1] > 1 and drivable_speed(spans[-1] - 1, grid.cell_length, grid.lane_width,
+                                               reference_params) is not None:
+            spans.append(spans[-1] - 1)
+        # The last resort is the original one-row move set: a path whose lane changes the reference smooths
+        # over more rows than the grid checked (the MPC then keeps the clearance). Its result says so.
+        if spans[-1] > 1:
+            spans.append(1)
     total = len(directives)
+    expansions = 0
 
     def result(**kwargs: object) -> PlanResult:
-        return PlanResult(directives=directives, theta=theta, heuristic=heuristic, params=params,
-                          time_ms=(time.perf_counter() - started) * 1e3, **kwargs)  # type: ignore[arg-type]
+        return PlanResult(directives=directives, theta=theta, heuristic=heuristic,
+                          time_ms=(time.perf_counter() - started) * 1e3, expansions=expansions,
+                          **kwargs)  # type: ignore[arg-type]
 
     (si, sj), (gi, gj) = grid.start, grid.goal
     if grid.blocked[si, sj]:
-        return result(found=False, complete=False, reason=f"start cell {grid.start} is blocked by obstacle(s) "
-                      f"{list(grid.blocked_by.get(grid.start, ()))}")
+        return result(found=False, complete=False, params=params, reason=f"start cell {grid.start} is blocked by "
+                      f"obstacle(s) {list(grid.blocked_by.get(grid.start, ()))}")
     if grid.blocked[gi, gj]:
-        return result(found=False, complete=False, reason=f"goal cell {grid.goal} is blocked by obstacle(s) "
-                      f"{list(grid.blocked_by.get(grid.goal, ()))}")
+        return result(found=False, complete=False, params=params, reason=f"goal cell {grid.goal} is blocked by "
+                      f"obstacle(s) {list(grid.blocked_by.get(grid.goal, ()))}")
 
-    successors = _successors(grid, params, heuristic)
-    eps = params.eps
+    def attempt(span: int, realizable: int) -> PlanResult | None:
+        """The best path with lane changes over ``span`` rows realizing the first ``realizable`` directives."""
+        nonlocal expansions
+        at = replace(params, transition_rows=span)
+        moves, cost, more = _search(grid, _successors(grid, at, heuristic), directives[:realizable], theta,
+                                    at.eps, heuristic == "default" and not at.legacy, at.legacy)
+        expansions += more
+        if moves is None:
+            return None
+        at_speed = None
+        if derived and span == spans[0]:
+            at_speed = planned_speed
+        elif derived:
+            at_speed = drivable_speed(span, grid.cell_length, grid.lane_width, reference_params)
+        reason = "" if realizable == total else (
+            f"only {realizable} of {total} directives can be realized before the goal; directive "
+            f"{realizable + 1} ({directives[realizable].value}) cannot be realized")
+        if derived and span == 1 and spans[0] > 1:
+            slowest = drivable_speed(spans[-2], grid.cell_length, grid.lane_width, reference_params)
+            reason = "; ".join(filter(None, (reason, (
+                f"no path with drivable lane changes ({spans[0]} rows at {planned_speed:g} m/s, down to "
+                f"{spans[-2]} rows at {slowest:.2f} m/s): planned with one-row lane changes, which the "
+                f"reference smooths over more rows than the grid checked"))))
+        return _trace(grid, directives[:realizable], theta, at, at_speed, moves, cost, result,
+                      realizable == total, reason)
+
+    # Preference, first found wins: every directive with drivable lane changes (the longest span first, i.e.
+    # the fastest); then the longest prefix of them with drivable lane changes (realizing a prefix is
+    # monotone: a path that realizes k' directives also completes any shorter prefix, since after the last
+    # one nothing is reverted); only then, where nothing is drivable, the one-row moves of the last resort.
+    drivable = [span for span in spans if span > 1 or not derived or spans[0] == 1]
+    last_resort = [span for span in spans if span not in drivable]
+    order = [(span, total) for span in drivable]
+    order += [(span, k) for k in range(total - 1, -1, -1) for span in drivable]
+    order += [(span, k) for span in last_resort for k in range(total, -1, -1)]
+    for span, realizable in order:
+        found = attempt(span, realizable)
+        if found is not None:
+            return replace(found, directives=directives, expansions=expansions,
+                           time_ms=(time.perf_counter() - started) * 1e3)
+    return result(found=False, complete=False, params=params, reason="no collision-free path reaches the goal cell")
+
+
+def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Directive, ...],
+            theta: SemanticCosts | None, eps: float, guided: bool = True, legacy: bool = False
+            ) -> tuple[list[Move] | None, float, int]:
+    """A* (Dijkstra with h ≡ 0) to a goal state with k = T: its moves and cost, or None, and the expansions.
+
+    ``guided``: while a directive is pending the heuristic also counts the next reward, C_CORR, so that a
+    state that has not yet realized it is not judged worse for a reward it will still earn; without it the
+    search runs down whichever branch realized its directives first (with lane changes spanning several rows,
+    the first goal it pops is then far from the cheapest, and θ stops changing the path). Counting every
+    pending reward, (T - k)·C_CORR, finds the cheapest path on the paper's scenes too, but expands 1.6 times
+    as many states on the 1 km benchmark."""
+    total = len(directives)
     lanes = grid.lanes
-    # A state is an integer: ((cell · 3) + previous move) · (T + 1) + k. Without semantic costs the previous
-    # move changes no cost, so vanilla search keeps it at 0 and its state space is just the cells.
+    (si, sj), (gi, gj) = grid.start, grid.goal
+    # A state is an integer: ((cell · 3) + previous move) · (T + 1) + k. The previous move sets the span of a
+    # lane change (a continued one is shorter), so vanilla search keeps it too, with k always 0.
     semantic = theta is not None
-    step = _semantic_table(directives, theta)[0] if semantic else None
+    step = _semantic_table(directives, theta, legacy)[0] if semantic else None
+    pending = [min(total - k, 1) * theta.c_corr if semantic and guided else 0.0 for k in range(total + 1)]
+    # The lane A[k] must be realized into; -1 once all are done (no lane matches, nothing more is realized).
+    targets = (*target_lanes(directives, sj), -1)
     layers = total + 1
     stride = 3 * layers
     start_cell, goal_cell = si * lanes + sj, gi * lanes + gj
@@ -295,9 +536,10 @@ def plan_path(
             break
         g = g_score[s]
         if semantic:
-            options = step[k][m_prev]  # type: ignore[index]
-            for m, c2, base, h2 in successors[c]:
-                semantic_cost, k2, offset = options[m]
+            on_target, off_target = step[k][m_prev]  # type: ignore[index]
+            target = targets[k]
+            for m, c2, base, h2, j2 in successors[c * 3 + m_prev]:
+                semantic_cost, k2, offset = (on_target if j2 == target else off_target)[m]
                 s2 = c2 * stride + offset
                 if closed[s2]:
                     continue
@@ -307,10 +549,10 @@ def plan_path(
                     g_score[s2] = g2
                     parent[s2] = s * 3 + m
                     counter += 1
-                    push(heap, (g2 + h2, counter, s2, c2, m, k2))
+                    push(heap, (g2 + h2 + pending[k2], counter, s2, c2, m, k2))
         else:
-            for m, c2, base, h2 in successors[c]:
-                s2 = c2 * stride
+            for m, c2, base, h2, _ in successors[c * 3 + m_prev]:
+                s2 = c2 * stride + m
                 if closed[s2]:
                     continue
                 g2 = g + (base if base > eps else eps)
@@ -318,64 +560,53 @@ def plan_path(
                     g_score[s2] = g2
                     parent[s2] = s * 3 + m
                     counter += 1
-                    push(heap, (g2 + h2, counter, s2, c2, 0, 0))
-
-    reason = ""
-    complete = goal_state >= 0
-    if not complete:
-        # The search ran out, so every reachable state is closed. Keep the goal-cell state with the most
-        # directives realized (then the lowest cost): the caller still gets a path, and the reason.
-        best = None
-        for k in range(total, -1, -1):
-            candidates = [(g_score[s], s) for s in ((goal_cell * 3 + m) * layers + k for m in range(3)) if closed[s]]
-            if candidates:
-                best = (k, min(candidates)[1])
-                break
-        if best is None:
-            return result(found=False, complete=False, expansions=expansions,
-                          reason="no collision-free path reaches the goal cell")
-        k_best, goal_state = best
-        reason = (f"only {k_best} of {total} directives can be realized before the goal; "
-                  f"directive {k_best + 1} ({directives[k_best].value}) cannot be realized")
-
+                    push(heap, (g2 + h2, counter, s2, c2, m, 0))
+    if goal_state < 0:
+        return None, math.inf, expansions
     path_moves: list[Move] = []
     s = goal_state
     while s != start_state:
         s, m = divmod(parent[s], 3)
         path_moves.append(_MOVES[m])
     path_moves.reverse()
-    return _trace(grid, directives, theta, path_moves, g_score[goal_state], result, expansions, complete, reason)
+    return path_moves, g_score[goal_state], expansions
 
 
 _MOVES = tuple(Move)
 
 
-def _trace(grid, directives, theta, path_moves, cost, result, expansions, complete, reason) -> PlanResult:
-    """Replay a move sequence through Φ to recover cells, categories and realization markers."""
+def _trace(grid, directives, theta, params, speed, path_moves, cost, result, complete, reason) -> PlanResult:
+    """Replay a move sequence through Φ to recover the cells (one per row), the categories and the standing
+    realizations (a reverted realization is dropped; its directive is realized again later)."""
     i, j = grid.start
     cells = [(i, j)]
     categories: list[Category] = []
     realized: list[Realization] = []
-    outcomes = _semantic_table(directives, theta)[1] if theta is not None else None
+    outcomes = _semantic_table(directives, theta, params.legacy)[1] if theta is not None else None
+    targets = target_lanes(directives, grid.start[1])
     previous, k = Move.F, 0
     for index, move in enumerate(path_moves):
-        i, j = i + 1, j + LANE_DELTA[move]
-        cells.append((i, j))
+        (rows, before), j2 = move_span(move, previous, params.transition_rows), j + LANE_DELTA[move]
+        cells.extend((i + r, j if r <= before else j2) for r in range(1, rows + 1))
+        i, j = i + rows, j2
         if theta is None:
             categories.append(Category.NEUTRAL)
+            previous = move
             continue
-        category, advances = outcomes[k][previous][move]  # type: ignore[index]
+        on_target = k < len(directives) and j == targets[k]
+        category, k2 = outcomes[k][previous][0 if on_target else 1][move]  # type: ignore[index]
         categories.append(category)
-        if advances:
-            xy = grid.cell_center(i, j)
-            realized.append(Realization(directives[k], index, (i, j), xy, float(grid.cell_clearance[i, j])))
-            k += 1
+        del realized[k2:]
+        if k2 > k:
+            realized.append(Realization(directives[k], index, (i, j), grid.cell_center(i, j),
+                                        float(grid.cell_clearance[i, j])))
+        k = k2
         previous = move
     return result(found=True, complete=complete, reason=reason, cells=tuple(cells), moves=tuple(path_moves),
-                  categories=tuple(categories), cost=cost, realized=tuple(realized), expansions=expansions)
+                  categories=tuple(categories), cost=cost, realized=tuple(realized), params=params, speed=speed)
 
 
-def vanilla_astar(grid: LaneGrid, heuristic: Heuristic = "default", params: PlannerParams = PlannerParams()
-                  ) -> PlanResult:
-    """Vanilla A*: the same search with no directives and no semantic costs."""
-    return plan_path(grid, (), theta=None, heuristic=heuristic, params=params)
+def vanilla_astar(grid: LaneGrid, heuristic: Heuristic = "default", params: PlannerParams = PlannerParams(),
+                  *, speed: float | None = None) -> PlanResult:
+    """Vanilla A*: the same search with no directives and no semantic costs (and the same drivable moves)."""
+    return plan_path(grid, (), theta=None, heuristic=heuristic, params=params, speed=speed)
