@@ -42,6 +42,11 @@ MAX_DIRECTIVES = 10
 """Directives of a guide."""
 MAX_TOPOLOGY_DISTANCE_M = MAX_ROAD_LENGTH_M
 """Distance of a topology node from the ego [m]."""
+MAX_TRAFFIC_DENSITY = 200.0
+"""Spawned traffic per lane [vehicles/km] (a jam is about 150)."""
+MAX_TRAFFIC_GAP_M = 200.0
+"""Gap kept between spawned vehicles [m]."""
+"""Distance of a topology node from the ego [m]."""
 
 # ---- scenario files ----------------------------------------------------------------------------------------------
 

@@ -3,6 +3,11 @@
 All positions are in the world frame of DESIGN §2: x forward along the road, y to the left, lane j centred at
 ``y = j * lane_width`` with lane 0 the rightmost. Units are SI (m, m/s, rad).
 
+Obstacles drive with a ``behavior`` (``constant``: keep speed and heading, the default and the meaning of every
+file written before it existed; ``idm``: highway-env's Intelligent Driver Model along its lane; ``idm-mobil``: IDM
+plus highway-env's MOBIL lane changes); a ``traffic`` block adds seeded vehicles (:mod:`afsp.scenario.traffic`,
+``docs/traffic.md``).
+
 Every number must be finite and inside the range of :mod:`afsp.scenario.limits` (a file with NaN, infinity or
 a road of 10⁹ m is refused before anything runs). The cross-field checks (lanes, goal ahead and on the road,
 obstacles on the road, grid rows) are reported together, one ``; ``-separated line.
@@ -19,6 +24,22 @@ from afsp.scenario import limits as L
 from afsp.scenario.categories import ObjectKind, category_kind, is_category
 
 SCHEMA_VERSION = 1
+
+
+class Behavior(StrEnum):
+    """How an obstacle drives (``docs/traffic.md`` lists the IDM and MOBIL parameters, highway-env's defaults)."""
+
+    CONSTANT = "constant"
+    """Keep the initial speed and heading (no reaction to anything)."""
+    IDM = "idm"
+    """Intelligent Driver Model along the lane it is in: speeds up to its desired speed, brakes behind whatever is
+    ahead in that lane (the ego included)."""
+    IDM_MOBIL = "idm-mobil"
+    """IDM plus MOBIL lane changes (highway backend; the kinematic double keeps the lane, IDM only)."""
+
+    @property
+    def reactive(self) -> bool:
+        return self is not Behavior.CONSTANT
 
 
 class Directive(StrEnum):
@@ -103,6 +124,10 @@ class Obstacle(_Strict):
     radius: Size | None = None
     heading: Heading = Field(0.0, description="heading [rad]")
     speed: float = Field(0.0, ge=-L.MAX_SPEED_MPS, le=L.MAX_SPEED_MPS, description="speed along the heading [m/s]")
+    behavior: Behavior = Field(Behavior.CONSTANT, description="how it drives: constant, idm or idm-mobil")
+    target_speed: float | None = Field(
+        None, ge=0, le=L.MAX_SPEED_MPS,
+        description="desired speed of an idm / idm-mobil vehicle [m/s]; defaults to its initial speed")
 
     @field_validator("category")
     @classmethod
@@ -123,7 +148,20 @@ class Obstacle(_Strict):
             raise ValueError("a box obstacle needs both 'length' and 'width'")
         if not box and self.radius is None:
             raise ValueError("expected 'length' and 'width' (a box) or 'radius' (a circle)")
+        if self.behavior.reactive:
+            if self.kind is not ObjectKind.VEHICLE or not box:
+                raise ValueError(f"behavior {self.behavior.value}: expected a vehicle category with 'length'/'width' "
+                                 f"(IDM drives cars), got {self.category!r}{'' if box else ' with a radius'}")
+            if self.speed < 0:
+                raise ValueError(f"behavior {self.behavior.value}: expected a speed >= 0 m/s, got {self.speed:g}")
+        elif self.target_speed is not None:
+            raise ValueError("target_speed: only an idm or idm-mobil vehicle has a desired speed (set 'behavior')")
         return self
+
+    @property
+    def desired_speed(self) -> float:
+        """The IDM's desired speed [m/s]: ``target_speed`` when given, else the initial speed."""
+        return self.target_speed if self.target_speed is not None else self.speed
 
     @property
     def kind(self) -> ObjectKind:
@@ -159,6 +197,60 @@ class Perturbation(_Strict):
         description="extra radius added to small static objects by the planner [m] (the paper's enlarged radius)")
 
 
+Speed = Annotated[float, Field(ge=0, le=L.MAX_SPEED_MPS)]
+
+
+class Traffic(_Strict):
+    """Vehicles spawned per run seed (``docs/traffic.md``; :func:`afsp.scenario.traffic.spawn_traffic`).
+
+    Exactly one of ``count`` (vehicles in all) or ``density`` (vehicles per km per lane, rounded) sets how many.
+    They are placed in ``lanes`` (default: all) over the spawn region ``x`` [m] (default: the whole road, so
+    behind the ego too when ``ego.x`` > 0), each at least ``min_gap / 2`` bumper to bumper from every other
+    vehicle, spawned or not, and from the ego; speeds are uniform in ``speed`` [m/s].
+    """
+
+    count: int | None = Field(None, ge=1, le=L.MAX_OBSTACLES, description="vehicles to spawn")
+    density: float | None = Field(None, gt=0, le=L.MAX_TRAFFIC_DENSITY, description="vehicles per km per lane")
+    speed: tuple[Speed, Speed] = Field(description="[min, max] initial speed [m/s], uniform")
+    lanes: tuple[Lane, ...] | None = Field(None, min_length=1, max_length=L.MAX_LANES,
+                                           description="lanes to spawn in (default: every lane)")
+    x: tuple[Position, Position] | None = Field(None, description="[start, end] of the spawn region [m]")
+    behavior: Behavior = Field(Behavior.IDM, description="how the spawned vehicles drive")
+    category: str = Field("car", max_length=64)
+    length: Size = Field(5.0, description="vehicle length [m]")
+    width: Size = Field(2.0, description="vehicle width [m]")
+    min_gap: float = Field(10.0, ge=0, le=L.MAX_TRAFFIC_GAP_M,
+                           description="spacing of the spawn slots [m]; vehicles end at least half of it apart")
+
+    @field_validator("category")
+    @classmethod
+    def _vehicle_category(cls, value: str) -> str:
+        if not is_category(value) or category_kind(value) is not ObjectKind.VEHICLE:
+            raise ValueError(f"expected a vehicle category of afsp.scenario.categories (e.g. car, truck), "
+                             f"got {value!r}")
+        return value
+
+    @field_validator("speed")
+    @classmethod
+    def _ordered_speeds(cls, value: tuple[float, float]) -> tuple[float, float]:
+        if value[0] > value[1]:
+            raise ValueError(f"expected [min, max] with min <= max, got [{value[0]:g}, {value[1]:g}]")
+        return value
+
+    @field_validator("x")
+    @classmethod
+    def _ordered_region(cls, value: tuple[float, float] | None) -> tuple[float, float] | None:
+        if value is not None and value[0] >= value[1]:
+            raise ValueError(f"expected [start, end] with start < end, got [{value[0]:g}, {value[1]:g}]")
+        return value
+
+    @model_validator(mode="after")
+    def _one_amount(self) -> Traffic:
+        if (self.count is None) == (self.density is None):
+            raise ValueError("expected exactly one of 'count' or 'density'")
+        return self
+
+
 class Scenario(_Strict):
     """A complete scenario file (DESIGN §8)."""
 
@@ -173,6 +265,7 @@ class Scenario(_Strict):
     guide: tuple[Directive, ...] | None = None
     obstacles: tuple[Obstacle, ...] = Field((), max_length=L.MAX_OBSTACLES)
     perturbation: Perturbation = Perturbation()
+    traffic: Traffic | None = None
 
     @field_validator("guide", mode="before")
     @classmethod
@@ -222,7 +315,16 @@ class Scenario(_Strict):
             if not 0.0 <= obstacle.x <= road.length:
                 problems.append(f"obstacles[{index}].x: expected a position on the road (0..{road.length:g} m), "
                                 f"got {obstacle.x:g}")
+        if self.traffic is not None:
+            from afsp.scenario.traffic import traffic_problems
+
+            problems += traffic_problems(self)
         return problems
+
+    @property
+    def moving(self) -> bool:
+        """Whether anything in the scenario moves: an obstacle with a speed or a reactive behaviour, or traffic."""
+        return self.traffic is not None or any(o.speed != 0.0 or o.behavior.reactive for o in self.obstacles)
 
     @property
     def ego_y(self) -> float:

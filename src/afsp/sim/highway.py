@@ -5,24 +5,28 @@ angles (heading, steering) change sign. Our lane j (centre y = j W, lane 0 right
 ``("a", "b", j)`` with centre y = -j W. The translation lives in ``_mirror_points`` and ``_mirror_angle`` (the
 mirror is its own inverse) and nowhere else.
 
-World. A straight road of the scenario's lanes and lane width from x = -margin to length + margin.
-Obstacles of the vehicle kind, and any obstacle with a non-zero speed, become highway-env ``Vehicle``s of
-their length and width that keep their speed and heading (no IDM, no lane changes: runs are reproducible; a
-vehicle that hits something brakes, as highway-env's crashed vehicles do). The other obstacles become
-colliding ``Obstacle``s; a circle of radius r becomes a square of side 2r (highway-env collides boxes only),
-while ``objects()`` still reports the radius. The ego is a plain ``Vehicle`` of the scenario's size; its
-wheelbase is its length, as in highway-env.
+World. A straight road of the scenario's lanes and lane width from x = -margin to length + margin. Obstacles of the
+vehicle kind, and any obstacle with a non-zero speed, become highway-env ``Vehicle``s of their length and width. A
+``constant`` one keeps its speed and heading; an ``idm`` one is highway-env's ``IDMVehicle`` with lane changes off,
+an ``idm-mobil`` one with MOBIL lane changes on, both with highway-env's default parameters (``docs/traffic.md``)
+and the obstacle's desired speed; they react to the ego and to every other object ahead in their lane. A vehicle
+that hits something brakes, as highway-env's crashed vehicles do. Lanes carry no speed limit that binds (highway-env
+clips an IDM vehicle's desired speed to it). The other obstacles become colliding ``Obstacle``s; a circle of radius
+r becomes a square of side 2r (highway-env collides boxes only), while ``objects()`` still reports the radius. The
+ego is a plain ``Vehicle`` of the scenario's size; its wheelbase is its length, as in highway-env.
 
 Control. The command is saturated like highway-env's ``ContinuousAction`` (+-5 m/s^2, +-pi/4 rad), limited so
 that braking stops rather than reverses (``afsp.sim.bicycle``), and written into the ego's ``action`` dict
 (steering mirrored) before every sub-step; gym action spaces and observations are bypassed.
 
-Stepping. One ``step`` is ``CONTROL_PERIOD`` (0.1 s) of ``simulation_frequency`` Hz sub-steps of
-``Road.step``. A collision is whatever makes highway-env set ``crashed`` on the ego in
+Stepping. One ``step`` is ``CONTROL_PERIOD`` (0.1 s) of ``simulation_frequency`` Hz sub-steps of ``Road.act`` (the
+behaviour vehicles decide; plain vehicles and the ego keep their action) then ``Road.step``, as highway-env's own
+environments do. The road's random generator is seeded with the run seed; highway-env's IDM and MOBIL draw nothing
+from it, so runs stay reproducible. A collision is whatever makes highway-env set ``crashed`` on the ego in
 ``RoadObject.handle_collisions``: an overlap of the footprints, or an overlap predicted within one sub-step at
-constant velocity (then highway-env pushes the bodies apart and marks both crashed at the next sub-step). At
-4.2 m/s and 20 Hz that look-ahead is 0.21 m. A crashed ego follows highway-env's override (wheels straight,
-braking) and ``collided`` stays True until the next reset.
+constant velocity (then highway-env pushes the bodies apart and marks both crashed at the next sub-step). At 4.2 m/s
+and 20 Hz that look-ahead is 0.21 m. A crashed ego follows highway-env's override (wheels straight, braking) and
+``collided`` stays True until the next reset.
 """
 
 from __future__ import annotations
@@ -41,12 +45,14 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 from highway_env.road.lane import LineType, StraightLane  # noqa: E402
 from highway_env.road.road import Road, RoadNetwork  # noqa: E402
+from highway_env.vehicle.behavior import IDMVehicle  # noqa: E402
 from highway_env.vehicle.kinematics import Vehicle  # noqa: E402
 from highway_env.vehicle.objects import Obstacle as HighwayObstacle  # noqa: E402
 from highway_env.vehicle.objects import RoadObject  # noqa: E402
 
+from afsp.scenario import limits as L  # noqa: E402
 from afsp.scenario.categories import ObjectKind  # noqa: E402
-from afsp.scenario.model import Obstacle, Scenario  # noqa: E402
+from afsp.scenario.model import Behavior, Obstacle, Scenario  # noqa: E402
 from afsp.scenario.state import Control, ObjectState, VehicleState  # noqa: E402
 from afsp.sim.bicycle import check_control, no_reverse_accel, saturate  # noqa: E402
 from afsp.sim.protocol import CONTROL_PERIOD, Overlay, SimState  # noqa: E402
@@ -164,8 +170,9 @@ class HighwaySimulator:
             right = LineType.CONTINUOUS_LINE if j == 0 else LineType.STRIPED
             start, end = _mirror_points(np.array([[-margin, road.lane_center(j)],
                                                   [road.length + margin, road.lane_center(j)]]))
+            # The limit only caps IDM vehicles' desired speeds (the ego is a plain Vehicle), so none binds.
             lane = StraightLane(start, end, width=road.lane_width, line_types=(left, right),
-                                speed_limit=max(scenario.target_speed, 1.0))
+                                speed_limit=L.MAX_SPEED_MPS)
             network.add_lane("a", "b", lane)
         return network
 
@@ -173,8 +180,13 @@ class HighwaySimulator:
         (position,) = _mirror_points(np.array([[spec.x, spec.y_world(lane_width)]]))
         heading = _mirror_angle(spec.heading)
         length, width = (spec.length, spec.width) if spec.is_box else (2 * spec.radius, 2 * spec.radius)
-        if spec.kind is ObjectKind.VEHICLE or spec.speed != 0.0:
-            body: RoadObject = Vehicle(self._road, position, heading, float(spec.speed))
+        if spec.behavior is not Behavior.CONSTANT:
+            body: RoadObject = IDMVehicle(self._road, position, heading, float(spec.speed),
+                                          target_speed=float(spec.desired_speed),
+                                          enable_lane_change=spec.behavior is Behavior.IDM_MOBIL)
+            body.color = VEHICLE_RGB
+        elif spec.kind is ObjectKind.VEHICLE or spec.speed != 0.0:
+            body = Vehicle(self._road, position, heading, float(spec.speed))
             # highway-env paints every other vehicle and every obstacle the same yellow.
             body.color = VEHICLE_RGB if spec.kind is ObjectKind.VEHICLE else prop_style(spec.category).rgb
         else:
@@ -194,6 +206,7 @@ class HighwaySimulator:
             # highway-env overrides this itself once the ego has crashed (Vehicle.clip_actions).
             ego.action = {"acceleration": no_reverse_accel(accel, speed_before, self._dt),
                           "steering": _mirror_angle(steer)}
+            self._road.act()
             self._road.step(self._dt)
             if speed_before >= 0.0 > ego.speed:
                 ego.speed = 0.0

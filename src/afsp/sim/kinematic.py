@@ -1,12 +1,20 @@
 """A small pure-Python simulator: the test double of the ``Simulator`` protocol.
 
 It integrates the ego with exactly highway-env's bicycle (``afsp.sim.bicycle``) at the same sub-step rate as
-the highway backend, moves the scenario's moving obstacles at constant speed and heading, and checks the ego
+the highway backend, moves the scenario's ``constant`` obstacles at constant speed and heading and its ``idm`` and
+``idm-mobil`` vehicles with highway-env's IDM (:mod:`afsp.sim.idm`, no lane changes here: MOBIL is the highway
+backend's), and checks the ego
 footprint (a rotated box) against each obstacle's true shape: a circle for ``radius`` obstacles, a rotated box
 otherwise. Differences from the highway backend, all deliberate: circles stay circles (highway-env has
 boxes only), a collision is flagged on actual overlap (highway-env also flags a predicted overlap within one
 sub-step and pushes the bodies apart), obstacles do not collide with each other, and the rendered frame is a
 plain drawing. After a collision the ego follows highway-env's crash override (wheels straight, braking).
+
+An IDM vehicle's leader is what highway-env's ``Road.neighbour_vehicles`` would pick: the nearest object (the
+ego or any obstacle, moving or not) at or ahead of its x whose centre is within half a lane width + 1 m of the
+centre of its lane (the lane nearest its y). Every sub-step first computes every IDM acceleration from the
+same state, then moves everything (highway-env's ``Road.act`` then ``Road.step``). Unlike highway-env, an IDM
+vehicle never reverses: its speed stops at 0.
 """
 
 from __future__ import annotations
@@ -20,9 +28,10 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from afsp.scenario.categories import ObjectKind, category_kind, is_category
-from afsp.scenario.model import Scenario
+from afsp.scenario.model import Behavior, Scenario
 from afsp.scenario.state import Control, ObjectState, VehicleState
 from afsp.sim.bicycle import bicycle_step, check_control, crashed_command, no_reverse_accel, saturate
+from afsp.sim.idm import IDM_DEFAULTS, IDMParams, idm_acceleration
 from afsp.sim.protocol import CONTROL_PERIOD, Overlay, SimState
 from afsp.sim.view import EGO_RGB, VEHICLE_RGB, ViewConfig, marker_polygon, prop_style
 
@@ -48,6 +57,8 @@ class _Body:
     length: float
     width: float
     radius: float | None
+    behavior: Behavior = Behavior.CONSTANT
+    desired_speed: float = 0.0
 
 
 def box_corners(x: float, y: float, heading: float, length: float, width: float) -> np.ndarray:
@@ -88,12 +99,14 @@ class KinematicSimulator:
     the highway backend's to get the same ego trajectory for the same controls.
     """
 
-    def __init__(self, simulation_frequency: int = 20, view: ViewConfig | None = None) -> None:
+    def __init__(self, simulation_frequency: int = 20, view: ViewConfig | None = None,
+                 idm: IDMParams = IDM_DEFAULTS) -> None:
         if simulation_frequency < 20 or simulation_frequency % 10:
             raise ValueError(f"simulation_frequency: expected a multiple of 10 Hz of at least 20, "
                              f"got {simulation_frequency}")
         self.simulation_frequency = simulation_frequency
         self.view = view or ViewConfig()
+        self.idm = idm
         self._substeps = simulation_frequency // 10
         self._dt = 1.0 / simulation_frequency
         self._scenario: Scenario | None = None
@@ -112,7 +125,7 @@ class KinematicSimulator:
         for index, ob in enumerate(scenario.obstacles):
             length, width_ = (ob.length, ob.width) if ob.is_box else (2 * ob.radius, 2 * ob.radius)
             self._bodies.append(_Body(index, ob.category, ob.x, ob.y_world(width), ob.heading, ob.speed,
-                                      float(length), float(width_), ob.radius))
+                                      float(length), float(width_), ob.radius, ob.behavior, ob.desired_speed))
         self._collided = False
         self._step = 0
         self._collided = self._check_collision()
@@ -134,16 +147,34 @@ class KinematicSimulator:
             x, y, psi, v = bicycle_step(x, y, psi, v, accel, steer, self._dt, length)
             if v_before >= 0.0 > v:
                 v = 0.0
-            for body in self._bodies:
+            accels = [self._idm_accel(body) if body.behavior.reactive else 0.0 for body in self._bodies]
+            for body, accel_body in zip(self._bodies, accels, strict=True):
                 if body.speed:
                     body.x += body.speed * math.cos(body.heading) * self._dt
                     body.y += body.speed * math.sin(body.heading) * self._dt
+                if accel_body:
+                    body.speed = max(body.speed + accel_body * self._dt, 0.0)
             self._ego = VehicleState(x, y, psi, v)
             if not self._collided and self._check_collision():
                 self._collided = True
                 logger.info("ego collided at t=%.2f s", (self._step + 1) * CONTROL_PERIOD)
         self._step += 1
         return self._state()
+
+    def _idm_accel(self, body: _Body) -> float:
+        """IDM acceleration of ``body`` behind its leader (module docstring), from the state before this
+        sub-step's moves (the ego's included, as highway-env's ``Road.act`` runs before ``Road.step``)."""
+        road = self._scenario.road  # type: ignore[union-attr]
+        lane = min(max(round(body.y / road.lane_width), 0), road.lanes - 1)
+        centre, reach = road.lane_center(lane), 0.5 * road.lane_width + 1.0
+        ego = self._ego
+        others = [(b.x, b.speed * math.cos(b.heading - body.heading), b.y) for b in self._bodies if b is not body]
+        others.append((ego.x, ego.v * math.cos(ego.psi - body.heading), ego.y))
+        ahead = [(x, v) for x, v, y in others if x >= body.x and abs(y - centre) <= reach]
+        if not ahead:
+            return idm_acceleration(body.speed, body.desired_speed, params=self.idm)
+        x_front, v_front = min(ahead)
+        return idm_acceleration(body.speed, body.desired_speed, x_front - body.x, body.speed - v_front, self.idm)
 
     def objects(self) -> list[ObjectState]:
         return [ObjectState(b.object_id, b.category, b.x, b.y, b.heading, b.speed, b.length, b.width,
