@@ -23,7 +23,8 @@ LEGACY_STACK = {"astar_heuristic": "potential"}
 LEGACY_MPC = {"side_rule": "commit"}
 """The options that restore the behaviour of the fixture's commit, where the defaults have since changed to the
 paper's definitions of the baselines (``--astar-heuristic potential --mpc-side commit``)."""
-ADDED_FIELDS = {"failure", "final_x"}
+ADDED_FIELDS = {"failure", "final_x", "min_time_headway_s", "min_ttc_s", "mean_speed", "lane_changes", "progress_m",
+                "progress", "replan_period_s"}
 """Run-record fields added after the fixture's commit: new information, compared by their own tests."""
 RELATIVE = 1e-9
 """Floats may differ in their last bits only (an operation reordered), not in any digit a metric shows."""

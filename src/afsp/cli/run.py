@@ -46,7 +46,8 @@ def run(
                                              "+= bytes / bandwidth)."),
     rtt_ms: float | None = typer.Option(None, "--rtt-ms", help="Vehicle-cloud round-trip time [ms]."),
     replan_period: float | None = typer.Option(None, "--replan-period", help="Also re-plan every this many "
-                                               "seconds."),
+                                               "seconds (default: every 1 s when anything in the scene moves, "
+                                               "else never; 0: never)."),
     job_timeout: float | None = typer.Option(None, "--job-timeout", help="Give up on a slow job after this "
                                              "many seconds (default 12)."),
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Refine theta in afsp's slow layer (rules "
@@ -103,7 +104,8 @@ def run(
         return
     typer.echo(f"{record['scenario']} {record['method']} seed {seed}: {_outcome(record, max_time)}, "
                f"collisions {record['collisions']}")
-    for key in ("ftime", "tlen", "avg_ld", "svar", "mlat", "min_clearance", "mpc_ms_median", "mpc_ms_p99",
+    for key in ("ftime", "tlen", "avg_ld", "svar", "mlat", "min_clearance", "min_time_headway_s", "min_ttc_s",
+                "mean_speed", "lane_changes", "progress", "mpc_ms_median", "mpc_ms_p99",
                 "missed_deadlines", "steps", "z_mean", "cloud_first_used_s", "reference_age_max_s", "uplink_bytes",
                 "jpeg_bytes_per_decision", "invalid_llm_answers", "fallbacks"):
         value = record[key]

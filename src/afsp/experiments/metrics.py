@@ -3,7 +3,18 @@
 FTime [s]: time until the ego's centre passes the goal x (None when it never does). TLen [m]: path length
 driven until then (or until the run ended). AvgLD and MLat [m]: mean and max of |y - y_route| over the same
 span, with y_route the centre of the start lane. SVar [m/s]: standard deviation of the speed over the span.
-Minimum clearance [m]: smallest distance between the ego's covering discs and a true obstacle footprint.
+Minimum clearance [m]: smallest distance between the ego's covering discs and a true obstacle footprint at the
+same step (time-aligned: a moving car is measured where it was then, from the per-step object states the trace
+records).
+
+Traffic fields (``docs/traffic.md``). The *lead* at a step is the nearest object ahead of the ego (centre x greater)
+whose lateral extent overlaps the ego's (|Δy| < half the two widths; boxes taken along the road); its *gap* is
+bumper to bumper along x, at least 0. ``min_time_headway_s``: smallest gap / ego speed over the steps where the
+ego moves faster than ``HEADWAY_MIN_SPEED``; ``min_ttc_s``: smallest gap / closing speed (ego speed along x minus
+the lead's) over the steps where the gap closes; both None when no step qualifies. ``mean_speed``: mean ego
+speed over the run [m/s]; ``lane_changes``: how often the lane the ego is in changes, with the fast loop's
+half-lane hysteresis (the lane changes once the ego is more than 0.75 lane widths from its centre);
+``progress_m``: x driven [m]; ``progress``: that as a fraction of the start-to-goal distance, in [0, 1].
 MPC solve times are the QP times of every control step; a missed deadline is a control step whose whole compute
 (perception, reference, MPC) took longer than the 100 ms period (on the wall clock: counted from the step's
 scheduled start, so a late start counts too).
@@ -49,6 +60,76 @@ def failure_reason(trace: RunTrace) -> str | None:
     return "stall" if np.all(trace.states[recent, 3] < switching.stall_speed) else "timeout"
 
 
+HEADWAY_MIN_SPEED = 0.1
+"""Ego speed [m/s] below which no time headway is taken (standing still, any gap is an infinite headway)."""
+
+
+def lead_gaps(states: np.ndarray, objects, ego_length: float, ego_width: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) gap [m] to the lead at each step and (N,) the lead's speed along x [m/s]; NaN where none (module
+    docstring). ``objects`` holds each step's object states."""
+    gaps, lead_speeds = np.full(len(states), np.nan), np.full(len(states), np.nan)
+    for i, ((x, y, _psi, _v), step_objects) in enumerate(zip(states, objects, strict=True)):
+        best = None
+        for obj in step_objects:
+            if obj.x <= x or abs(obj.y - y) >= 0.5 * (ego_width + obj.width):
+                continue
+            gap = max(obj.x - x - 0.5 * (ego_length + obj.length), 0.0)
+            if best is None or gap < best[0]:
+                best = (gap, obj.speed * math.cos(obj.heading))
+        if best is not None:
+            gaps[i], lead_speeds[i] = best
+    return gaps, lead_speeds
+
+
+def min_time_headway(states: np.ndarray, gaps: np.ndarray) -> float | None:
+    """Smallest gap / ego speed [s] over the steps with a lead and a speed above ``HEADWAY_MIN_SPEED``."""
+    speed = states[:, 3] * np.cos(states[:, 2])
+    ok = np.isfinite(gaps) & (speed > HEADWAY_MIN_SPEED)
+    return float(np.min(gaps[ok] / speed[ok])) if ok.any() else None
+
+
+def min_time_to_collision(states: np.ndarray, gaps: np.ndarray, lead_speeds: np.ndarray) -> float | None:
+    """Smallest gap / closing speed [s] over the steps where the ego closes on its lead."""
+    closing = states[:, 3] * np.cos(states[:, 2]) - lead_speeds
+    ok = np.isfinite(gaps) & (closing > 0)
+    return float(np.min(gaps[ok] / closing[ok])) if ok.any() else None
+
+
+def lane_changes(y: np.ndarray, lane_width: float, lanes: int) -> int:
+    """Lane changes along lateral positions ``y`` [m], with the fast loop's hysteresis (module docstring)."""
+    if not len(y):
+        return 0
+
+    def nearest(value: float) -> int:
+        return int(min(max(round(value / lane_width), 0), lanes - 1))
+
+    lane, changes = nearest(y[0]), 0
+    for value in y[1:]:
+        if abs(value - lane * lane_width) > 0.75 * lane_width:
+            new = nearest(value)
+            changes += new != lane
+            lane = new
+    return changes
+
+
+def traffic_metrics(trace: RunTrace) -> dict:
+    """The traffic fields of the run record (module docstring)."""
+    scenario, states = trace.scenario, trace.states
+    objects = trace.objects if len(trace.objects) == len(states) else [()] * len(states)
+    gaps, lead_speeds = lead_gaps(states, objects, scenario.ego.length, scenario.ego.width)
+    x = states[:, 0]
+    progress = float(x[-1] - x[0]) if len(x) else 0.0
+    span = scenario.goal.x - (x[0] if len(x) else scenario.ego.x)
+    return {
+        "min_time_headway_s": min_time_headway(states, gaps),
+        "min_ttc_s": min_time_to_collision(states, gaps, lead_speeds),
+        "mean_speed": float(states[:, 3].mean()) if len(states) else 0.0,
+        "lane_changes": lane_changes(states[:, 1], scenario.road.lane_width, scenario.road.lanes),
+        "progress_m": progress,
+        "progress": float(min(max(progress / span, 0.0), 1.0)) if span > 0 else 1.0,
+    }
+
+
 def run_record(trace: RunTrace) -> dict:
     """The JSON run record of one closed-loop run (DESIGN §9)."""
     scenario, config = trace.scenario, trace.config
@@ -91,6 +172,8 @@ def run_record(trace: RunTrace) -> dict:
         "mlat": float(lateral.max()),
         "svar": float(v.std()),
         "min_clearance": float(trace.clearance.min()) if np.isfinite(trace.clearance).any() else None,
+        **traffic_metrics(trace),
+        "replan_period_s": trace.replan_period_s,
         "mpc_ms_median": _percentile(trace.mpc_ms, 50),
         "mpc_ms_p99": _percentile(trace.mpc_ms, 99),
         "step_ms_median": _percentile(trace.step_ms, 50),

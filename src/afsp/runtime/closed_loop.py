@@ -31,13 +31,14 @@ from afsp.control import (
     lane_keeping_reference,
 )
 from afsp.planning import ScenarioPlan, SemanticCosts
-from afsp.planning.grid import VEHICLE_INFLATION, true_footprints
+from afsp.planning.grid import VEHICLE_INFLATION, Footprint
 from afsp.runtime.config import RuntimeConfig
 from afsp.runtime.orchestrator import SlowLayer, SlowReport
 from afsp.runtime.scheduler import make_scheduler
 from afsp.runtime.slow import JobRunner, jpeg_size
 from afsp.runtime.switching import ZSwitch
 from afsp.scenario import Control, ObjectKind, ObjectState, Reference, Scenario, VehicleState
+from afsp.scenario.traffic import spawn_traffic
 from afsp.sim import CONTROL_PERIOD, Overlay, Simulator, make_simulator
 from afsp.stacks import DecisionOutcome, RunSetup, Stack, StackConfig, check_stack, make_stack
 from afsp.stacks.observation import Observation, current_lane
@@ -113,7 +114,8 @@ class RunTrace:
     step_ms: np.ndarray
     fallbacks: int
     clearance: np.ndarray
-    """(N,) distance between the ego's covering discs and the nearest true obstacle footprint [m]."""
+    """(N,) distance between the ego's covering discs and the nearest true obstacle footprint at the same step
+    [m] (:func:`clearances`)."""
     z: np.ndarray
     collided: bool
     reached_goal: bool
@@ -134,6 +136,10 @@ class RunTrace:
     """What the stack adds to the run record (e.g. the topology detector: its spec, frames read, parse errors)."""
     fixed_theta: SemanticCosts | None = None
     """The stack's fixed θ, if it has one."""
+    replan_period_s: float | None = None
+    """The periodic re-planning the run used [s] (:meth:`TriggerConfig.effective_period`; None: none)."""
+    objects: list[tuple[ObjectState, ...]] = field(default_factory=list)
+    """(N,) the simulator's ground truth of every object at each step (aligned with ``t`` and ``states``)."""
 
 
 def jittered(scenario: Scenario, rng: np.random.Generator, noise: NoiseModel) -> Scenario:
@@ -185,6 +191,20 @@ def body_clearance(state: VehicleState, footprints, params: VehicleParams) -> fl
     return max(best, 0.0) if best != math.inf else math.inf
 
 
+def object_footprint(obj: ObjectState) -> Footprint:
+    """An object's true footprint where the simulator reports it (a box, or a circle of its radius)."""
+    if obj.radius is not None:
+        return Footprint(obj.object_id, obj.category, obj.x, obj.y, obj.heading, obj.radius, obj.radius, obj.radius)
+    return Footprint(obj.object_id, obj.category, obj.x, obj.y, obj.heading, 0.5 * obj.length, 0.5 * obj.width)
+
+
+def clearances(states: np.ndarray, objects: Sequence[Sequence[ObjectState]], params: VehicleParams) -> np.ndarray:
+    """(N,) :func:`body_clearance` of each ego state (rows x, y, psi, v) to the objects as they were at that same
+    step: time-aligned, so a moving car is measured where it was, not where it started (inf with no objects)."""
+    return np.array([body_clearance(VehicleState(*row), [object_footprint(o) for o in step_objects], params)
+                     for row, step_objects in zip(states, objects, strict=True)])
+
+
 class _Period:
     """The fast loop's clock: nothing to wait for in simulated time; a fixed 100 ms period on the wall clock."""
 
@@ -227,13 +247,15 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
     worker threads and the loop keeps a 100 ms period, each step's compute measured from its scheduled start.
     """
     started = time.perf_counter()
-    runtime = config.runtime
     rng = np.random.default_rng(config.seed)
-    world = jittered(scenario, rng, config.noise)
+    world = jittered(spawn_traffic(scenario, config.seed), rng, config.noise)
     bias = (rng.normal(0.0, config.noise.position_bias, size=(max(len(world.obstacles), 1), 2))
             if config.noise.position_bias > 0 else np.zeros((max(len(world.obstacles), 1), 2)))
     sim = simulator or make_simulator(config.simulator)
     state = sim.reset(world, config.seed)
+    moving = world.moving or any(o.speed != 0.0 for o in sim.objects())
+    period = config.runtime.triggers.effective_period(moving)
+    runtime = replace(config.runtime, triggers=replace(config.runtime.triggers, period_s=period))
     params = VehicleParams(length=world.ego.length, width=world.ego.width)
     stack = stack if stack is not None else make_stack(config.stack)
     stack.setup(RunSetup(world=world, seed=config.seed, move_threshold_m=runtime.triggers.move_threshold_m,
@@ -246,9 +268,9 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
     switch = ZSwitch(runtime.switching, CONTROL_PERIOD)
     mpc = LTVMPC(params, _mpc_config(config))
     solve_kwargs = {"road": (world.road.y_min, world.road.y_max)} if config.road_edges else {}
-    footprints = true_footprints(world)
     goal_x = world.goal.x
-    rows_t, rows_state, rows_control, rows_mpc, rows_step, rows_clear, rows_z, rows_age = [], [], [], [], [], [], [], []
+    rows_t, rows_state, rows_control, rows_mpc, rows_step, rows_z, rows_age = [], [], [], [], [], [], []
+    rows_objects: list[tuple[ObjectState, ...]] = []
     frames: list[np.ndarray] = []
     previous: Control | None = None
     overlays: list[Overlay] = []
@@ -260,15 +282,15 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
     try:
         for step in range(steps + 1):
             ego = state.ego
+            objects = sim.objects()
             rows_t.append(state.time)
             rows_state.append((ego.x, ego.y, ego.psi, ego.v))
-            rows_clear.append(body_clearance(ego, footprints, params))
+            rows_objects.append(tuple(objects))
             if ego.x >= goal_x:
                 goal_time = state.time
                 break
             if state.collided or step == steps:
                 break
-            objects = sim.objects()
             observation = Observation(state.time, step, ego, tuple(objects))
             if slow is not None and not clock.wall:
                 slow.step(observation)  # simulated time: slow work is not the fast step's compute
@@ -332,12 +354,13 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
     return RunTrace(
         scenario=world, config=config, t=np.array(rows_t), states=np.array(rows_state), controls=controls[:n],
         mpc_ms=np.array(rows_mpc), step_ms=np.array(rows_step), fallbacks=mpc.fallbacks,
-        clearance=np.array(rows_clear), z=np.array(rows_z), collided=collided,
+        clearance=clearances(np.array(rows_state), rows_objects, params), z=np.array(rows_z), collided=collided,
         reached_goal=goal_time is not None and not collided, goal_time=goal_time,
         plan=first.plan if first is not None else None, decision=decision,
         frames=frames, wall_s=time.perf_counter() - started, ref_age=np.array(rows_age), slow=report,
         local_fallbacks=local_fallbacks, stack=stack.name, fixed_theta=getattr(stack, "theta", None),
-        stack_stats=stack.stats() if stack.slow and hasattr(stack, "stats") else {})
+        stack_stats=stack.stats() if stack.slow and hasattr(stack, "stats") else {}, objects=rows_objects,
+        replan_period_s=period if stack.slow else None)
 
 
 SIM_CLOCK_SOLVE_LIMIT_S = 5.0

@@ -26,7 +26,11 @@ class TriggerConfig:
     """An object has moved when it is this far [m] from where the last request's observation (at its speed
     and heading) put it now."""
     period_s: float | None = None
-    """Re-plan at this period [s] as well (None: no periodic re-planning)."""
+    """Re-plan at this period [s] as well. None (the default): every ``moving_period_s`` when anything in the
+    scene moves, else never; 0: never."""
+    moving_period_s: float = 1.0
+    """The re-planning period [s] of a scene where something moves and ``period_s`` is None: a reference
+    planned around moving traffic goes out of date even when every car drives as predicted."""
     max_in_flight: int = 1
     """At most this many slow jobs outstanding at once."""
     job_timeout_s: float = 12.0
@@ -38,14 +42,22 @@ class TriggerConfig:
     goal_margin_m: float = 6.0
     """No new request when the ego is this close [m] to the goal x (nothing left to plan)."""
 
+    def effective_period(self, moving: bool) -> float | None:
+        """The period [s] the slow layer re-plans at (None: never) in a scene that does or does not move."""
+        if self.period_s is None:
+            return self.moving_period_s if moving else None
+        return self.period_s or None
+
     def __post_init__(self) -> None:
         checks = {"move_threshold_m": self.move_threshold_m, "job_timeout_s": self.job_timeout_s,
                   "retry_backoff_s": self.retry_backoff_s, "retry_max_s": self.retry_max_s}
         for name, value in checks.items():
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"TriggerConfig.{name}: expected a finite value > 0, got {value!r}")
-        if self.period_s is not None and not (math.isfinite(self.period_s) and self.period_s > 0):
-            raise ValueError(f"--replan-period: expected a period > 0 s, got {self.period_s!r}")
+        if self.period_s is not None and not (math.isfinite(self.period_s) and self.period_s >= 0):
+            raise ValueError(f"--replan-period: expected a period > 0 s (0: never), got {self.period_s!r}")
+        if not (math.isfinite(self.moving_period_s) and self.moving_period_s > 0):
+            raise ValueError(f"TriggerConfig.moving_period_s: expected a period > 0 s, got {self.moving_period_s!r}")
         if self.max_in_flight < 1:
             raise ValueError(f"--max-in-flight: expected at least 1 slow job in flight, got {self.max_in_flight}")
         if not (math.isfinite(self.goal_margin_m) and self.goal_margin_m >= 0):

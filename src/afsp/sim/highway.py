@@ -54,6 +54,7 @@ from afsp.scenario import limits as L  # noqa: E402
 from afsp.scenario.categories import ObjectKind  # noqa: E402
 from afsp.scenario.model import Behavior, Obstacle, Scenario  # noqa: E402
 from afsp.scenario.state import Control, ObjectState, VehicleState  # noqa: E402
+from afsp.scenario.traffic import spawn_traffic  # noqa: E402
 from afsp.sim.bicycle import check_control, no_reverse_accel, saturate  # noqa: E402
 from afsp.sim.protocol import CONTROL_PERIOD, Overlay, SimState  # noqa: E402
 from afsp.sim.view import EGO_RGB, VEHICLE_RGB, ViewConfig, marker_polygon, prop_style  # noqa: E402
@@ -135,7 +136,9 @@ class HighwaySimulator:
     # --- building ---
 
     def reset(self, scenario: Scenario, seed: int) -> SimState:
-        """Build the scenario's road, obstacles and ego; ``seed`` seeds the road's random generator."""
+        """Build the scenario's road, obstacles (the ``traffic`` block's for ``seed`` too) and ego; ``seed``
+        seeds the road's random generator."""
+        scenario = spawn_traffic(scenario, seed)  # a no-op when the closed loop has spawned it already
         self._scenario = scenario
         self._road = Road(network=self._network(scenario), np_random=np.random.RandomState(seed),
                           record_history=False)

@@ -30,6 +30,7 @@ from PIL import Image, ImageDraw
 from afsp.scenario.categories import ObjectKind, category_kind, is_category
 from afsp.scenario.model import Behavior, Scenario
 from afsp.scenario.state import Control, ObjectState, VehicleState
+from afsp.scenario.traffic import spawn_traffic
 from afsp.sim.bicycle import bicycle_step, check_control, crashed_command, no_reverse_accel, saturate
 from afsp.sim.idm import IDM_DEFAULTS, IDMParams, idm_acceleration
 from afsp.sim.protocol import CONTROL_PERIOD, Overlay, SimState
@@ -116,8 +117,9 @@ class KinematicSimulator:
         self._step = 0
 
     def reset(self, scenario: Scenario, seed: int) -> SimState:
-        """Place the ego and the obstacles; nothing here is random, ``seed`` is accepted for the protocol."""
-        del seed
+        """Place the ego, the obstacles and the ``traffic`` block's vehicles for ``seed`` (nothing else here is
+        random)."""
+        scenario = spawn_traffic(scenario, seed)  # a no-op when the closed loop has spawned it already
         self._scenario = scenario
         width = scenario.road.lane_width
         self._ego = VehicleState(scenario.ego.x, scenario.ego_y, scenario.ego.heading, scenario.ego.speed)

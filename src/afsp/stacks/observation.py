@@ -6,13 +6,20 @@ moved since an earlier observation (the topology-change trigger and the "blocked
 :func:`planner_view` turns an observation into the scenario the cloud planner plans on: the planner's own map
 (with its perturbation) with the ego moved to where it was seen and the new or moved objects put where they
 were seen.
+
+Objects off the road are observed, never an error (a car behind the start, one that drove past the road end, a
+plug-in simulator's traffic anywhere): :func:`on_road` keeps an object whose footprint reaches the road
+rectangle ``[0, road.length] x [y_min, y_max]`` with its centre clamped into it (so the scene stays a valid
+scenario; the clamp moves it by less than its half size, towards the road), and drops one wholly off it: the
+planner's grid lies on the road, so such an object occupies none of its cells. Dropping shifts the indices of
+the planner's obstacles after it; ``object_id`` is what names an object across observations.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from afsp.perception.detector import objects_from_scenario
 from afsp.scenario import ObjectState, Scenario, VehicleState
@@ -66,24 +73,44 @@ def obstacle_from(obj: ObjectState) -> Obstacle:
                     heading=obj.heading, speed=obj.speed)
 
 
+def on_road(obj: ObjectState, scenario: Scenario) -> ObjectState | None:
+    """``obj`` with its centre clamped onto the road, or None when its footprint is wholly off it (module
+    docstring). The footprint's reach is its axis-aligned bounding box (a circle's radius)."""
+    road = scenario.road
+    c, s = abs(math.cos(obj.heading)), abs(math.sin(obj.heading))
+    if obj.radius is not None:
+        reach_x = reach_y = obj.radius
+    else:
+        reach_x = 0.5 * (obj.length * c + obj.width * s)
+        reach_y = 0.5 * (obj.length * s + obj.width * c)
+    if (obj.x + reach_x < 0.0 or obj.x - reach_x > road.length
+            or obj.y + reach_y < road.y_min or obj.y - reach_y > road.y_max):
+        return None
+    x, y = min(max(obj.x, 0.0), road.length), min(max(obj.y, road.y_min), road.y_max)
+    return obj if (x, y) == (obj.x, obj.y) else replace(obj, x=x, y=y)
+
+
 def planner_view(world: Scenario, observation: Observation, threshold: float) -> Scenario:
     """The scenario the planner plans on for ``observation`` (module docstring).
 
     At the first step with an unchanged scene it is ``world`` itself, so a run whose only plan comes from the
     start plans exactly what planning the scenario does. Objects keep their scenario index as ``object_id``;
-    those beyond the scenario's obstacles are appended. Raises ValueError when the ego is at or past the goal.
+    those beyond the scenario's obstacles are appended; objects off the road are clamped or dropped
+    (:func:`on_road`). Raises ValueError when the ego is at or past the goal.
     """
     changed = {o.object_id: o for o in changed_objects(observation.objects, objects_from_scenario(world),
                                                        observation.time, threshold)}
     if observation.step == 0 and not changed:
         return world
-    obstacles = list(world.obstacles)
+    obstacles: list[Obstacle | None] = list(world.obstacles)
     for object_id, obj in sorted(changed.items()):
+        seen = on_road(obj, world)
+        placed = obstacle_from(seen) if seen is not None else None
         if 0 <= object_id < len(obstacles):
-            obstacles[object_id] = obstacle_from(obj)
-        else:
-            obstacles.append(obstacle_from(obj))
+            obstacles[object_id] = placed
+        elif placed is not None:
+            obstacles.append(placed)
     ego = observation.ego
     moved = world.ego.model_copy(update={"x": ego.x, "y": ego.y, "heading": ego.psi, "speed": max(ego.v, 0.0),
                                          "lane": current_lane(world, ego.y)})
-    return world.with_changes(ego=moved, obstacles=tuple(o.model_dump() for o in obstacles))
+    return world.with_changes(ego=moved, obstacles=tuple(o.model_dump() for o in obstacles if o is not None))
