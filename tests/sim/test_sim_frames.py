@@ -35,7 +35,10 @@ def test_every_builtin_obstacle_is_placed_where_the_file_says(name: str, cls: ty
     sim.reset(load_scenario(name), seed=0)
     expected = _expected_from_file(name)
     got = sim.objects()
-    assert len(got) == len(expected) > 0
+    # A traffic block's vehicles come after the file's obstacles (their placement: tests/scenario/test_traffic*).
+    spawned = (yaml.safe_load(builtin_yaml(name)).get("traffic") or {}).get("count", 0)
+    assert len(got) == len(expected) + spawned and len(expected) > 0
+    got = got[:len(expected)]
     for index, (obj, exp) in enumerate(zip(got, expected, strict=True)):
         assert obj.object_id == index
         assert obj.category == exp["category"]
@@ -56,7 +59,9 @@ def test_highway_bodies_are_mirrored_and_collide(name: str) -> None:
     road = sim._road  # the highway-env world itself
     bodies = [b for b in road.vehicles if b is not sim.ego_vehicle] + list(road.objects)
     expected = _expected_from_file(name)
-    assert len(bodies) == len(expected)
+    spawned = (yaml.safe_load(builtin_yaml(name)).get("traffic") or {}).get("count", 0)
+    assert len(bodies) == len(expected) + spawned
+    bodies = [placed.body for placed in sim._placed[:len(expected)]]
     positions = sorted((float(b.position[0]), float(b.position[1])) for b in bodies)
     np.testing.assert_allclose(positions, sorted((e["x"], -e["y"]) for e in expected), atol=1e-9)
     assert all(b.collidable and b.solid for b in bodies)

@@ -141,6 +141,7 @@ def test_objects_carry_their_velocity(backend, make_scenario):
     assert (after.x - before.x, after.y - before.y) == pytest.approx(
         (0.1 * 3.0 * np.cos(0.1), 0.1 * 3.0 * np.sin(0.1)), abs=1e-6)
     assert after.speed == pytest.approx(3.0) and after.heading == pytest.approx(0.1)
+    assert after.velocity == pytest.approx((3.0 * np.cos(0.1), 3.0 * np.sin(0.1)))
 
 
 def test_traffic_blocks_are_spawned_by_the_backends_too(backend, make_scenario):

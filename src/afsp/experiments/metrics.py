@@ -75,7 +75,7 @@ def lead_gaps(states: np.ndarray, objects, ego_length: float, ego_width: float) 
                 continue
             gap = max(obj.x - x - 0.5 * (ego_length + obj.length), 0.0)
             if best is None or gap < best[0]:
-                best = (gap, obj.speed * math.cos(obj.heading))
+                best = (gap, obj.velocity[0])
         if best is not None:
             gaps[i], lead_speeds[i] = best
     return gaps, lead_speeds

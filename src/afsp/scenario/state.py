@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from afsp.scenario.categories import ObjectKind, category_kind
@@ -49,3 +50,8 @@ class ObjectState:
     @property
     def is_box(self) -> bool:
         return self.radius is None
+
+    @property
+    def velocity(self) -> tuple[float, float]:
+        """World-frame velocity (vx, vy) [m/s]: ``speed`` along ``heading``."""
+        return self.speed * math.cos(self.heading), self.speed * math.sin(self.heading)
