@@ -143,3 +143,22 @@ def test_the_moving_builtins_load():
     traffic = load_scenario("traffic-idm")
     assert traffic.traffic is not None and traffic.traffic.count == 9
     assert any(o.x < traffic.ego.x for o in spawned_obstacles(traffic, 0))
+
+
+def test_the_cli_refuses_a_bad_traffic_block_in_one_line_and_plans_a_good_one(tmp_path):
+    import subprocess
+    import sys
+
+    import yaml
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({**BASE, "traffic": {"count": 50, "speed": [2, 5]}}), encoding="utf-8")
+    result = subprocess.run([sys.executable, "-m", "afsp.cli.main", "run", "-s", str(bad)], capture_output=True,
+                            text=True, timeout=120)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    (line,) = [line for line in result.stderr.splitlines() if line.strip()]
+    assert "traffic.count: expected at most" in line and "got 50" in line
+    plans = [subprocess.run([sys.executable, "-m", "afsp.cli.main", "plan", "-s", "traffic-idm", "--seed", seed,
+                             "--json"], capture_output=True, text=True, timeout=120) for seed in ("0", "1")]
+    assert all(p.returncode == 0 for p in plans), plans[0].stderr
+    assert plans[0].stdout != plans[1].stdout  # different seeds, different traffic, different plans

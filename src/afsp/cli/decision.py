@@ -75,7 +75,8 @@ def decide(
     record: bool = _RECORD,
     on_miss: str = _ON_MISS,
     noise: bool = typer.Option(True, "--noise/--no-noise", help="Oracle detector noise (paper Table I)."),
-    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the detector noise."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the detector noise and of the vehicles a "
+                             "scenario's traffic: block spawns (docs/traffic.md)."),
     ego_x: float | None = typer.Option(None, "--ego-x", help="Decide from a later ego position x [m]."),
     ego_lane: int | None = typer.Option(None, "--ego-lane", help="Decide with the ego in this lane."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
@@ -86,13 +87,14 @@ def decide(
     from afsp.decision import DecisionRequest, PromptBuilder
     from afsp.perception import NoiseModel, OracleDetector, ego_from_scenario, objects_from_scenario
     from afsp.scenario import load_scenario
+    from afsp.scenario.traffic import spawn_traffic
 
     configure_logging(verbose)
     _check_backend(backend, "--backend")
     _check_outputs(out, cassette, record)
     llm = _llm_options(model, base_url, api_key_env, timeout, retries, temperature, answer_format, cassette,
                        record, on_miss)
-    loaded = load_scenario(scenario)
+    loaded = spawn_traffic(load_scenario(scenario), seed)
     if ego_lane is not None and not 0 <= ego_lane < loaded.road.lanes:
         raise UsageError(f"--ego-lane: expected a lane index 0..{loaded.road.lanes - 1}, got {ego_lane}")
     if ego_x is not None and not loaded.ego.x <= ego_x < loaded.goal.x:

@@ -11,6 +11,7 @@ from afsp.cli.options import parse_theta
 from afsp.cli.paths import FIGURE_SUFFIXES, check_out_file
 from afsp.planning import SemanticCosts, parse_guide, plan_scenario
 from afsp.scenario import load_scenario
+from afsp.scenario.traffic import spawn_traffic
 
 
 @app.command()
@@ -24,13 +25,15 @@ def plan(
                                   "none (Dijkstra: exact minimum cost)."),
     vanilla: bool = typer.Option(False, "--vanilla", help="Vanilla A*: no directives, no semantic costs."),
     plot: Path | None = typer.Option(None, "--plot", help="Write a figure of the grid, obstacles and path."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Seed of the vehicles a scenario's traffic: block spawns "
+                             "(docs/traffic.md); as in afsp run."),
     json_out: bool = typer.Option(False, "--json", help="Print the plan as JSON (DESIGN §9)."),
 ) -> None:
     """Plan a path through the scenario's lane grid that realizes the directives in order."""
     if heuristic not in ("default", "none"):
         raise ValueError(f"--heuristic: expected default or none, got {heuristic!r}")
     check_out_file(plot, "--plot", FIGURE_SUFFIXES)
-    loaded = load_scenario(scenario)
+    loaded = spawn_traffic(load_scenario(scenario), seed)
     costs = parse_theta(theta) or SemanticCosts()
     directives = parse_guide(guide) if guide else None
     planned = plan_scenario(loaded, directives, costs, vanilla=vanilla, heuristic=heuristic)  # type: ignore[arg-type]
