@@ -162,3 +162,11 @@ def test_the_cli_refuses_a_bad_traffic_block_in_one_line_and_plans_a_good_one(tm
                              "--json"], capture_output=True, text=True, timeout=120) for seed in ("0", "1")]
     assert all(p.returncode == 0 for p in plans), plans[0].stderr
     assert plans[0].stdout != plans[1].stdout  # different seeds, different traffic, different plans
+
+
+def test_a_block_of_millions_of_slots_is_refused_before_any_is_built():
+    data = {**BASE, "road": {"length": 10000.0, "lanes": 12}, "goal": {"lane": 1, "x": 5000.0},
+            "grid": {"cell_length": 3.0},
+            "traffic": {"count": 3, "speed": [2, 5], "length": 0.001, "width": 0.5, "min_gap": 0.0}}
+    message = _refused(data)
+    assert "traffic.min_gap: expected at most 20000 spawn slots" in message

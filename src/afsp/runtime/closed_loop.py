@@ -245,6 +245,12 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
     reference with the switching rule (:mod:`afsp.runtime.switching`), perceive obstacles, solve the MPC, act.
     In simulated time the slow jobs run inline, outside the step's timed compute; on the wall clock they run in
     worker threads and the loop keeps a 100 ms period, each step's compute measured from its scheduled start.
+
+    A scenario's ``traffic`` block is spawned for ``config.seed`` before the start is jittered (its own random
+    stream: the noise of a run without traffic is unchanged). When anything moves, the slow layer re-plans
+    every ``triggers.moving_period_s`` unless ``triggers.period_s`` says otherwise
+    (:meth:`~afsp.runtime.config.TriggerConfig.effective_period`). Every step's object states are kept in the
+    trace, and the clearances are measured against them (time-aligned).
     """
     started = time.perf_counter()
     rng = np.random.default_rng(config.seed)

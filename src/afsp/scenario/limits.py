@@ -46,6 +46,8 @@ MAX_TRAFFIC_DENSITY = 200.0
 """Spawned traffic per lane [vehicles/km] (a jam is about 150)."""
 MAX_TRAFFIC_GAP_M = 200.0
 """Gap kept between spawned vehicles [m]."""
+MAX_TRAFFIC_SLOTS = 20_000
+"""Spawn slots of a traffic block (lanes x region / (length + min_gap)): 12 lanes of 10 km at 6 m slots."""
 """Distance of a topology node from the ego [m]."""
 
 # ---- scenario files ----------------------------------------------------------------------------------------------

@@ -48,18 +48,22 @@ def free_slots(scenario: Scenario, traffic: Traffic) -> list[tuple[int, float]]:
     for obstacle in scenario.obstacles:
         half_length, half_width = obstacle.half_extents()
         taken.append((obstacle.x, half_length, obstacle.y_world(road.lane_width), half_width))
+    tx, half_l, ty, half_w = (np.array(column) for column in zip(*taken, strict=True))
+    xs = x0 + (np.arange(int((x1 - x0) // pitch)) + 0.5) * pitch
     slots = []
     for lane in _lanes(scenario, traffic):
         if lane >= road.lanes:
             continue
-        y = road.lane_center(lane)
-        for k in range(int((x1 - x0) // pitch)):
-            x = x0 + (k + 0.5) * pitch
-            if all(abs(y - ty) >= half_w + 0.5 * traffic.width
-                   or abs(x - tx) >= half_l + 0.5 * traffic.length + traffic.min_gap
-                   for tx, half_l, ty, half_w in taken):
-                slots.append((lane, x))
+        beside = np.abs(road.lane_center(lane) - ty) >= half_w + 0.5 * traffic.width
+        apart = np.abs(xs[:, None] - tx[None, :]) >= half_l + 0.5 * traffic.length + traffic.min_gap
+        slots += [(lane, float(x)) for x in xs[np.all(beside[None, :] | apart, axis=1)]]
     return slots
+
+
+def slot_count(scenario: Scenario, traffic: Traffic) -> int:
+    """Slots of the spawn region before any is taken: spawn lanes x region // (length + min_gap)."""
+    x0, x1 = _region(scenario, traffic)
+    return len(_lanes(scenario, traffic)) * int((x1 - x0) // (traffic.length + traffic.min_gap))
 
 
 def traffic_problems(scenario: Scenario) -> list[str]:
@@ -76,6 +80,10 @@ def traffic_problems(scenario: Scenario) -> list[str]:
                         f"got [{traffic.x[0]:g}, {traffic.x[1]:g}]")
     if problems:
         return problems
+    slots = slot_count(scenario, traffic)
+    if slots > L.MAX_TRAFFIC_SLOTS:
+        return [f"traffic.min_gap: expected at most {L.MAX_TRAFFIC_SLOTS} spawn slots (lanes x region / (length + "
+                f"min_gap)), got {slots}: a larger min_gap or a shorter region"]
     wanted, key = requested_count(scenario, traffic), "count" if traffic.count is not None else "density"
     room = len(free_slots(scenario, traffic))
     if wanted > room:
