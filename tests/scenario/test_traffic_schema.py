@@ -68,6 +68,7 @@ def test_a_bad_behaviour_is_one_line_naming_the_field(change, words):
     ({"count": 0, "speed": [2, 5]}, ["traffic.count", "greater than or equal to 1"]),
     ({"count": 3, "speed": [2, 5], "lanes": [7]}, ["traffic.lanes: expected lane indices 0..2, got 7"]),
     ({"count": 3, "speed": [2, 5], "x": [50, 20]}, ["traffic.x", "start < end"]),
+    ({"count": 3, "speed": [2, 5], "lanes": [0, 1, 0]}, ["traffic.lanes", "distinct", "[0, 1, 0]"]),
     ({"count": 3, "speed": [2, 5], "x": [-30, 100]}, ["traffic.x", "on the road (0..200 m)", "[-30, 100]"]),
     ({"count": 3, "speed": [2, 5], "behavior": "fly"}, ["traffic.behavior"]),
     ({"count": 3, "speed": [2, 5], "category": "pedestrian"}, ["traffic.category", "vehicle category"]),

@@ -237,6 +237,14 @@ class Traffic(_Strict):
             raise ValueError(f"expected [min, max] with min <= max, got [{value[0]:g}, {value[1]:g}]")
         return value
 
+    @field_validator("lanes")
+    @classmethod
+    def _distinct_lanes(cls, value: tuple[int, ...] | None) -> tuple[int, ...] | None:
+        # A lane listed twice would offer its slots twice, and two cars could take the same one.
+        if value is not None and len(set(value)) != len(value):
+            raise ValueError(f"expected distinct lane indices, got {list(value)}")
+        return value
+
     @field_validator("x")
     @classmethod
     def _ordered_region(cls, value: tuple[float, float] | None) -> tuple[float, float] | None:
