@@ -123,6 +123,18 @@ def test_idm_mobil_overtakes_a_slow_car_on_the_highway_backend(make_scenario):
     assert lanes["idm-mobil"] > 2.5 and lanes["idm"] < 0.1
 
 
+def test_a_desired_speed_of_zero_brings_an_idm_car_to_a_stop(backend, make_scenario):
+    scenario = make_scenario([_car(30.0, 0, 5.0, target_speed=0.0)], speed=0.0)
+    backend.reset(scenario, 0)
+    for _ in range(50):
+        backend.step(BRAKE)
+    x_before = backend.objects()[0].x
+    for _ in range(50):
+        backend.step(BRAKE)
+    # Stopped: it dithers about 0 m/s (IDM with a desired 0.01 m/s, highway-env's not_zero), not 5 m/s on.
+    assert abs(backend.objects()[0].x - x_before) < 1.0  # highway-env creeps about 0.1 m/s; 25 m at 5 m/s
+
+
 def test_objects_past_the_road_end_are_still_reported(backend, make_scenario):
     scenario = make_scenario([_car(190.0, 0, 10.0, "idm-mobil")], speed=0.0)
     backend.reset(scenario, 0)

@@ -187,6 +187,7 @@ class HighwaySimulator:
             body: RoadObject = IDMVehicle(self._road, position, heading, float(spec.speed),
                                           target_speed=float(spec.desired_speed),
                                           enable_lane_change=spec.behavior is Behavior.IDM_MOBIL)
+            body.target_speed = float(spec.desired_speed)  # its constructor reads a desired 0 as "initial speed"
             body.color = VEHICLE_RGB
         elif spec.kind is ObjectKind.VEHICLE or spec.speed != 0.0:
             body = Vehicle(self._road, position, heading, float(spec.speed))
