@@ -122,7 +122,14 @@ def test_a_moving_scene_replans_periodically_and_records_its_traffic_metrics(tmp
     assert len(trace.objects) == len(trace.t)
     # The slow IDM car is the lead at the start: 20 m centre to centre, 4.5 + 5 m of cars.
     assert trace.objects[0][0].x == pytest.approx(20.0)
-    assert record["min_time_headway_s"] is not None and record["min_time_headway_s"] < (20.0 - 4.75) / 4.2
+    # The headway to it, recomputed from the trace: bumper gap (2.5 + 2.25 m of half lengths) over the ego's
+    # speed along the road, while it overlaps the ego laterally (half widths 1.0 + 0.9 m) and is ahead. The plan
+    # follows it at its speed, so the headway stays above 1.5 s here.
+    headways = [(objs[0].x - row[0] - 4.75) / (row[3] * np.cos(row[2]))
+                for row, objs in zip(trace.states, trace.objects, strict=True)
+                if abs(objs[0].y - row[1]) < 1.9 and objs[0].x > row[0] and row[3] * np.cos(row[2]) > 0.1]
+    assert record["min_time_headway_s"] == pytest.approx(min(headways), abs=1e-6)
+    assert min(headways) > 1.5
     for key in ("min_ttc_s", "mean_speed", "lane_changes", "progress_m", "progress"):
         assert key in record
 
