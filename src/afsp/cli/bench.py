@@ -49,7 +49,7 @@ def bench_mpc_command(
     solves: int = typer.Option(500, "--solves", min=10, help="MPC solves to time."),
     horizon: int = typer.Option(15, "--horizon", min=2, help="Prediction horizon H."),
     obstacles: int = typer.Option(7, "--obstacles", min=0, help="Obstacles around the lane change."),
-    mpc_side: str = typer.Option("commit", "--mpc-side", help=MPC_SIDE_HELP),
+    mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the obstacle layout."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
 ) -> None:

@@ -62,10 +62,9 @@ def runtime_config(*, clock: str = "sim", latency: str = "zero", slow_delay: flo
 DECIDER_CHOICES = ("rules", "scenario", "openai", "replay")
 
 
-MPC_SIDE_HELP = ("How the MPC picks the side to pass a stopped obstacle on: commit (default: the look-ahead rule, "
-                 "free room and obstacle clusters), reference (the side the reference passes on, else the cheaper "
-                 "of two solves; the paper's baselines, still colliding on paper-s2) or local (plain local "
-                 "avoidance).")
+MPC_SIDE_HELP = ("How the MPC picks the side to pass a stopped obstacle on: reference (default: the side the "
+                 "reference passes on, else the cheaper of two solves; the paper's baselines), commit (the "
+                 "look-ahead rule, free room and obstacle clusters) or local (plain local avoidance).")
 ASTAR_HEURISTIC_HELP = ("The A* stack's heuristic: plain (default: distance only, the classical A*) or potential "
                         "(plus the repulsive field the Semantic-Guided A* keeps).")
 PLANNER_MOVES_HELP = ("The planners' move set: drivable (default: a lane change spans the rows its smooth reference "
@@ -86,7 +85,7 @@ def stack_config(method: str = "afsp", *, theta: str | None = None, guide: str |
                        detector=detector, astar_heuristic=astar_heuristic, planner_moves=planner_moves, **source)
 
 
-def mpc_config(side: str = "commit") -> MPCConfig:
+def mpc_config(side: str = "reference") -> MPCConfig:
     """The MPCConfig of ``--mpc-side``."""
     return MPCConfig(side_rule=side)
 

@@ -65,7 +65,7 @@ def run(
     detector: str = typer.Option("oracle", "--detector", help="Topology detector: oracle (ground truth + noise), "
                                  "vlm:PATH (a local VLM checkpoint, needs the [vlm] extra) or module:ClassName "
                                  "(your own, with detect(objects, ego))."),
-    mpc_side: str = typer.Option("commit", "--mpc-side", help=MPC_SIDE_HELP),
+    mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     planner_moves: str = typer.Option("drivable", "--planner-moves", help=PLANNER_MOVES_HELP),
     timeline: Path | None = typer.Option(None, "--timeline", help="Write a PNG of z_t and the reference age."),

@@ -120,7 +120,7 @@ def _blocked_lane_sequence(solves: int, horizon: int, slots: int, rng: np.random
 
 
 def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: int = 0,
-              time_limit: float | None = None, side_rule: str = "commit") -> dict:
+              time_limit: float | None = None, side_rule: str = "reference") -> dict:
     """Time ``solves`` MPC calls closed-loop against the bicycle at 10 Hz; restart the drive when it ends.
 
     Returns {median_ms, p99_ms, mean_ms, max_ms, total_median_ms, total_p99_ms, solves, horizon, obstacles,

@@ -185,11 +185,11 @@ class MPCConfig:
     side_reopen_slack: float = 0.1
     """``side_rule = "reference"``: a remembered side whose plan needs more obstacle slack than this [m] is not
     passable within the horizon; it is forgotten and decided again."""
-    side_rule: str = "commit"
-    """How a slow obstacle in the corridor gets its passing side (:mod:`afsp.control.passing`): ``commit`` (the
-    look-ahead rule with free room and clusters; the default until ``reference`` stops colliding on paper-s2),
-    ``reference`` (the reference's side, else the cheaper of two solves; the paper's baselines) or ``local``
-    (plain local avoidance)."""
+    side_rule: str = "reference"
+    """How a slow obstacle in the corridor gets its passing side (:mod:`afsp.control.passing`): ``reference``
+    (default: the reference's side, else the cheaper of two solves; the paper's baselines), ``commit`` (the
+    look-ahead rule with free room and clusters, a planner inside the controller) or ``local`` (plain local
+    avoidance)."""
 
     def __post_init__(self) -> None:
         if self.horizon < 2:

@@ -39,7 +39,7 @@ class RunSettings:
     simulator: str = "highway"
     scene: SceneParams = field(default_factory=SceneParams)
     max_time: float = 45.0
-    mpc_side: str = "commit"
+    mpc_side: str = "reference"
     jpeg_compare: bool = False
     """Off by default: the camera frame per decision is a bandwidth figure, not a driving metric, and costs time."""
 
