@@ -4,7 +4,10 @@ Two sequences, both with the MPC driving :func:`~afsp.control.vehicle.bicycle_st
 20 Hz): a 3 m lane change with seven obstacles (three cars as box covers, four small static objects)
 scattered around the route, so the constraint set and the linearisation change every step as they would in
 a run; and a stopped car on the lane-keeping reference of a 3-lane road, which the MPC passes through its
-obstacle constraints alone (committed passing side, road edges), the hard case for the solver.
+obstacle constraints alone (committed passing side, road edges), the hard case for the solver. A third,
+``traffic``, has moving obstacles (:func:`_traffic_sequence`): a slower lead car to follow at a time headway,
+or a stopped car with faster cars coming from behind in the next lane, the MPC predicting each at constant
+velocity over its horizon; its plant cannot reverse, as in the simulators.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,6 +24,7 @@ from afsp.control.switching import lane_keeping_reference
 from afsp.control.vehicle import VehicleParams, bicycle_step
 from afsp.scenario.reference import Reference
 from afsp.scenario.state import Control, VehicleState
+from afsp.sim.bicycle import no_reverse_accel
 
 logger = logging.getLogger(__name__)
 
@@ -119,6 +124,110 @@ def _blocked_lane_sequence(solves: int, horizon: int, slots: int, rng: np.random
     return out
 
 
+@dataclass(frozen=True, slots=True)
+class _Mover:
+    """A car of the traffic sequence at constant velocity: x at t = 0 [m], lane centre y [m], speed [m/s]."""
+
+    x0: float
+    y: float
+    speed: float
+    ident: int
+
+    def x(self, t: float) -> float:
+        return self.x0 + self.speed * t
+
+
+def _traffic_episode(rng: np.random.Generator, lanes: int, lane_w: float) -> tuple[float, list[_Mover]]:
+    """One episode's cars: (the ego's lane y, cars). Even draws: a 2-3 m/s lead car 12-25 m ahead in the ego's
+    lane with 6 m/s cars passing in both neighbours; odd draws: a stopped car 20-30 m ahead in the ego's lane of
+    a two-lane road and one to three 6 m/s cars coming from behind in the free lane."""
+    if rng.random() < 0.5:
+        lane_y = lane_w
+        cars = [_Mover(12.0 + 13.0 * rng.random(), lane_y, float(rng.uniform(2.0, 3.0)), 0)]
+        for k, y in enumerate((0.0, 2 * lane_w)[: lanes - 1]):
+            cars.append(_Mover(-8.0 - 12.0 * rng.random(), y, 6.0, 1 + k))
+        return lane_y, cars
+    lane_y = lane_w
+    cars = [_Mover(20.0 + 10.0 * rng.random(), lane_y, 0.0, 0)]
+    x = -5.0 * rng.random()
+    for k in range(int(rng.integers(1, 4))):
+        cars.append(_Mover(x, 0.0, 6.0, 1 + k))
+        x -= 18.0 + 10.0 * rng.random()
+    return lane_y, cars
+
+
+def _traffic_sequence(solves: int, slots: int, rng: np.random.Generator, params: VehicleParams,
+                      config: MPCConfig) -> dict:
+    """Moving traffic (:func:`_traffic_episode`), each car covered with ``inflate=1.1`` discs with its velocity.
+
+    Lanes 3 m wide at y = 0, 3 (, 6); the ego keeps lane 1 at 4.2 m/s. An episode ends 30 m past the stopped car
+    or at x = 60 m behind a lead car (finished), or after 30 s (stuck). Besides the timing keys it reports the
+    smallest time-aligned disc clearance to any car [m], the smallest time headway behind a lead car in the
+    ego's lane once 10 s have passed [s], and the seconds spent at a standstill.
+    """
+    mpc = LTVMPC(params, config)
+    lane_w, speed = 3.0, 4.2
+    offsets, disc_r = params.footprint_circles(3)
+    times: list[float] = []
+    totals: list[float] = []
+    iters: list[int] = []
+    episodes = finished = fallbacks = steps = 0
+    min_clearance = min_headway = math.inf
+    standstill = 0.0
+
+    def restart():
+        mpc.reset()
+        lanes = 3 if rng.random() < 0.5 else 2
+        lane_y, cars = _traffic_episode(rng, lanes, lane_w)
+        if cars[0].speed == 0.0:
+            lanes = 2
+        road = (-0.5 * lane_w, (lanes - 0.5) * lane_w)
+        return VehicleState(0.0, lane_y + float(rng.normal(0, 0.2)), 0.0, speed), None, cars, lane_y, road, 0
+
+    state, prev, cars, lane_y, road, steps = restart()
+    for _ in range(solves):
+        t = steps * 0.1
+        scene: list[ObstacleCircle] = []
+        for car in cars:
+            scene.extend(circles_for_box(car.x(t), car.y, 0.0, 4.5, 1.8, inflate=1.1, speed=car.speed,
+                                         obstacle_id=car.ident))
+        ref = lane_keeping_reference(state, lane_y, speed, length=60.0)
+        sol = mpc.solve(state, ref, scene, prev, road=road)
+        times.append(sol.solve_ms)
+        totals.append(sol.total_ms)
+        iters.append(sol.iterations)
+        fallbacks += int(sol.used_fallback)
+        prev = sol.control
+        for _sub in range(2):  # 10 Hz control, plant at 20 Hz; braking stops, it never reverses
+            accel = no_reverse_accel(prev.accel, state.v, 0.05)
+            state = bicycle_step(state, Control(accel, prev.steer), 0.05, params)
+            if state.v < 0.0:
+                state = VehicleState(state.x, state.y, state.psi, 0.0)
+        steps += 1
+        t = steps * 0.1
+        standstill += 0.1 if state.v < 0.1 else 0.0
+        discs_x = state.x + offsets * math.cos(state.psi)
+        discs_y = state.y + offsets * math.sin(state.psi)
+        for car in cars:
+            for o in circles_for_box(car.x(t), car.y, 0.0, 4.5, 1.8):
+                gap = float(np.min(np.hypot(discs_x - o.x, discs_y - o.y))) - o.radius - disc_r
+                min_clearance = min(min_clearance, gap)
+        lead = cars[0]
+        if lead.speed > 0 and t >= 10.0 and abs(state.y - lead.y) < 0.5 * lane_w and state.v > 0.1:
+            min_headway = min(min_headway, (lead.x(t) - 2.25 - state.x - 0.5 * params.length) / state.v)
+        done = state.x > (60.0 if lead.speed > 0 else lead.x0 + 30.0)
+        if done or steps >= 300:
+            episodes += 1
+            finished += int(done)
+            state, prev, cars, lane_y, road, steps = restart()
+    out = _stats(times, totals, iters)
+    out.update({"episodes_finished": episodes, "passes": finished, "failures": mpc.failures,
+                "fallbacks": fallbacks, "min_clearance_m": min_clearance,
+                "min_time_headway_s": min_headway if math.isfinite(min_headway) else None,
+                "standstill_s": standstill})
+    return out
+
+
 def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: int = 0,
               time_limit: float | None = None, side_rule: str = "commit") -> dict:
     """Time ``solves`` MPC calls closed-loop against the bicycle at 10 Hz; restart the drive when it ends.
@@ -129,7 +238,8 @@ def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: in
     level is the lane-change sequence among ``obstacles`` scattered obstacles; ``blocked_lane`` holds the same
     timing keys (plus episodes_finished, passes, failures, fallbacks, min_clearance_m [m] between the ego's
     and the obstacles' discs) for ``solves`` calls of a second sequence where a stopped car sits on the
-    lane-keeping reference (see :func:`_blocked_lane_sequence`). ``time_limit`` [s] replaces the MPC's real-time
+    lane-keeping reference (see :func:`_blocked_lane_sequence`); ``traffic`` the same for moving traffic
+    (:func:`_traffic_sequence`: episodes_finished, passes, min_clearance_m, min_time_headway_s, standstill_s). ``time_limit`` [s] replaces the MPC's real-time
     limit on a solve (a test of what the controller does, not of how fast, sets it high: on a loaded machine
     the real-time limit turns slow solves into fallbacks); ``side_rule`` is the MPC's ``--mpc-side``.
     """
@@ -174,6 +284,7 @@ def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: in
         "fallbacks": fallbacks,
     })
     result["blocked_lane"] = _blocked_lane_sequence(solves, horizon, slots, rng, params, config)
+    result["traffic"] = _traffic_sequence(solves, slots, rng, params, config)
     result["wall_s"] = time.perf_counter() - wall0
     logger.info("bench_mpc", extra={k: v for k, v in result.items() if k != "blocked_lane"})
     return result

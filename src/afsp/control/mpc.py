@@ -185,6 +185,17 @@ class MPCConfig:
     side_reopen_slack: float = 0.1
     """``side_rule = "reference"``: a remembered side whose plan needs more obstacle slack than this [m] is not
     passable within the horizon; it is forgotten and decided again."""
+    wait_standoff: float = 6.0
+    """Extra distance [m] the ego keeps behind a stopped obstacle whose passing side moving traffic closes for
+    now (:attr:`afsp.control.passing.PassingSides.waiting`): stopped at the safety distance alone it could not
+    steer around the obstacle once the traffic has passed without reversing (it stood still for good)."""
+    time_headway: float = 1.5
+    """Time headway [s] kept behind a moving lead car the ego follows: the horizon's speed target is capped at
+    ``(gap - standstill_gap) / time_headway``, so at the lead car's speed the gap settles at ``standstill_gap +
+    time_headway * v_lead`` (a constant-time-gap law). Applies to followed obstacles faster than
+    ``pass_speed_max`` only; stopped ones keep the passing rules."""
+    standstill_gap: float = 2.0
+    """Bumper-to-bumper gap [m] the headway law keeps at standstill behind a lead car."""
     side_rule: str = "commit"
     """How a slow obstacle in the corridor gets its passing side (:mod:`afsp.control.passing`): ``commit`` (the
     look-ahead rule with free room and clusters; the default until ``reference`` stops colliding on paper-s2),
@@ -215,6 +226,9 @@ class MPCConfig:
         if self.side_recheck_solves < 1 or not self.side_reopen_slack >= 0 or not self.side_switch_margin >= 0:
             raise ValueError("MPCConfig.side_recheck_solves/side_reopen_slack/side_switch_margin: expected a count "
                              ">= 1 and values >= 0")
+        if not (self.wait_standoff >= 0 and self.time_headway > 0 and self.standstill_gap >= 0):
+            raise ValueError("MPCConfig.wait_standoff/time_headway/standstill_gap: expected wait_standoff >= 0 m, "
+                             "time_headway > 0 s and standstill_gap >= 0 m")
         if self.side_rule not in SIDE_RULES:
             raise ValueError(f"--mpc-side: expected one of {', '.join(SIDE_RULES)}, got {self.side_rule!r}")
 
@@ -315,8 +329,11 @@ def _validate_reference(reference: Reference) -> np.ndarray:
     return reference.as_array()
 
 
-def horizon_reference(state: VehicleState, reference: Reference, horizon: int, dt: float) -> np.ndarray:
+def horizon_reference(state: VehicleState, reference: Reference, horizon: int, dt: float,
+                      speed_cap: float = math.inf) -> np.ndarray:
     """Sample ``horizon + 1`` reference points: the ego's projection on the path, then ``v_ref * dt`` steps.
+
+    ``speed_cap`` [m/s] bounds the reference speed (and so the steps) everywhere, e.g. behind a lead car.
 
     Past the path's end the last point is extended along its heading. Headings are unwrapped and shifted by a
     multiple of 2 pi so that the first one lies within pi of the ego's heading.
@@ -344,7 +361,7 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
     s_k = np.empty(horizon + 1)
     s_k[0] = s
     for k in range(horizon):
-        v_here = float(np.interp(s_k[k], s_nodes, ref[:, 4]))
+        v_here = min(float(np.interp(s_k[k], s_nodes, ref[:, 4])), speed_cap)
         s_k[k + 1] = s_k[k] + max(v_here, 0.0) * dt
     out = np.empty((horizon + 1, 5))
     for col, values in ((0, ref[:, 0]), (1, ref[:, 1]), (2, psi_nodes), (3, ref[:, 3]), (4, ref[:, 4])):
@@ -353,6 +370,8 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
     out[:, 0] += beyond * math.cos(psi_nodes[-1])
     out[:, 1] += beyond * math.sin(psi_nodes[-1])
     out[:, 2] += 2 * math.pi * round((state.psi - out[0, 2]) / (2 * math.pi))
+    if speed_cap < math.inf:
+        out[:, 4] = np.minimum(out[:, 4], max(speed_cap, 0.0))
     return out
 
 
@@ -464,6 +483,8 @@ class LTVMPC:
         order of ``last_obstacles``."""
         self.last_obstacles: np.ndarray = np.zeros((0, 5))
         """(n, 5) obstacles [x, y, radius, vx, vy] the last solve constrained."""
+        self.last_speed_cap: float = math.inf
+        """The speed cap [m/s] of the time-headway law in the last solve (inf: no lead car followed)."""
 
     # -- indices
     def _z(self, k: np.ndarray | int, i: int) -> np.ndarray:
@@ -627,6 +648,9 @@ class LTVMPC:
             obs, ids = self._select_obstacles(state, obstacles)
             sides = self._sides.choose(state, obs, ids, href, road_now, self.solves)
             self.last_sides, self.last_obstacles = sides, obs
+            self.last_speed_cap = self._headway_cap(state, obs, sides)
+            if self.last_speed_cap < math.inf:
+                href = horizon_reference(state, reference, self._h, self.config.dt, self.last_speed_cap)
             passes = 1 if self._plan_inputs is not None else self.config.cold_start_iterations
             t_qp = time.perf_counter()
             undecided = sides == UNDECIDED
@@ -693,6 +717,19 @@ class LTVMPC:
         )
 
     # -- internals
+    def _headway_cap(self, state: VehicleState, obs: np.ndarray, sides: np.ndarray) -> float:
+        """The speed [m/s] the time-headway law allows behind the nearest followed moving obstacle ahead (inf:
+        none). The gap is the obstacle disc's rear to the ego's front bumper, along x."""
+        if obs.shape[0] == 0:
+            return math.inf
+        cfg = self.config
+        moving = np.hypot(obs[:, 3], obs[:, 4]) > cfg.pass_speed_max
+        lead = (sides == FOLLOW) & moving & (obs[:, 0] > state.x)
+        if not lead.any():
+            return math.inf
+        gap = obs[lead, 0] - obs[lead, 2] - state.x - 0.5 * self.params.length
+        return max(0.0, float(np.min(gap)) - cfg.standstill_gap) / cfg.time_headway
+
     def _reopen_blocked_sides(self, x: np.ndarray | None, obs: np.ndarray, ids: list[int | None],
                               status_val: object) -> None:
         """``side_rule = "reference"``: forget a remembered side the plan cannot keep without slack."""
@@ -848,10 +885,14 @@ class LTVMPC:
                 rys = np.where(committed[None, :], floored, rys)
                 dn = np.hypot(rxs, rys)
             nx, ny = rxs / dn, rys / dn
+            standoff = np.zeros((h, n_obs))
+            waiting = self._sides.waiting
+            if cfg.wait_standoff > 0 and waiting.shape[0] == n_obs and np.any(waiting):
+                standoff = np.where(follow & waiting[None, :], cfg.wait_standoff, 0.0)
             # disc centre c = p + off * e(psi) ~ cbar + (p - pbar) + off * t(psibar) * (psi - psibar)
             nt = off * (-nx * sa[:, None] + ny * ca[:, None])
             ne = off * (nx * ca[:, None] + ny * sa[:, None])
-            rhs = (obs[None, :, 2] + self._disc_radius + cfg.safety_distance + nx * ox + ny * oy - ne
+            rhs = (obs[None, :, 2] + self._disc_radius + cfg.safety_distance + standoff + nx * ox + ny * oy - ne
                    + nt * pz[:, None, 2])
             cx = np.zeros((h, m))
             cy = np.zeros((h, m))

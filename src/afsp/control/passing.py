@@ -74,6 +74,10 @@ class PassingSides:
         """Reference sides refused per obstacle id (:meth:`refuse`)."""
         self.from_reference = np.zeros(0, dtype=bool)
         """Sides forgotten by :meth:`forget`, by obstacle id: the preferred side of their next decision."""
+        self.waiting = np.zeros(0, dtype=bool)
+        """Per obstacle of the last :meth:`choose`: a slow obstacle followed only because moving traffic fills
+        the room beside it now (the side would be passable without it): the ego waits for the gap, held
+        ``MPCConfig.wait_standoff`` further back so that it can still pull out when the traffic has passed."""
 
     def reset(self) -> None:
         self.memory = []
@@ -104,6 +108,7 @@ class PassingSides:
         self.preferred = np.zeros(n, dtype=int)
         self.kept = np.zeros(n, dtype=bool)
         self.from_reference = np.zeros(n, dtype=bool)
+        self.waiting = np.zeros(n, dtype=bool)
         half_len = 0.5 * prm.length
         # forget sides of obstacles not seen for a while or left behind
         self.memory = [
@@ -159,6 +164,16 @@ class PassingSides:
             right_bottom = max(side_lo, float(np.max(oy[below] + rad[below], initial=-np.inf)) + clear_e)
             room = {1: left_top - (hi_c + clear_e), -1: (lo_c - clear_e) - right_bottom}
             feasible = [sd for sd in (1, -1) if room[sd] >= 0.0]
+            # the same room with moving traffic left out (of the cluster and of its sides): is a side closed
+            # only while traffic passes?
+            mem_s = mem[slow[mem]]
+            lo_s, hi_s = float(np.min(oy[mem_s] - rad[mem_s])), float(np.max(oy[mem_s] + rad[mem_s]))
+            still = np.any(near_x[mem_s], axis=0) & slow
+            still[mem_s] = False
+            s_above, s_below = still & (oy > centre), still & (oy <= centre)
+            s_top = min(side_hi, float(np.min(oy[s_above] - rad[s_above], initial=np.inf)) - clear_e)
+            s_bottom = max(side_lo, float(np.max(oy[s_below] + rad[s_below], initial=-np.inf)) + clear_e)
+            opens_later = s_top - (hi_s + clear_e) >= 0.0 or (lo_s - clear_e) - s_bottom >= 0.0
             entries = [self._recall(float(ox[i]), float(oy[i]), ids[i], now) for i in members]
             remembered = [e.side for e in entries if e is not None]
             ref_here = float(np.mean(ref_y[mem]))
@@ -195,6 +210,7 @@ class PassingSides:
                     continue
                 # no side: the commit rule found none passable (follow); plain local avoidance never commits
                 sides[i] = side if side != 0 else (FOLLOW if in_corridor[i] and rule == "commit" else 0)
+                self.waiting[i] = bool(sides[i] == FOLLOW and opens_later)
                 if side == 0:
                     if entry is not None and entry in self.memory:
                         self.memory.remove(entry)
