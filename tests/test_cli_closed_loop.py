@@ -107,6 +107,14 @@ def test_bench_mpc_json():
     data = json.loads(result.stdout)
     assert {"median_ms", "p99_ms", "solves", "horizon", "obstacles"} <= set(data)
     assert data["horizon"] == 15 and data["obstacles"] == 7 and data["median_ms"] > 0
+    assert data["traffic"]["median_ms"] > 0 and "min_time_headway_s" in data["traffic"]
+
+
+def test_bench_mpc_table_reports_the_traffic_case_beside_the_static_ones():
+    result = afsp("bench", "mpc", "--solves", "20")
+    assert result.returncode == 0, result.stderr
+    for case in ("lane change (static)", "blocked lane (static)", "traffic (moving)"):
+        assert case in result.stdout
 
 
 def test_bench_planner_json():

@@ -53,15 +53,32 @@ def bench_mpc_command(
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the obstacle layout."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
 ) -> None:
-    """OSQP solve time of the LTV-MPC along a closed-loop lane change with obstacles nearby."""
+    """OSQP solve time of the LTV-MPC: a lane change among obstacles, a stopped car on the lane and moving
+    traffic (a lead car to follow, cars passing from behind), each against the p99 <= 10 ms target."""
     from afsp.control import bench_mpc
 
     result = bench_mpc(solves=solves, horizon=horizon, obstacles=obstacles, seed=seed, side_rule=mpc_side)
     if json_out:
         print_json(result)
         return
-    for key, value in result.items():
-        typer.echo(f"{key:<24} {value:.3f}" if isinstance(value, float) else f"{key:<24} {value}")
+    cases = {"lane change (static)": result, "blocked lane (static)": result["blocked_lane"],
+             "traffic (moving)": result["traffic"]}
+    table = Table(title=f"LTV-MPC, H = {horizon}, {solves} solves per case (QP time: data update + OSQP)")
+    for column in ("case", "median ms", "p99 ms", "max ms", "fallbacks", "passed", "min clearance m",
+                   "min headway s", "standstill s", "p99 <= 10 ms"):
+        table.add_column(column)
+
+    def num(value, fmt=".2f") -> str:
+        return "-" if value is None else format(value, fmt)
+
+    for name, case in cases.items():
+        passed = f"{case['passes']}/{case['episodes_finished']}" if "passes" in case else "-"
+        table.add_row(name, num(case["median_ms"], ".3f"), num(case["p99_ms"], ".3f"), num(case["max_ms"], ".3f"),
+                      str(case["fallbacks"]), passed, num(case.get("min_clearance_m")),
+                      num(case.get("min_time_headway_s")), num(case.get("standstill_s"), ".1f"),
+                      "met" if case["p99_ms"] <= 10.0 else "NOT met")
+    Console(width=160).print(table)
+    typer.echo(f"{'wall_s':<24} {result['wall_s']:.3f}")
 
 
 @bench_app.command("closed-loop")
