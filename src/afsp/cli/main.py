@@ -12,6 +12,7 @@ from afsp.cli import (  # noqa: F401  (imported for the commands they register)
     run,
     scenarios,
     serve,
+    traffic,
     vlm,
 )
 from afsp.cli.app import app

@@ -1,6 +1,7 @@
 """One factory for stacks: a :class:`StackConfig` (a built-in name or a user's ``module:ClassName``) → a Stack.
 
-Built-ins: ``mpc``, ``astar``, ``afsp`` (:mod:`afsp.stacks.builtin`). A user's stack is loaded through the same
+Built-ins: ``mpc``, ``astar``, ``afsp`` (:mod:`afsp.stacks.builtin`), and ``idm-mobil`` for highway-env's own
+environments (:mod:`afsp.stacks.idm_mobil`). A user's stack is loaded through the same
 plug-in loader as ``--sim`` and ``--detector`` (:mod:`afsp.plugins`): the class (or zero-argument factory) is
 called with no arguments and must satisfy :class:`~afsp.stacks.base.Stack`. :func:`check_stack` builds it once
 before any run starts, so a bad spec is one error line, not a failure in every run.
@@ -16,7 +17,9 @@ from afsp.stacks.base import Stack
 from afsp.stacks.builtin import ASTAR_HEURISTICS, AFSPStack, AStarStack, DeciderOption, MPCStack, RefineConfig
 
 BUILTIN_STACKS: tuple[str, ...] = ("mpc", "astar", "afsp")
-LABELS = {"mpc": "MPC", "astar": "A*", "afsp": "AFSP"}
+TRAFFIC_STACKS: tuple[str, ...] = ("idm-mobil",)
+"""Built-in stacks for highway-env's own environments only (``afsp traffic``; :mod:`afsp.stacks.idm_mobil`)."""
+LABELS = {"mpc": "MPC", "astar": "A*", "afsp": "AFSP", "idm-mobil": "IDM-MOBIL"}
 DECIDERS = ("rules", "scenario", "openai", "replay")
 
 
@@ -45,7 +48,7 @@ class StackConfig:
     repulsive field the Semantic-Guided A* keeps)."""
 
     def __post_init__(self) -> None:
-        if not self.name or (self.name not in BUILTIN_STACKS and ":" not in self.name):
+        if not self.name or (self.name not in BUILTIN_STACKS + TRAFFIC_STACKS and ":" not in self.name):
             raise ValueError(f"--method: expected one of {', '.join(BUILTIN_STACKS)} or module:ClassName, "
                              f"got {self.name!r}")
         if self.decider not in DECIDERS:
@@ -64,6 +67,10 @@ def make_stack(config: StackConfig) -> Stack:
     if config.name == "afsp":
         return AFSPStack(decider=config.decider, decider_options=config.decider_options, guide=config.guide,
                          theta=config.theta, refine=config.refine, detector=config.detector)
+    if config.name == "idm-mobil":
+        from afsp.stacks.idm_mobil import IDMMobilStack
+
+        return IDMMobilStack()
     return _user_stack(config.name)
 
 
@@ -78,7 +85,7 @@ def _user_stack(spec: str) -> Stack:
 def check_stack(name: str) -> None:
     """Fail fast on a ``--method`` value: built-ins by name, a user's ``module:Name`` built once."""
     StackConfig(name)
-    if name not in BUILTIN_STACKS:
+    if name not in BUILTIN_STACKS + TRAFFIC_STACKS:
         _user_stack(name).close()
 
 
