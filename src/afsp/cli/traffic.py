@@ -62,13 +62,13 @@ def print_traffic(result: dict) -> None:
     for column in ("stack", "episodes", "collision_rate", "mean_speed m/s", "distance m", "lane_changes/km",
                    "min_ttc s"):
         table.add_column(column)
-    for name, s in result["summary"].items():
-        def cell(key: str, fmt: str = ".2f") -> str:
-            m = s[key]
-            return f"{m['mean']:{fmt}} [{m['ci95'][0]:{fmt}}, {m['ci95'][1]:{fmt}}]"
+    def cell(s: dict, key: str, fmt: str = ".2f") -> str:
+        m = s[key]
+        return f"{m['mean']:{fmt}} [{m['ci95'][0]:{fmt}}, {m['ci95'][1]:{fmt}}]"
 
-        table.add_row(stack_label(name), str(s["episodes"]), cell("collision_rate"), cell("mean_speed", ".1f"),
-                      cell("distance", ".0f"), cell("lane_changes_per_km", ".1f"), cell("min_ttc"))
+    for name, s in result["summary"].items():
+        table.add_row(stack_label(name), str(s["episodes"]), cell(s, "collision_rate"), cell(s, "mean_speed", ".1f"),
+                      cell(s, "distance", ".0f"), cell(s, "lane_changes_per_km", ".1f"), cell(s, "min_ttc"))
     Console(width=150).print(table)
     for key, met in result["target"].items():
         typer.echo(f"target {key}: {'met' if met else 'NOT met'}")

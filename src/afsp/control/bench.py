@@ -239,7 +239,8 @@ def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: in
     timing keys (plus episodes_finished, passes, failures, fallbacks, min_clearance_m [m] between the ego's
     and the obstacles' discs) for ``solves`` calls of a second sequence where a stopped car sits on the
     lane-keeping reference (see :func:`_blocked_lane_sequence`); ``traffic`` the same for moving traffic
-    (:func:`_traffic_sequence`: episodes_finished, passes, min_clearance_m, min_time_headway_s, standstill_s). ``time_limit`` [s] replaces the MPC's real-time
+    (:func:`_traffic_sequence`: episodes_finished, passes, min_clearance_m, min_time_headway_s,
+    standstill_s). ``time_limit`` [s] replaces the MPC's real-time
     limit on a solve (a test of what the controller does, not of how fast, sets it high: on a loaded machine
     the real-time limit turns slow solves into fallbacks); ``side_rule`` is the MPC's ``--mpc-side``.
     """

@@ -152,18 +152,26 @@ def summarise(episodes: Sequence[dict]) -> dict:
 
 def run_traffic(config: TrafficConfig, out: Path | None = None, gif: bool = True,
                 progress: Callable[[int, int], None] | None = None) -> dict:
-    """Every stack on the same ``episodes`` seeds (``seed``, ``seed + 1``, ...); with ``out``, a GIF of the first
+    """Every stack on the same ``episodes`` seeds (``seed``, ``seed + 1``, ...), seed by seed, so that a sweep cut
+    short still compares the stacks on the same seeds. With ``out``: each episode's metrics are appended to
+    ``episodes.jsonl`` as it ends (:func:`result_from_jsonl` summarises a partial file), a GIF of the first
     episode per stack, the figure and ``traffic.json`` are written there."""
+    import json
+
     started = time.perf_counter()
     seeds = [config.seed + k for k in range(config.episodes)]
-    per_stack: dict[str, list[dict]] = {}
+    per_stack: dict[str, list[dict]] = {name: [] for name in config.stacks}
     gifs: dict[str, str] = {}
-    for name in config.stacks:
-        rows = []
-        for k, seed in enumerate(seeds):
+    jsonl = None
+    if out is not None:
+        jsonl = out / "episodes.jsonl"
+        jsonl.write_text("", encoding="utf-8")
+    done = 0
+    for k, seed in enumerate(seeds):
+        for name in config.stacks:
             record = gif and out is not None and k == 0
             metrics, trace = run_episode(name, seed, config, record_frames=record)
-            rows.append(metrics)
+            per_stack[name].append(metrics)
             if record and trace.frames:
                 from afsp.experiments.video import write_gif
 
@@ -172,20 +180,38 @@ def run_traffic(config: TrafficConfig, out: Path | None = None, gif: bool = True
                 write_gif(trace.frames, path, fps=10.0, times=times,
                           title=f"{stack_label(name)} on {config.env_id}, seed {seed}")
                 gifs[name] = str(path)
+            if jsonl is not None:
+                with jsonl.open("a", encoding="utf-8") as fh:
+                    fh.write(json.dumps(metrics, default=float) + "\n")
+            done += 1
             if progress is not None:
-                progress(sum(len(r) for r in per_stack.values()) + len(rows), len(seeds) * len(config.stacks))
-        per_stack[name] = rows
-    summary = {name: summarise(rows) for name, rows in per_stack.items()}
-    result = {"env": config.env_id, "config": config.env.model_dump(exclude_none=True), "seeds": seeds,
-              "target_speed": config.target_speed, "stacks": list(config.stacks), "summary": summary,
-              "episodes": per_stack, "target": target_check(summary), "wall_s": time.perf_counter() - started,
-              "gifs": gifs}
+                progress(done, len(seeds) * len(config.stacks))
+    result = assemble(config.env_id, config.env.model_dump(exclude_none=True), config.target_speed, per_stack)
+    result.update({"wall_s": time.perf_counter() - started, "gifs": gifs})
     if out is not None:
-        import json
-
         result["figure"] = str(save_traffic_figure(out / "traffic.png", result))
         (out / "traffic.json").write_text(json.dumps(result, indent=2, default=float) + "\n", encoding="utf-8")
     return result
+
+
+def assemble(env_id: str, env_config: dict, target_speed: float, per_stack: dict[str, list[dict]]) -> dict:
+    """The result of a sweep from its episodes per stack."""
+    seeds = sorted({e["seed"] for rows in per_stack.values() for e in rows})
+    summary = {name: summarise(rows) for name, rows in per_stack.items() if rows}
+    return {"env": env_id, "config": env_config, "seeds": seeds, "target_speed": target_speed,
+            "stacks": list(per_stack), "summary": summary, "episodes": per_stack, "target": target_check(summary)}
+
+
+def result_from_jsonl(path: Path, env_id: str, env_config: dict, target_speed: float) -> dict:
+    """The result of a sweep cut short, on the seeds every stack finished (``episodes.jsonl`` of
+    :func:`run_traffic`)."""
+    import json
+
+    rows = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+    stacks = list(dict.fromkeys(r["stack"] for r in rows))
+    common = set.intersection(*({r["seed"] for r in rows if r["stack"] == s} for s in stacks)) if stacks else set()
+    per_stack = {s: [r for r in rows if r["stack"] == s and r["seed"] in common] for s in stacks}
+    return assemble(env_id, env_config, target_speed, per_stack)
 
 
 def target_check(summary: dict) -> dict:

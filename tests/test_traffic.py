@@ -1,0 +1,119 @@
+"""afsp traffic: the per-episode metrics (hand-computed), the intervals, the idm-mobil stack, the CLI end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import imageio.v3 as iio
+import pytest
+
+from afsp.experiments.traffic import TTC_CAP, TrafficConfig, episode_metrics, summarise
+from afsp.scenario.state import ObjectState, VehicleState
+from afsp.sim.highway_env_world import Snapshot
+from afsp.stacks import StackConfig, make_stack
+
+TINY = '{"lanes_count": 2, "vehicles_count": 3, "duration": 1.5}'
+
+
+def car(ident, x, y, speed):
+    return ObjectState(ident, "vehicle", x, y, 0.0, speed, 5.0, 2.0)
+
+
+def test_episode_metrics_by_hand():
+    history = [
+        # ahead in the lane: gap 30 - 5 = 25 m closing at 10 m/s -> 2.5 s; one lane over (4 m): ignored
+        Snapshot(0.0, VehicleState(0.0, 0.0, 0.0, 20.0), (car(0, 30.0, 0.0, 10.0), car(1, 8.0, 4.0, 0.0))),
+        # behind: gap 20 - 5 = 15 m, closing at 30 - 20 = 10 m/s -> 1.5 s
+        Snapshot(0.1, VehicleState(2.0, 4.0, 0.0, 20.0), (car(2, -18.0, 4.0, 30.0),)),
+        Snapshot(0.2, VehicleState(4.0, 4.0, 0.0, 20.0), ()),
+        Snapshot(0.3, VehicleState(1000.0, 0.0, 0.0, 40.0), ()),
+    ]
+    m = episode_metrics(history, 4.0, collided=False)
+    assert m["min_ttc"] == pytest.approx(1.5)
+    assert m["lane_changes"] == 2 and m["distance"] == pytest.approx(1000.0)
+    assert m["lane_changes_per_km"] == pytest.approx(2.0)
+    assert m["mean_speed"] == pytest.approx(25.0) and m["collision"] == 0
+
+
+def test_nothing_closing_gives_the_cap():
+    history = [Snapshot(0.0, VehicleState(0.0, 0.0, 0.0, 20.0), (car(0, 30.0, 0.0, 25.0),))] * 2
+    assert episode_metrics(history, 4.0, collided=True)["min_ttc"] == TTC_CAP
+
+
+def test_intervals_t_and_wilson_by_hand():
+    episodes = [{"collision": 0, "mean_speed": v, "distance": 1.0, "lane_changes_per_km": 0.0, "min_ttc": 2.0}
+                for v in (1.0, 2.0, 3.0)]
+    s = summarise(episodes)
+    # t: mean 2, standard error 1 / sqrt(3), t(0.975, 2) = 4.3027 -> +- 2.4841
+    assert s["mean_speed"]["ci95"] == pytest.approx([2.0 - 2.4841, 2.0 + 2.4841], abs=1e-3)
+    # Wilson, 0 of 3: upper = z^2 / (n + z^2) = 3.8415 / 6.8415 = 0.5615
+    assert s["collision_rate"]["mean"] == 0.0
+    assert s["collision_rate"]["ci95"] == pytest.approx([0.0, 0.5615], abs=1e-3)
+    assert s["min_ttc"]["ci95"] == [2.0, 2.0]  # no spread, no interval
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [
+    ({"stacks": ("mpc", "mpc")}, "--stacks"), ({"stacks": ("x",)}, "--stacks"), ({"episodes": 0}, "--episodes"),
+    ({"env_id": "merge-v0"}, "--env"), ({"target_speed": 90.0}, "--target-speed")])
+def test_traffic_config_is_checked(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        TrafficConfig(**kwargs)
+
+
+def test_idm_mobil_is_registered_but_refuses_other_worlds():
+    stack = make_stack(StackConfig("idm-mobil"))
+    assert stack.name == "idm-mobil" and not stack.slow
+    with pytest.raises(ValueError, match="idm-mobil"):
+        stack.setup(None)
+
+
+def afsp(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "afsp.cli.main", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_cli_end_to_end(tmp_path):
+    result = afsp("traffic", "--config", TINY, "--stacks", "mpc,idm-mobil", "--episodes", "2", "--seed", "4",
+                  "--out", str(tmp_path), "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["seeds"] == [4, 5] and data["stacks"] == ["mpc", "idm-mobil"]
+    for name in ("mpc", "idm-mobil"):
+        s = data["summary"][name]
+        assert s["episodes"] == 2
+        for key in ("collision_rate", "mean_speed", "distance", "lane_changes_per_km", "min_ttc"):
+            lo, hi = s[key]["ci95"]
+            assert lo <= s[key]["mean"] <= hi
+        assert 15.0 < s["mean_speed"]["mean"] < 35.0  # highway speeds, started at 25 m/s
+        assert iio.imread(tmp_path / f"{name}.gif", index=None).shape[0] >= 5
+    assert (tmp_path / "traffic.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "traffic.json").read_text())["summary"] == data["summary"]
+
+
+def test_cli_table(tmp_path):
+    result = afsp("traffic", "--config", TINY, "--stacks", "idm-mobil", "--episodes", "1", "--no-gif",
+                  "--out", str(tmp_path))
+    assert result.returncode == 0, result.stderr
+    assert "IDM-MOBIL" in result.stdout and "collision_rate" in result.stdout
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--config", '{"vehicle_count": 3}'], "--config.vehicle_count: unknown key"),
+    (["--config", '{"duration": 0}'], "--config.duration"),
+    (["--config", "nope"], "--config: expected a JSON object"),
+    (["--stacks", "mpc,rocket"], "--stacks"),
+    (["--env", "parking-v0"], "--env"),
+    (["--target-speed", "80"], "--target-speed"),
+])
+def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, message):
+    result = afsp("traffic", *args, "--out", str(tmp_path / "o"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in result.stderr
+
+
+def test_afsp_run_refuses_idm_mobil():
+    result = afsp("run", "--scenario", "paper-s1", "--method", "idm-mobil", "--json")
+    assert result.returncode == 2 and "idm-mobil" in result.stderr
