@@ -117,3 +117,10 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, message):
 def test_afsp_run_refuses_idm_mobil():
     result = afsp("run", "--scenario", "paper-s1", "--method", "idm-mobil", "--json")
     assert result.returncode == 2 and "idm-mobil" in result.stderr
+
+
+def test_one_episode_has_no_t_interval():
+    s = summarise([{"collision": 1, "mean_speed": 20.0, "distance": 1.0, "lane_changes_per_km": 0.0,
+                    "min_ttc": 2.0}])
+    assert s["mean_speed"]["ci95"] == [None, None]  # one value has no spread to estimate
+    assert s["collision_rate"]["mean"] == 1.0 and s["collision_rate"]["ci95"][1] == 1.0

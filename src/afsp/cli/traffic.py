@@ -64,7 +64,10 @@ def print_traffic(result: dict) -> None:
         table.add_column(column)
     def cell(s: dict, key: str, fmt: str = ".2f") -> str:
         m = s[key]
-        return f"{m['mean']:{fmt}} [{m['ci95'][0]:{fmt}}, {m['ci95'][1]:{fmt}}]"
+        lo, hi = m["ci95"]
+        if lo is None:  # one episode: no interval
+            return f"{m['mean']:{fmt}} [n/a]"
+        return f"{m['mean']:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
 
     for name, s in result["summary"].items():
         table.add_row(stack_label(name), str(s["episodes"]), cell(s, "collision_rate"), cell(s, "mean_speed", ".1f"),

@@ -129,8 +129,11 @@ def run_episode(stack_name: str, seed: int, config: TrafficConfig, record_frames
     return metrics, trace
 
 
-def _t_interval(values: np.ndarray) -> tuple[float, float]:
-    if values.size < 2 or np.allclose(values, values[0]):
+def _t_interval(values: np.ndarray) -> tuple[float, float] | tuple[None, None]:
+    """Student's t 95 % interval of the mean; None for a single episode (no spread to estimate)."""
+    if values.size < 2:
+        return None, None
+    if np.allclose(values, values[0]):
         return float(values.mean()), float(values.mean())
     low, high = stats.t.interval(0.95, values.size - 1, loc=values.mean(), scale=stats.sem(values))
     return float(low), float(high)
@@ -239,7 +242,8 @@ def save_traffic_figure(path: Path, result: dict) -> Path:
             s = result["summary"][name][key]
             lo, hi = s["ci95"]
             ax.bar(i, s["mean"], color=f"C{i}", alpha=0.6)
-            ax.errorbar(i, s["mean"], yerr=[[s["mean"] - lo], [hi - s["mean"]]], color="k", capsize=4)
+            if lo is not None and math.isfinite(lo):
+                ax.errorbar(i, s["mean"], yerr=[[s["mean"] - lo], [hi - s["mean"]]], color="k", capsize=4)
             per = [e["collision" if key == "collision_rate" else key] for e in result["episodes"][name]]
             ax.scatter(np.full(len(per), i) + np.linspace(-0.15, 0.15, len(per)), per, s=10, color="k", zorder=3)
         ax.set_xticks(range(len(names)), [stack_label(n) for n in names], rotation=20)
