@@ -13,6 +13,7 @@ from afsp.cli import (  # noqa: F401  (imported for the commands they register)
     scenarios,
     serve,
     suite,
+    traffic,
     vlm,
 )
 from afsp.cli.app import app
