@@ -191,7 +191,7 @@ def test_more_obstacles_than_slots_keeps_the_nearest():
     far = [ObstacleCircle(80.0 + 3 * i, 9.0, 0.5) for i in range(12)]
     near = ObstacleCircle(12.0, 0.0, 1.0)
     log, sols, _ = closed_loop(ref, VehicleState(0.0, 0.0, 0.0, SPEED), far + [near],
-                               steps=80, config=MPCConfig(max_obstacles=4, side_rule="commit"))
+                               steps=80, config=MPCConfig(max_obstacles=4, side_rule="commit", time_limit=5.0))
     gap = point_to_body_distance(near.x, near.y, log[:, 0], log[:, 1], log[:, 2])
     assert gap.min() >= near.radius + 0.2
     # an obstacle dead ahead makes the QP degenerate; an occasional iteration-limit fallback is allowed
