@@ -42,9 +42,9 @@ MODULES=(
   "acceptance|src/afsp/planning/refinement/acceptance.py|tests/refinement/|"
   "refiner|src/afsp/planning/refinement/refiners.py|tests/refinement/|"
   "blend|src/afsp/control/switching.py|tests/control/|"
-  "switching|src/afsp/runtime/switching.py|tests/runtime/|"
-  "faults|src/afsp/runtime/faults.py|tests/runtime/test_models.py tests/runtime/test_garbage_never_planned.py|"
-  "metrics|src/afsp/experiments/metrics.py|tests/runtime/test_closed_loop.py|"
+  "switching|src/afsp/runtime/switching.py|tests/runtime/test_models.py tests/runtime/test_switching_mutants.py|"
+  "faults|src/afsp/runtime/faults.py|tests/runtime/test_models.py tests/runtime/test_garbage_never_planned.py tests/runtime/test_faults_mutants.py|"
+  "metrics|src/afsp/experiments/metrics.py|tests/runtime/test_metrics_mutants.py tests/runtime/test_closed_loop.py::test_metrics_of_a_hand_made_straight_drive tests/runtime/test_closed_loop.py::test_metrics_of_a_hand_made_weaving_drive tests/runtime/test_closed_loop.py::test_a_slow_step_counts_as_a_missed_deadline tests/runtime/test_closed_loop.py::test_a_failed_run_names_why_it_failed|"
   "auth|src/afsp/service/app.py|tests/service/test_service_security.py|*Gate*_authorise*"
 )
 
