@@ -14,7 +14,9 @@
 # MUTATION_JOBS (parallel mutants, default 2), MUTATION_SAMPLE (N: run every N-th mutant, default 1 = all),
 # MUTATION_WORK (scratch folder, default ${TMPDIR:-/tmp}/afsp-mutation), MUTATION_KEEP=1 (reuse a module's
 # earlier scratch copy and its results instead of starting afresh; mutmut itself resets verdicts when the tests
-# change, so after adding tests start afresh). PYTHON must have afsp installed (pip install -e .) for the tests
+# change, so after adding tests start afresh), MUTATION_RETEST=1 (after adding tests: a fresh copy with the new
+# tests, run only the previous run's survivors and no-tests, and report the previous run with their new verdicts:
+# tests were only added, so a mutant killed before stays killed). PYTHON must have afsp installed (pip install -e .) for the tests
 # that start the CLI in a subprocess, and not from another checkout than this one.
 #
 # Output: one line per module — mutants run, killed, survived, without a covering test, timed out, and the score
@@ -41,7 +43,7 @@ MODULES=(
   "verify|src/afsp/decision/verify.py|tests/decision/|"
   "acceptance|src/afsp/planning/refinement/acceptance.py|tests/refinement/|"
   "refiner|src/afsp/planning/refinement/refiners.py|tests/refinement/|"
-  "blend|src/afsp/control/switching.py|tests/control/|"
+  "blend|src/afsp/control/switching.py|tests/control/test_switching.py tests/control/test_switching_mutants.py|"
   "switching|src/afsp/runtime/switching.py|tests/runtime/test_models.py tests/runtime/test_switching_mutants.py|"
   "faults|src/afsp/runtime/faults.py|tests/runtime/test_models.py tests/runtime/test_garbage_never_planned.py tests/runtime/test_faults_mutants.py|"
   "metrics|src/afsp/experiments/metrics.py|tests/runtime/test_metrics_mutants.py tests/runtime/test_closed_loop.py::test_metrics_of_a_hand_made_straight_drive tests/runtime/test_closed_loop.py::test_metrics_of_a_hand_made_weaving_drive tests/runtime/test_closed_loop.py::test_a_slow_step_counts_as_a_missed_deadline tests/runtime/test_closed_loop.py::test_a_failed_run_names_why_it_failed|"
@@ -73,7 +75,14 @@ summary=()
 for spec in "${selected[@]}"; do
   IFS='|' read -r name file tests pattern <<<"$spec"
   ws=$WORK/$name
-  if [ "${MUTATION_KEEP:-0}" != 1 ] || [ ! -d "$ws" ]; then
+  retest=()
+  if [ "${MUTATION_RETEST:-0}" = 1 ]; then
+    [ -f "$ws/picked.tsv" ] || { echo "error: MUTATION_RETEST: no earlier run of $name in $ws" >&2; exit 2; }
+    cp "$ws/picked.tsv" "$WORK/$name.previous.tsv"
+    mapfile -t retest < <(awk -F'\t' '$2=="survived" || $2=="no tests" {print $1}' "$WORK/$name.previous.tsv")
+    if [ ${#retest[@]} -eq 0 ]; then echo "== $name: no survivors to re-test" >&2; continue; fi
+  fi
+  if [ "${MUTATION_KEEP:-0}" != 1 ] || [ ! -d "$ws" ] || [ ${#retest[@]} -gt 0 ]; then
     rm -rf "$ws" && mkdir -p "$ws"
     cp -r src tests pyproject.toml "$ws"/
     find "$ws" -name __pycache__ -prune -exec rm -rf {} +
@@ -97,7 +106,9 @@ for spec in "${selected[@]}"; do
     # kill a mutant, they only need to pass.
     unset PYTHONPATH
     names=()
-    if [ "$SAMPLE" != 1 ] || [ -n "$pattern" ]; then
+    if [ ${#retest[@]} -gt 0 ]; then
+      names=("${retest[@]}")
+    elif [ "$SAMPLE" != 1 ] || [ -n "$pattern" ]; then
       # Generate the mutants (and the per-test coverage) without running any, then pick the sample.
       mutmut run "__afsp_no_such_mutant__" >run.log 2>&1 || true
       mapfile -t names < <(mutmut results --all true 2>/dev/null | sed -n 's/^ *\([^:]*\): .*/\1/p' \
@@ -109,7 +120,14 @@ print('\n'.join(names[::step]))" "$pattern" "$SAMPLE")
     fi
     mutmut run --max-children "$JOBS" "${names[@]}" >>run.log 2>&1 || true
     mutmut results --all true 2>/dev/null | sed -n 's/^ *\([^:]*\): \(.*\)$/\1\t\2/p' >statuses.tsv
-    if [ ${#names[@]} -gt 0 ]; then
+    if [ ${#retest[@]} -gt 0 ]; then
+      # The earlier verdicts, with the re-tested mutants' new ones (a name mutmut no longer has is an error: the
+      # source changed since, and the earlier run must be repeated in full).
+      awk -F'\t' 'NR==FNR {now[$1]=$2; next}
+        { if ($2=="survived" || $2=="no tests") { if (!($1 in now)) { print "missing " $1 >"/dev/stderr"; exit 3 }
+                                                 $2=now[$1] } print $1 "\t" $2 }' OFS='\t' \
+        statuses.tsv "$WORK/$name.previous.tsv" >picked.tsv
+    elif [ ${#names[@]} -gt 0 ]; then
       printf '%s\n' "${names[@]}" | awk -F'\t' 'NR==FNR {keep[$1]=1; next} keep[$1]' - statuses.tsv >picked.tsv
     else
       cp statuses.tsv picked.tsv
