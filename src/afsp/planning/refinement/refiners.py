@@ -147,7 +147,9 @@ def _candidates(feedback: TrialFeedback, verdict: Verdict) -> list[tuple[str, in
     kinds = verdict.kinds()
     out: list[tuple[str, int, bool]] = []
     if "missed" in kinds or "order" in kinds:
-        out += [("missed", 0, True), ("missed", 1, True)]
+        # Named after the violation present, so that the reason quotes its message (not "missed in the path").
+        label = "missed" if "missed" in kinds else "order"
+        out += [(label, 0, True), (label, 1, True)]
     if "premature" in kinds:
         out += [("premature", 1, False)]
     if "late" in kinds:
