@@ -132,3 +132,8 @@ def test_lane_keeping_refuses_a_bad_speed(speed):
     with pytest.raises(ValueError) as error:
         lane_keeping_reference(VehicleState(0, 0, 0, 0), 0.0, speed)
     assert str(error.value) == "lane_keeping_reference.speed: expected a finite speed >= 0 (m/s)"
+
+
+def test_lane_keeping_defaults_to_40_m_ahead_every_half_metre():
+    ref = lane_keeping_reference(VehicleState(1.0, 0.0, 0.0, 2.0), lane_y=0.0, speed=2.0)
+    assert len(ref) == 85 and ref.x[0] == pytest.approx(-1.0) and ref.x[-1] == pytest.approx(41.0)  # 42 m / 0.5

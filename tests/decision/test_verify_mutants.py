@@ -175,3 +175,45 @@ def test_with_a_point_ego_an_object_just_ahead_is_a_threat_though_it_does_not_bl
     config = VerifyConfig(geometry=Geometry(gap=0.0, ego_reach=0.0, change_length=0.05), relaxed=None)
     outcome = verify((L,), rd, topology(0, ("pedestrian", 0.5, 0)), style=Style.AGGRESSIVE, config=config)
     assert not outcome.rejected and outcome.plan.style is Style.NORMAL
+
+
+def test_the_nearest_object_is_measured_from_the_point_the_change_starts_from():
+    # LEFT, LEFT from lane 0: the first change ends 6 m ahead in lane 1; the second, into lane 2, fails (lane 2
+    # walled off by trucks up to s = 61.5 m, lane 1 ends at a vehicle at 60 m, and lane 0 at one at 70 m, so
+    # that lane 1 beyond its vehicle cannot be reached either). Nearest to s = 6 m is the truck at s = 6 (8 m to
+    # the left: 10.0 m, 53.0 deg), not the one at s = -1, which is nearer to the ego's start.
+    rd = road(ego_lane=0, lanes=3, goal_lane=2, goal_distance=30.0)
+    trucks = [("truck", s, 2) for s in (-1.0, 6.0, 14.0, 22.0, 30.0, 38.0, 46.0, 54.0)]
+    topo = topology(0, *trucks, ("vehicle", 60.0, 1), ("vehicle", 70.0, 0))
+    reason = sequence_problem(LaneModel(topo, rd), (L, L))
+    assert reason.startswith("LEFT #2: no free stretch of 6 m in lanes 1 and 2"), reason
+    assert reason.endswith("(nearest: truck at 10.0 m, +53.0 deg)"), reason
+
+
+def test_a_plan_whose_every_directive_leaves_the_road_is_rejected():
+    # Nothing is left to drive once the off-road RIGHT is dropped, though KEEP would reach the goal here.
+    rd = road(ego_lane=0, lanes=2, goal_lane=0, goal_distance=30.0)
+    outcome = verify((R,), rd, TopologyGraph())
+    assert outcome.rejected and outcome.plan.directives == (R,)
+    assert outcome.report.reasons[-1] == "no directive is left"
+    assert [(r.action, r.index) for r in outcome.report.repairs] == [("drop", 0)]
+
+
+def test_a_repair_found_only_with_the_reduced_margins_says_so_and_is_driven_conservatively():
+    # paper-s1 with no lane change possible under the normal margins (500 m needed) and the default margins as
+    # the reduced ones: (K, L, R, K, L) needs its LEFT into the coned lane 2 dropped even then.
+    from afsp.decision import DecisionRequest
+    from afsp.scenario import load_scenario
+
+    s1 = DecisionRequest.from_scenario(load_scenario("paper-s1"))
+    plan = DrivePlan(directives=(K, L, R, K, L), style=Style.NORMAL, reference_speed=4.2)
+    outcome = verify_plan(plan, s1.topology, s1.road(), s1.target_speed,
+                          config=VerifyConfig(geometry=Geometry(change_length=500.0), relaxed=Geometry()))
+    assert outcome.report.status.value == "repaired" and outcome.plan.directives == (K, R, K, L)
+    problem = outcome.report.reasons[0]
+    assert "no free stretch of 500 m" in problem
+    assert outcome.report.reasons[1:] == ("the plan passes only with the reduced margins",)
+    drop, restyle = outcome.report.repairs
+    assert (drop.action, drop.index) == ("drop", 1) and drop.reason == f"dropped LEFT #2: {problem}"
+    assert restyle.action == "restyle" and outcome.plan.style is Style.CONSERVATIVE
+    assert outcome.plan.reference_speed == pytest.approx(0.75 * 4.2)
