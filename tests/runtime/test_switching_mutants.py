@@ -204,3 +204,16 @@ def test_z_drops_to_zero_at_once_for_every_fallback_status(status_):
     z = ZSwitch(SwitchingConfig(), 0.1)
     z.update(Status.VALID)
     assert z.update(status_) == 0.0 and z.z == 0.0
+
+
+def test_blocking_is_measured_from_the_reference_where_it_lies():
+    # A reference along y = 3: a cone on it blocks, its mirror image at y = -3 (6 m off) does not.
+    ref = cloud(straight(y=3.0))
+    assert status(ref, obs(10.0, y=3.0, objects=[cone(7, 20.0, 3.0)])) is Status.BLOCKED
+    assert status(ref, obs(10.0, y=3.0, objects=[cone(7, 20.0, -3.0)])) is Status.VALID
+
+
+def test_a_reference_is_taken_as_not_yet_followed_unless_said_otherwise():
+    ref = cloud(straight())
+    far = obs(10.0, y=9.0)
+    assert reference_status(ref, far, LANE, HALF_WIDTH, SwitchingConfig(), MOVE) is Status.LOST
