@@ -162,3 +162,11 @@ def test_parse_errors_count_lines_from_one():
 def test_a_boundary_box_and_values_parse():
     line = "<ref>vehicle</ref><box>[[0, 0, 1000, 1000]]</box> distance: 0.0 m, orientation: 180.0 deg"
     assert parse_line(line) == make(box=(0, 0, 1000, 1000), distance=0.0, orientation=180.0)
+
+
+def test_the_graph_reads_its_own_text_and_json_forms():
+    line = "<ref>vehicle</ref><box>[[1, 2, 3, 4]]</box> distance: 5.0 m, orientation: 0.5 deg"
+    graph = TopologyGraph.from_text(line + "\n" + line.replace("vehicle", "pedestrian"))
+    assert [n.category for n in graph.nodes] == ["vehicle", "pedestrian"] and graph.nodes[0] == make()
+    assert TopologyGraph.from_text("") == TopologyGraph()
+    assert TopologyGraph.from_json(graph.to_json()) == graph

@@ -216,3 +216,13 @@ def test_the_stall_window_follows_the_switching_config():
                    config=RunConfig(stack=StackConfig("mpc"), runtime=runtime))
     assert failure_reason(failed) == "stall"
     assert failure_reason(trace(t=t, states=states, reached_goal=False, goal_time=None)) == "timeout"
+
+
+def test_the_latency_model_of_the_run_is_recorded():
+    from afsp.runtime import LatencyModel
+
+    runtime = RuntimeConfig(latency=LatencyModel.parse("2.5"))
+    record = run_record(trace(config=RunConfig(stack=StackConfig("mpc"), runtime=runtime)))
+    assert record["latency"] == "fixed:2.5" and record["slow_delay_s"] == 2.5
+    default = run_record(trace())
+    assert default["latency"] == RunConfig().runtime.latency.name and default["slow_delay_s"] == 0.0
