@@ -226,3 +226,10 @@ def test_the_latency_model_of_the_run_is_recorded():
     assert record["latency"] == "fixed:2.5" and record["slow_delay_s"] == 2.5
     default = run_record(trace())
     assert default["latency"] == RunConfig().runtime.latency.name and default["slow_delay_s"] == 0.0
+
+
+def test_a_run_exactly_as_long_as_the_stall_time_standing_still_stalled():
+    # 31 states 0.1 s apart: t = 0 .. 3.0 s, the default stall time, all of it below the stall speed.
+    t = np.round(np.arange(31) * 0.1, 10)
+    states = np.column_stack([np.zeros(31), np.full(31, 3.0), np.zeros(31), np.full(31, 0.1)])
+    assert failure_reason(trace(t=t, states=states, reached_goal=False, goal_time=None)) == "stall"
