@@ -303,3 +303,18 @@ def test_refine_theta_uses_the_scenarios_guide_unless_given_one():
     assert given.guidance == (Directive.RIGHT, Directive.KEEP)
     with pytest.raises(ValueError, match="^guide: expected directives"):
         refine_theta(scenario, guide=[])
+
+
+def test_a_theta_tried_earlier_in_the_loop_is_not_proposed_again():
+    # premature lowers C_DELAY 1 -> 0.5; then late would raise it back to 1, the warm start already tried, so
+    # the refiner raises |C_CORR| instead (the table's fallback for late).
+    box = ScriptedToolBox([["premature"], ["late"], []])
+    outcome = RulesRefiner().refine(box)
+    assert [theta for theta, _ in box.calls] == [(-5.0, 1.0, 5.0, 0.8), (-5.0, 0.5, 5.0, 0.8),
+                                                 (-8.0, 0.5, 5.0, 0.8)]
+    assert outcome.trials[1].why == "late: late at trial 2; raise |C_CORR| -5 -> -8"
+
+
+def test_a_refinement_accepted_at_once_has_no_reason_for_a_next_theta():
+    outcome = RulesRefiner().refine(ScriptedToolBox([[]]))
+    assert [t.why for t in outcome.trials] == [""] and outcome.trials[0].next_theta is None
