@@ -16,7 +16,7 @@ import pytest
 
 from afsp.experiments.metrics import RECORD_VERSION, failure_reason, run_record
 from afsp.planning import SemanticCosts
-from afsp.runtime import CONTROL_BUDGET_MS, FaultPlan, RunConfig, RunTrace, RuntimeConfig
+from afsp.runtime import CONTROL_BUDGET_MS, FaultPlan, RunConfig, RuntimeConfig, RunTrace
 from afsp.runtime.orchestrator import SlowReport
 from afsp.scenario import Directive, load_scenario
 from afsp.stacks import StackConfig
