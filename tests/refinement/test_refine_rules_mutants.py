@@ -318,3 +318,48 @@ def test_a_theta_tried_earlier_in_the_loop_is_not_proposed_again():
 def test_a_refinement_accepted_at_once_has_no_reason_for_a_next_theta():
     outcome = RulesRefiner().refine(ScriptedToolBox([[]]))
     assert [t.why for t in outcome.trials] == [""] and outcome.trials[0].next_theta is None
+
+
+def test_each_proposal_is_logged_with_its_trial_and_reason(caplog):
+    box = ScriptedToolBox([["premature"], []])
+    with caplog.at_level("INFO", logger="afsp.planning.refinement.refiners"):
+        RulesRefiner().refine(box)
+    assert [r.getMessage() for r in caplog.records] == ["trial 1: premature: premature at trial 1; lower C_DELAY "
+                                                        "1 -> 0.5"]
+
+
+def test_the_outcome_times_the_refinement_and_lists_empty_artifacts_as_empty_strings():
+    import time
+
+    box = ScriptedToolBox([["premature"], []])
+    box_trials = box.trials
+
+    def no_artifact(*args):
+        ScriptedToolBox.astar_path_generate(box, *args)
+        box_trials[-1].feedback.artifact = None
+
+    box.astar_path_generate = no_artifact
+    before = time.perf_counter()
+    outcome = RulesRefiner().refine(box)
+    elapsed = time.perf_counter() - before
+    assert 0.0 < outcome.time_s <= elapsed
+    assert outcome.artifacts == ["", ""]
+
+
+def test_refine_theta_passes_its_store_rule_and_refiner_on(tmp_path):
+    from afsp.planning.refinement.acceptance import AcceptanceRule
+    from afsp.planning.refinement.tools import ArtifactStore
+
+    scenario = load_scenario("refine-case")
+    # A directory: every trial's plan is a JSON file in it.
+    outcome = refine_theta(scenario, max_retries=0, artifacts=tmp_path / "plans")
+    assert [p.stem for p in sorted((tmp_path / "plans").glob("*.json"))] == outcome.artifacts
+    # A store: the same store receives the plans.
+    store = ArtifactStore()
+    outcome = refine_theta(scenario, max_retries=0, artifacts=store)
+    assert store.get(outcome.artifacts[0])["cells"]
+    # A refiner object is used as it is; the rule decides acceptance (nothing passes a 100 m clearance).
+    refiner = RulesRefiner()
+    strict = refine_theta(scenario, refiner=refiner, max_retries=0, rule=AcceptanceRule(min_clearance=100.0))
+    assert strict.refiner == "rules" and not strict.accepted
+    assert "clearance" in {v["kind"] for v in strict.trials[0].violations}
