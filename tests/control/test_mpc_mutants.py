@@ -45,3 +45,29 @@ def test_stats_count_the_solves():
     mpc.solve(state, lane_keeping_reference(state, 0.0, 4.0))
     stats = mpc.stats()
     assert set(stats) == {"solves", "failures", "inaccurate", "fallbacks"} and stats["solves"] == 1
+
+
+@pytest.mark.parametrize(("field", "value", "names"), [
+    ("horizon", 1, "MPCConfig.horizon"),
+    ("dt", 0.0, "MPCConfig.dt/control_period"), ("control_period", -0.1, "MPCConfig.dt/control_period"),
+    ("max_obstacles", -1, "MPCConfig.max_obstacles/ego_circles"),
+    ("ego_circles", 0, "MPCConfig.max_obstacles/ego_circles"),
+    ("time_limit", 0.0, "MPCConfig.time_limit/max_iter"), ("max_iter", 0, "MPCConfig.time_limit/max_iter"),
+    ("cold_start_iterations", 0, "MPCConfig.cold_start_iterations"),
+    ("road_margin", -0.1, "MPCConfig.road_margin/road_slack_*"),
+    ("road_slack_weight", -1.0, "MPCConfig.road_margin/road_slack_*"),
+    ("road_slack_quadratic", -1.0, "MPCConfig.road_margin/road_slack_*"),
+    ("pass_speed_max", -1.0, "MPCConfig.pass_speed_max/side_match_distance/side_room_tie"),
+    ("side_match_distance", -1.0, "MPCConfig.pass_speed_max/side_match_distance/side_room_tie"),
+    ("side_room_tie", -1.0, "MPCConfig.pass_speed_max/side_match_distance/side_room_tie"),
+    ("side_memory_solves", 0, "MPCConfig.side_memory_solves"),
+    ("side_recheck_solves", 0, "MPCConfig.side_recheck_solves/side_reopen_slack/side_switch_margin"),
+    ("side_reopen_slack", -1.0, "MPCConfig.side_recheck_solves/side_reopen_slack/side_switch_margin"),
+    ("side_switch_margin", float("nan"), "MPCConfig.side_recheck_solves/side_reopen_slack/side_switch_margin"),
+    ("side_rule", "sideways", "--mpc-side"),
+])
+def test_each_bad_mpc_setting_is_refused_alone_naming_it(field, value, names):
+    # One field out of range at a time, every other at its default: each check must fire on its own.
+    with pytest.raises(ValueError) as error:
+        MPCConfig(**{field: value})
+    assert str(error.value).startswith(names + ":"), str(error.value)
