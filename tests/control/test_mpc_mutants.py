@@ -71,3 +71,11 @@ def test_each_bad_mpc_setting_is_refused_alone_naming_it(field, value, names):
     with pytest.raises(ValueError) as error:
         MPCConfig(**{field: value})
     assert str(error.value).startswith(names + ":"), str(error.value)
+
+
+def test_every_mpc_setting_may_sit_at_its_documented_minimum():
+    config = MPCConfig(horizon=2, max_obstacles=0, ego_circles=1, max_iter=1, cold_start_iterations=1,
+                       road_margin=0.0, road_slack_weight=0.0, road_slack_quadratic=0.0, pass_speed_max=0.0,
+                       side_match_distance=0.0, side_room_tie=0.0, side_memory_solves=1, side_recheck_solves=1,
+                       side_reopen_slack=0.0, side_switch_margin=0.0)
+    assert (config.horizon, config.side_recheck_solves, config.side_memory_solves) == (2, 1, 1)
