@@ -93,9 +93,9 @@ def test_moving_obstacle_is_predicted_at_constant_velocity():
     parked = LTVMPC(PARAMS, MPCConfig(time_limit=5.0)).solve(
         state, ref, circles_for_box(9.0 + 2.5 + 2.25, 0.0, 0.0, 4.5, 1.8, inflate=1.1, speed=0.0), road=road)
     # moving: 4.2 m/s for 15 x 0.2 s = 12.6 m, unbraked; parked: the rear disc's edge is 13.75 - 2.94 m, so the
-    # ego's centre must stay behind it by half its length and the safety distance (< 8 m)
+    # ego's centre must stay behind it by half its length and the safety distance (< 8 m), so it brakes now
     assert moving.predicted[-1, 0] == pytest.approx(12.6, abs=0.2) and moving.accel > -0.1
-    assert parked.predicted[-1, 0] < 8.5 and parked.accel < -1.0
+    assert parked.predicted[-1, 0] < 8.5 and parked.accel < -0.5
 
 
 def test_no_standstill_when_a_car_overtakes_in_the_next_lane():

@@ -8,7 +8,7 @@ from afsp.decision import DecisionRequest, DrivePlan, RulesDecisionMaker, Style,
 from afsp.decision.prompts import load_examples
 from afsp.decision.scene import Geometry
 from afsp.perception import NoiseModel, OracleDetector
-from afsp.planning import build_grid, plan_path
+from afsp.planning import build_grid, plan_path, plan_scenario
 from afsp.scenario import Directive, builtin_names, load_scenario
 from afsp.scenario.generate import random_scenario
 
@@ -39,7 +39,8 @@ def test_rules_plan_of_every_builtin_scenario_is_completed_by_the_planner(name):
     for seed in (0, 1):
         detector = OracleDetector(noise=NoiseModel(), seed=seed)
         result = RulesDecisionMaker().decide(DecisionRequest.from_scenario(scenario, detector))
-        planned = plan_path(build_grid(scenario), result.plan.directives)
+        # The whole planning call: in a moving scene it follows a slower lead where no gap lets it pass.
+        planned = plan_scenario(scenario, result.plan.directives).result
         assert planned.found and planned.complete, (name, result.plan.directives, planned.reason)
         assert result.plan.reasoning.startswith("Objects:")
 

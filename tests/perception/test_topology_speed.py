@@ -142,6 +142,8 @@ def test_the_detector_reports_relative_speeds_of_moving_objects_only():
 @pytest.mark.parametrize("name", builtin_names())
 def test_static_builtin_scenes_carry_no_speed(name):
     scenario = load_scenario(name)
+    if scenario.moving:
+        pytest.skip(f"{name} has moving traffic")
     graph = OracleDetector(noise=NoiseModel.none()).detect(objects_from_scenario(scenario),
                                                            ego_from_scenario(scenario))
     assert graph.nodes and all(n.speed is None for n in graph.nodes)

@@ -229,8 +229,10 @@ def test_wall_clock_keeps_its_period_while_a_slow_stage_sleeps_4_s():
     # Waiting on the 4 s stage would make one step last >= 4000 ms; the 100 ms deadline count depends on how
     # busy the machine is, so it is not asserted (an idle 2-core machine gives 0 of 65).
     assert record["step_ms_max"] < 2000.0
-    # The reference cannot be there before 4 s of real time have passed (step k starts at k * 100 ms).
-    assert np.all(trace.z[:40] == 0.0) and trace.z.max() > 0.0
+    # The reference cannot be there before 4 s of real time have passed (step k starts at k * 100 ms). Whether
+    # it is then followed depends on where τ_local has taken the ego meanwhile (it may be lost), not on timing.
+    ready = [e["t"] for e in trace.slow.events if e["event"] == "ready"]
+    assert np.all(trace.z[:40] == 0.0) and ready and 4.0 <= ready[0] < 6.5
     assert record["slow_jobs"][0]["stages"]["delay"] == 4.0
 
 

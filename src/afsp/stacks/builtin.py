@@ -155,7 +155,8 @@ class AFSPStack(ObservingStack):
             decide = make_decision_maker(self.decider, **options).decide
         policy = self.theta_policy()
         if isinstance(policy, RefinedTheta) and self.refine.memory is None:
-            self._temp = tempfile.TemporaryDirectory(prefix="afsp-memory-")
+            # A wall-clock run's slow worker may still be writing to it when the run closes the stack.
+            self._temp = tempfile.TemporaryDirectory(prefix="afsp-memory-", ignore_cleanup_errors=True)
         self.pipeline = SlowPipeline(decide=decide, theta=policy, source=self.decider, planner=self.planner)
 
     def _memory_path(self) -> Path | None:
