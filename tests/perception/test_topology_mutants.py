@@ -140,7 +140,8 @@ BOX = "<box>[[1, 2, 3, 4]]</box>"
     ("<ref>vehicle</ref><box>[[-1, 2, 3, 4]]</box> distance: 1.0 m, orientation: 0.5 deg",
      "topology line 1: box: expected coordinates in 0..1000, got [-1, 2, 3, 4]"),
     ("<ref>vehicle</ref>" + BOX + " distance: 1.0 m, orientation: 0.5 deg!",
-     "topology line 1: expected ' distance: D.D m, orientation: A.A deg' after </box>, optionally followed by ', speed: V.V m/s', got "
+     "topology line 1: expected ' distance: D.D m, orientation: A.A deg' after </box>, optionally followed by "
+     "', speed: V.V m/s', got "
      "' distance: 1.0 m, orientation: 0.5 deg!'"),
     ("<ref>spaceship</ref>" + BOX, "topology line 1: unknown category 'spaceship'; expected one of the"),
     (" <ref>vehicle</ref>" + BOX, "topology line 1: expected it to start with <ref>category</ref>"),
