@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from afsp.decision import DecisionRequest, make_decision_maker
-from afsp.planning import SemanticCosts, plan_scenario
+from afsp.planning import PlannerParams, SemanticCosts, plan_scenario
 from afsp.planning.refinement import MemoryRow, refine_theta
 from afsp.scenario import Directive, load_scenario
 from afsp.service.client import CloudClient
@@ -57,11 +57,16 @@ def test_plan_reference_is_bit_identical_to_plan_scenario(client):
 
 
 def test_plan_vanilla_has_no_semantic_costs(client):
+    """Vanilla plans are the A* baseline's: the distance heuristic alone by default (w_rep = 0, as the local
+    stack's --astar-heuristic plain), the planner's repulsive potential on request."""
     scenario = load_scenario("paper-s1")
     reply = client.plan(scenario, vanilla=True).value
-    local = plan_scenario(scenario, vanilla=True)
-    assert reply.params.theta is None and reply.directives == []
+    local = plan_scenario(scenario, vanilla=True, params=PlannerParams(w_rep=0.0))
+    assert reply.params.theta is None and reply.directives == [] and reply.params.w_rep == 0.0
     assert np.array_equal(reply.reference_samples(), local.reference.as_array())
+    potential = client.plan(scenario, vanilla=True, astar_heuristic="potential").value
+    assert potential.params.w_rep == PlannerParams().w_rep > 0
+    assert np.array_equal(potential.reference_samples(), plan_scenario(scenario, vanilla=True).reference.as_array())
 
 
 def test_plan_from_a_topology_alone_rebuilds_the_scene(service):

@@ -17,7 +17,7 @@ from afsp.perception.detector import ego_from_scenario, objects_from_scenario
 from afsp.scenario import load_scenario
 from afsp.service import Engine, ServiceConfig, ServiceThread, create_app
 from afsp.service.client import CloudBadAnswer, CloudClient, CloudTimeout, CloudUnavailable
-from afsp.stacks import FaultKind
+from afsp.stacks import FaultKind, RefineConfig
 
 REQUEST = DecisionRequest.from_scenario(load_scenario("paper-s1"))
 
@@ -93,10 +93,10 @@ def test_bad_url_is_refused():
 
 # ---- the cloud's slow job is the in-process one ------------------------------------------------------------------
 
-def _in_process(world, method):
+def _in_process(world, method, **options):
     from afsp.stacks import Observation, RunSetup, StackConfig, make_stack
 
-    stack = make_stack(StackConfig(method))
+    stack = make_stack(StackConfig(method, **options))
     stack.setup(RunSetup(world=world, seed=0))
     obs = Observation(0.0, 0, ego_from_scenario(world), tuple(objects_from_scenario(world)))
     try:
@@ -129,6 +129,30 @@ def test_cloud_vanilla_job_equals_the_in_process_astar_stack(client):
     reply = client.slow(scenario=planner_view(world, obs, 1.0), vanilla=True).value
     assert reply.decision is None and reply.theta is None
     assert np.array_equal(reply.plan.reference_samples(), local.reference.as_array())
+
+
+@pytest.mark.parametrize(("name", "method", "options"), [
+    ("paper-s1", "astar", {"astar_heuristic": "potential"}), ("paper-s2", "astar", {"planner_moves": "legacy"}),
+    ("paper-s1", "afsp", {"planner_moves": "legacy", "refine": RefineConfig(enabled=False)})])
+def test_the_remote_stack_plans_with_the_local_stacks_planner_options(service, name, method, options):
+    """The service plans with the stack's --astar-heuristic and --planner-moves, not its own defaults: each
+    option changes the local plan on its scene, and the remote plan changes with it."""
+    from afsp.service.remote import RemoteStack
+    from afsp.stacks import RunSetup, StackConfig
+
+    world = load_scenario(name)
+    obs, default = _in_process(world, method, **{k: v for k, v in options.items() if k == "refine"})
+    _, local = _in_process(world, method, **options)
+    assert not np.array_equal(default.reference.as_array(), local.reference.as_array()), "option has no effect"
+    remote = RemoteStack(StackConfig(method, **options), service.url)
+    remote.setup(RunSetup(world=world, seed=0))
+    try:
+        planned = remote.plan(obs, job=0)
+    finally:
+        remote.close()
+    assert planned.error is None
+    assert np.array_equal(planned.reference.as_array(), local.reference.as_array())
+    assert planned.plan.result.cells == local.plan.result.cells
 
 
 def test_closed_loop_through_the_service_equals_in_process(service):

@@ -159,8 +159,11 @@ class CloudClient:
 
     def plan(self, scenario: Scenario, directives: Sequence[Directive] | None = None,
              theta: SemanticCosts | None = None, *, vanilla: bool = False, speed: float | None = None,
-             heuristic: str = "default") -> CloudReply:
+             heuristic: str = "default", planner_moves: str = "drivable", astar_heuristic: str = "plain"
+             ) -> CloudReply:
+        """A plan of ``scenario``; ``planner_moves`` and ``astar_heuristic`` as the stacks' options."""
         body = {"scenario": scenario.model_dump(mode="json"), "vanilla": vanilla, "heuristic": heuristic,
+                "planner_moves": planner_moves, "astar_heuristic": astar_heuristic,
                 "directives": [Directive(d).value for d in directives] if directives is not None else None,
                 "theta": list(theta) if theta is not None else None, "speed": speed}
         return self._call("POST", "/v1/plan", body, PlanReply)
@@ -173,13 +176,16 @@ class CloudClient:
 
     def slow(self, *, request: DecisionRequest | None = None, scenario: Scenario | None = None,
              guide: Sequence[Directive] | None = None, theta: SemanticCosts | None = None, refine: bool = True,
-             max_retries: int = 5, vanilla: bool = False) -> CloudReply:
-        """One slow job in one round trip: decide (unless ``guide``), refine (unless ``theta``), plan."""
+             max_retries: int = 5, vanilla: bool = False, planner_moves: str = "drivable",
+             astar_heuristic: str = "plain") -> CloudReply:
+        """One slow job in one round trip: decide (unless ``guide``), refine (unless ``theta``), plan, with the
+        stack's planner options."""
         body = {"request": request.model_dump(mode="json") if request is not None else None,
                 "scenario": scenario.model_dump(mode="json") if scenario is not None else None,
                 "guide": [Directive(d).value for d in guide] if guide is not None else None,
                 "theta": list(theta) if theta is not None else None, "refine": refine,
-                "max_retries": max_retries, "vanilla": vanilla}
+                "max_retries": max_retries, "vanilla": vanilla, "planner_moves": planner_moves,
+                "astar_heuristic": astar_heuristic}
         return self._call("POST", "/v1/slow", body, SlowReply)
 
     def metrics(self) -> dict:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 from afsp.decision import DecisionMaker, DecisionRequest, DecisionResult, make_decision_maker
 from afsp.decision.scene import RoadContext, perceive
-from afsp.planning import DEFAULT_COSTS, ScenarioPlan, SemanticCosts, plan_scenario
+from afsp.planning import DEFAULT_COSTS, PlannerParams, ScenarioPlan, SemanticCosts, plan_scenario
 from afsp.planning.refinement import Memory, MemoryRow, RefinementOutcome, refine_theta, scene_features
 from afsp.planning.refinement.agent import LLMConfig
 from afsp.planning.refinement.refiners import Refiner, make_refiner
@@ -186,9 +186,11 @@ class Engine:
         return scenario_from_request(body.request.decision_request())
 
     def plan(self, scenario: Scenario, directives: Sequence[Directive] | None, theta: SemanticCosts | None,
-             *, vanilla: bool = False, heuristic: str = "default", speed: float | None = None) -> PlanReply:
+             *, vanilla: bool = False, heuristic: str = "default", speed: float | None = None,
+             planner: PlannerParams = PlannerParams()) -> PlanReply:
         return self._counted(plan_scenario(scenario, directives, theta or DEFAULT_COSTS, vanilla=vanilla,
-                                           heuristic=heuristic, speed=speed))  # type: ignore[arg-type]
+                                           heuristic=heuristic, speed=speed,  # type: ignore[arg-type]
+                                           params=planner))
 
     def _counted(self, plan: ScenarioPlan) -> PlanReply:
         with self.counters.lock:
@@ -198,14 +200,14 @@ class Engine:
 
     def plan_body(self, body: PlanBody) -> PlanReply:
         return self.plan(self.scene_of(body), body.directives, theta_of(body.theta), vanilla=body.vanilla,
-                         heuristic=body.heuristic, speed=body.speed)
+                         heuristic=body.heuristic, speed=body.speed, planner=body.planner())
 
     # ---- refine ------------------------------------------------------------------------------------------------
 
-    def refine(self, scenario: Scenario, directives: Sequence[Directive] | None, max_retries: int
-               ) -> RefinementOutcome:
+    def refine(self, scenario: Scenario, directives: Sequence[Directive] | None, max_retries: int,
+               planner: PlannerParams = PlannerParams()) -> RefinementOutcome:
         outcome = refine_theta(scenario, tuple(directives) if directives is not None else None, self._refiner,
-                               self.memory, max_retries)
+                               self.memory, max_retries, planner=planner)
         with self.counters.lock:
             self.counters.refinements += 1
             self.counters.refine_accepted += int(outcome.accepted)
@@ -215,8 +217,10 @@ class Engine:
 
     def refine_body(self, body: RefineBody) -> RefineReply:
         scenario = self.scene_of(body)
-        outcome = self.refine(scenario, body.directives, body.max_retries)
-        plan = self.plan(scenario, outcome.guidance, outcome.theta, heuristic=body.heuristic, speed=body.speed)
+        planner = body.planner()
+        outcome = self.refine(scenario, body.directives, body.max_retries, planner)
+        plan = self.plan(scenario, outcome.guidance, outcome.theta, heuristic=body.heuristic, speed=body.speed,
+                         planner=planner)
         return RefineReply(outcome=outcome_model(outcome), plan=plan)
 
     # ---- the whole slow job ------------------------------------------------------------------------------------
@@ -230,12 +234,12 @@ class Engine:
         if scenario is None:
             assert request is not None
             scenario = scenario_from_request(request)
-        theta = theta_of(body.theta)
+        theta, planner = theta_of(body.theta), body.planner()
         if theta is not None or not body.refine:
             policy: ThetaPolicy = FixedTheta(theta or DEFAULT_COSTS)
         else:
-            policy = RefinedTheta(lambda scene, directives: self.refine(scene, directives, body.max_retries))
-        pipeline = SlowPipeline(decide=self.decide, theta=policy, vanilla=body.vanilla)
+            policy = RefinedTheta(lambda scene, directives: self.refine(scene, directives, body.max_retries, planner))
+        pipeline = SlowPipeline(decide=self.decide, theta=policy, vanilla=body.vanilla, planner=planner)
         result = pipeline.run(scenario, guide=body.guide, request=None if body.guide is not None else request,
                               sink=_TimingSink(timing))
         assert result.plan is not None  # the service's sink never ends a job early

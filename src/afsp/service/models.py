@@ -31,11 +31,20 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from afsp.decision import DecisionRequest, DecisionResult
 from afsp.perception import TopologyGraph, parse_topology
-from afsp.planning import LaneGrid, PlannerParams, PlanResult, ReferenceTrajectory, ScenarioPlan, build_grid
+from afsp.planning import (
+    LaneGrid,
+    PlannerParams,
+    PlanResult,
+    ReferenceTrajectory,
+    ScenarioPlan,
+    build_grid,
+    planner_params,
+)
 from afsp.planning.semantic_astar import Category, Move, Realization, SemanticCosts
 from afsp.scenario import Directive, Scenario
 from afsp.scenario import limits as L
 from afsp.scenario.model import GridSpec
+from afsp.stacks.builtin import astar_planner
 
 API_VERSION = 1
 MAX_OBJECTS = L.MAX_OBSTACLES
@@ -169,7 +178,24 @@ class DecideBody(DecisionRequest):
 Theta = tuple[float, float, float, float]
 
 
-class PlanBody(_Body):
+class _PlannerOptions(_Body):
+    """The planner options a vehicle's stack runs with (``--planner-moves``, ``--astar-heuristic``), so a
+    remote plan is the plan the local stack would make."""
+
+    vanilla: bool = Field(False, description="vanilla A* (no directives, no semantic costs)")
+    planner_moves: Literal["drivable", "legacy"] = Field(
+        "drivable", description="lane changes spanning the rows a car needs (drivable) or the original one-row "
+                                "moves (legacy)")
+    astar_heuristic: Literal["plain", "potential"] = Field(
+        "plain", description="vanilla plans only: the distance heuristic alone (plain) or with the Semantic-Guided "
+                             "A*'s repulsive potential (potential)")
+
+    def planner(self) -> PlannerParams:
+        return astar_planner(self.planner_moves, self.astar_heuristic) if self.vanilla else planner_params(
+            self.planner_moves)
+
+
+class PlanBody(_PlannerOptions):
     """Plan one scene with given directives and θ (no refinement). Exactly one of ``scenario`` (the planner's
     scene, sent by the vehicle) or ``request`` (the topology, from which the service rebuilds the scene)."""
 
@@ -179,7 +205,6 @@ class PlanBody(_Body):
     directives: list[Directive] | None = Field(
         None, max_length=10, description="the directives (default: the scenario's guide); none: vanilla A*")
     theta: Theta | None = Field(None, description="[C_CORR, C_DELAY, C_WRONG, C_OVER]; default θ0")
-    vanilla: bool = Field(False, description="vanilla A* (no directives, no semantic costs)")
     heuristic: Literal["default", "none"] = "default"
     speed: float | None = Field(None, gt=0.0, le=60.0, description="reference speed [m/s] (default: the "
                                                                      "scenario's target speed)")
@@ -203,7 +228,7 @@ class RefineBody(PlanBody):
     max_retries: int = Field(5, ge=0, le=MAX_RETRIES, description="re-plans after the first trial")
 
 
-class SlowBody(_Body):
+class SlowBody(_PlannerOptions):
     """The whole cloud side of one slow job in one round trip: decide (unless ``guide`` is given), refine θ
     (unless ``theta`` is fixed or ``refine`` is off), plan, and send the reference down.
 
@@ -218,7 +243,6 @@ class SlowBody(_Body):
     theta: Theta | None = Field(None, description="fixed θ: no refinement")
     refine: bool = True
     max_retries: int = Field(5, ge=0, le=MAX_RETRIES)
-    vanilla: bool = False
 
     _scenario_name = field_validator("scenario", mode="before")(_builtin_or_object)
 

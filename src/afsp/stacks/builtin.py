@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from afsp.decision import DecisionRequest
-from afsp.planning import SemanticCosts, planner_params
+from afsp.planning import PlannerParams, SemanticCosts, planner_params
 from afsp.scenario import Directive
 from afsp.stacks.base import BaseStack, RunSetup
 from afsp.stacks.observation import Observation
@@ -89,6 +89,15 @@ class ObservingStack(BaseStack):
 ASTAR_HEURISTICS = ("plain", "potential")
 
 
+def astar_planner(moves: str = "drivable", heuristic: str = "plain") -> PlannerParams:
+    """The planner parameters of the A*-MPC baseline (``--planner-moves``, ``--astar-heuristic``): ``plain``
+    drops the repulsive potential (w_rep = 0), ``potential`` keeps the Semantic-Guided A*'s. The one place this
+    rule lives: the local stack and the service's vanilla plans both use it."""
+    if heuristic not in ASTAR_HEURISTICS:
+        raise ValueError(f"--astar-heuristic: expected one of {', '.join(ASTAR_HEURISTICS)}, got {heuristic!r}")
+    return planner_params(moves, w_rep=0.0) if heuristic == "plain" else planner_params(moves)
+
+
 class AStarStack(ObservingStack):
     """A*-MPC: the reference of vanilla A* (no directives, no semantic costs).
 
@@ -100,11 +109,8 @@ class AStarStack(ObservingStack):
 
     def __init__(self, detector: str = "oracle", heuristic: str = "plain", moves: str = "drivable") -> None:
         super().__init__(detector)
-        if heuristic not in ASTAR_HEURISTICS:
-            raise ValueError(f"--astar-heuristic: expected one of {', '.join(ASTAR_HEURISTICS)}, got {heuristic!r}")
+        self.pipeline = SlowPipeline(vanilla=True, planner=astar_planner(moves, heuristic))
         self.heuristic = heuristic
-        planner = planner_params(moves, w_rep=0.0) if heuristic == "plain" else planner_params(moves)
-        self.pipeline = SlowPipeline(vanilla=True, planner=planner)
 
     def plan(self, observation: Observation, *, job: int = 0, sink: StageSink = NULL_SINK) -> StackResult:
         return self.pipeline.run(self.scene(observation), sink=sink, source=self.name)
