@@ -14,6 +14,7 @@ from afsp.planning import build_grid
 from afsp.scenario import Scenario, ScenarioError, builtin_yaml, parse_scenario
 from afsp.scenario import limits as L
 from afsp.scenario.loader import read_yaml
+from fuzzing import json_like, set_at
 
 BASE = yaml.safe_load(builtin_yaml("paper-s1"))
 LEAVES = [("name",), ("description",), ("road", "length"), ("road", "lanes"), ("road", "lane_width"),
@@ -23,23 +24,8 @@ LEAVES = [("name",), ("description",), ("road", "length"), ("road", "lanes"), ("
           ("obstacles", 3, "radius"), ("obstacles", 0, "category"), ("obstacles", 1, "speed"),
           ("perturbation", "map_shift"), ("perturbation", "radius_scale"), ("version",), ("extra_key",)]
 
-scalars = st.one_of(
-    st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-10**40, max_value=10**40),
-    st.text(max_size=30), st.booleans(), st.none(),
-    st.sampled_from(["off", "yes", "1e999", ".nan", "-.inf", "0x10", "1_000", "left,keep", "~", "unicorn"]))
-values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8),
-                                                                                            inner, max_size=4),
-                      max_leaves=12)
-
-
-def _set(data: dict, where: tuple, value: object) -> None:
-    node = data
-    try:
-        for key in where[:-1]:
-            node = node[key]
-        node[where[-1]] = value
-    except (KeyError, IndexError, TypeError):
-        pass  # an earlier change replaced the part this one would reach into
+# YAML spellings that a loader might take for numbers, booleans or null.
+values = json_like(["off", "yes", "1e999", ".nan", "-.inf", "0x10", "1_000", "left,keep", "~", "unicorn"])
 
 
 def _check_answer(text: str) -> Scenario | None:
@@ -71,7 +57,7 @@ def _leaves(value: object):
 def test_mutated_scenarios_load_or_fail_in_one_line(changes):
     data = yaml.safe_load(yaml.safe_dump(BASE))
     for where, value in changes:
-        _set(data, where, value)
+        set_at(data, where, value)
     _check_answer(yaml.safe_dump(data, allow_unicode=True))
 
 

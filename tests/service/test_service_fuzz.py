@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from afsp.decision import DecisionRequest
 from afsp.scenario import load_scenario
+from fuzzing import json_like, set_at
 
 REQUEST = DecisionRequest.from_scenario(load_scenario("paper-s1")).model_dump(mode="json")
 SCENARIO = load_scenario("paper-s1").model_dump(mode="json")
@@ -23,23 +24,13 @@ SCENARIO_KEYS = [("name",), ("road", "lanes"), ("road", "length"), ("ego", "x"),
                  ("grid", "cell_length"), ("obstacles",), ("obstacles", 0, "x"), ("obstacles", 0, "speed"),
                  ("perturbation", "map_shift"), ("guide",)]
 
-scalars = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-10**30, max_value=10**30),
-                    st.text(max_size=40), st.booleans(), st.none())
-values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=8),
-                                                                                            inner, max_size=4),
-                      max_leaves=15)
+values = json_like(int_bound=10**30, max_size=5, max_leaves=15)
 
 
 def _mutated(base: dict, changes) -> bytes:
     data = copy.deepcopy(base)
     for where, value in changes:
-        node = data
-        try:
-            for key in where[:-1]:
-                node = node[key]
-            node[where[-1]] = value
-        except (KeyError, IndexError, TypeError):
-            pass  # an earlier change replaced the part this one would reach into
+        set_at(data, where, value)
     return json.dumps(data).encode()  # NaN and Infinity as Python writes them: what a careless client sends
 
 
