@@ -190,3 +190,46 @@ def test_obstacles_off_the_path_or_moving_keep_the_ordinary_normal():
     assert _side_after(LTVMPC(PARAMS, MPCConfig(side_rule=RULE)), LANE_Y, behind) == {0}
     moving = circles_for_box(20.0, LANE_Y, 0.0, 4.5, 1.8, inflate=1.1, speed=2.0)
     assert _side_after(LTVMPC(PARAMS, MPCConfig(side_rule=RULE)), LANE_Y, moving) == {FOLLOW}
+
+
+# ---- the default rule (reference) --------------------------------------------------------------------------------
+
+def body_gap(state_row, car_x: float, car_y: float, length: float = 4.5, width: float = 1.8) -> float:
+    """Separating-axis gap [m] between the ego's body (a rotated box) and an axis-aligned car (< 0: overlap)."""
+    x, y, psi = state_row[:3]
+    c, s = math.cos(psi), math.sin(psi)
+    corners = [(f, side) for f in (-1, 1) for side in (-1, 1)]
+    ego = np.array([[x + f * 0.5 * PARAMS.length * c - side * 0.5 * PARAMS.width * s,
+                     y + f * 0.5 * PARAMS.length * s + side * 0.5 * PARAMS.width * c] for f, side in corners])
+    car = np.array([[car_x + f * 0.5 * length, car_y + side * 0.5 * width] for f, side in corners])
+    gap = -math.inf
+    for axis in (np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([c, s]), np.array([-s, c])):
+        a, b = ego @ axis, car @ axis
+        gap = max(gap, b.min() - a.max(), a.min() - b.max())
+    return gap
+
+
+@pytest.mark.parametrize("rule", ["reference", "commit"])
+def test_a_car_each_side_seen_too_close_to_pass_between_is_waited_behind(rule):
+    """Parked cars in both neighbouring lanes, 4 m apart, each perceived 0.3 m towards the ego's free lane: the
+    discs leave no room to pass between (both sides of the pair are off the road), so the MPC stays behind them.
+    Under the reference rule it used to solve for each side of the pair and drive into the gap within its
+    horizon, weaving and stopping beside the first car (and, in a generated scene, hitting it)."""
+    true_cars = [(30.0, 0.0), (34.0, 6.0)]
+    seen = stopped_car(30.0, 0.3, obstacle_id=1) + stopped_car(34.0, 5.7, obstacle_id=2)
+    states, sides, _ = drive(seen, steps=300, config=MPCConfig(time_limit=5.0, side_rule=rule))
+    gaps = [body_gap(row, cx, cy) for row in states for cx, cy in true_cars]
+    assert min(gaps) > 0.5
+    assert states[:, 0].max() + 0.5 * PARAMS.length < 30.0 - 2.25 - 1.0  # stopped a metre or more behind the car
+    assert np.abs(states[:, 1] - LANE_Y).max() < 0.1  # no swerve towards a gap that is not there
+    assert any((s == FOLLOW).any() for s in sides)
+
+
+def test_the_reference_rule_passes_between_cars_that_leave_room():
+    """The same pair seen where it is: the lane between them is open and the ego drives through without a swerve."""
+    true_cars = [(30.0, 0.0), (34.0, 6.0)]
+    seen = stopped_car(30.0, 0.0, obstacle_id=1) + stopped_car(34.0, 6.0, obstacle_id=2)
+    states, _, _ = drive(seen, steps=160, config=MPCConfig(time_limit=5.0, side_rule="reference"))
+    assert states[-1, 0] > 60.0
+    assert min(body_gap(row, cx, cy) for row in states for cx, cy in true_cars) > 0.5
+    assert np.abs(states[:, 1] - LANE_Y).max() < 0.1

@@ -3,23 +3,24 @@
 The rules are described with the obstacle constraints in :mod:`afsp.control.mpc` ("committed side" and
 "follow"); this module holds them so the QP code does not have to. ``MPCConfig.side_rule`` picks one:
 
-- ``reference`` (the paper's baselines; not yet the default, see ``docs/mpc.md``): a slow obstacle in the
-  ego's corridor is passed on the side the reference passes it on (unless the plan on it needed slack: a
-  refused side, :meth:`PassingSides.refuse`); where the reference gives none (it runs through the obstacle,
-  as pure MPC's lane keeping does through a stopped car), the side is :data:`UNDECIDED` and the MPC decides from its own
+- ``reference`` (default; the paper's baselines, see ``docs/mpc.md``): a slow obstacle in the ego's corridor is
+  passed on the side the reference passes it on (unless the plan on it needed slack: a refused side,
+  :meth:`PassingSides.refuse`); where the reference gives none (it runs through the obstacle, as pure MPC's
+  lane keeping does through a stopped car), the side is :data:`UNDECIDED` and the MPC decides from its own
   horizon and cost when the obstacle enters the horizon's reach: it solves the QP once per side and keeps the
-  cheaper (:meth:`PassingSides.remember`). The side is then kept, and checked again every
-  ``side_recheck_solves`` solves (a standstill behind an impassable side needs no slack, so only a new
-  comparison finds it) or at once when the plan on it needs more obstacle slack than ``side_reopen_slack``
-  (:meth:`PassingSides.forget`); in every new decision the side chosen before keeps a head start of
-  ``side_switch_margin`` (hysteresis). Nothing beyond the horizon's reach is looked at and no free room is
-  measured.
+  cheaper (:meth:`PassingSides.remember`). Only open sides are tried: a side of the cluster with no room for
+  the ego's discs between it and the road edge is closed (the only open one is taken; none open: the ego
+  stays behind, :data:`FOLLOW`), since a plan towards it may need no slack within the short horizon yet. The
+  side is then kept, and checked again every ``side_recheck_solves`` solves (a standstill behind an
+  impassable side needs no slack, so only a new comparison finds it) or at once when the plan on it needs
+  more obstacle slack than ``side_reopen_slack`` (:meth:`PassingSides.forget`); in every new decision the
+  side chosen before keeps a head start of ``side_switch_margin`` (hysteresis). Nothing beyond the horizon's
+  reach is looked at; free room is measured only to close a side that has none.
 - ``local``: plain local avoidance: the ordinary normal from the obstacle's predicted position to the ego,
   a side committed only where the reference passes on one.
-- ``commit`` (default): the look-ahead rule: clusters of obstacles, free room to the road edges and the next
+- ``commit``: the look-ahead rule: clusters of obstacles, free room to the road edges and the next
   obstacles, and a side committed on the first solve (rules (1)-(6) in :mod:`afsp.control.mpc`). It makes pure
-  MPC a planner of its own; it stays the default until ``reference`` drives the cloud stacks of paper-s2
-  without collisions.
+  MPC a planner of its own; an option (and the stack-regression fixture's setting), not the default.
 """
 
 from __future__ import annotations
@@ -179,16 +180,21 @@ class PassingSides:
             ref_here = float(np.mean(ref_y[mem]))
             side = 0
             kept = int(np.sign(sum(remembered))) if remembered else 0
-            passable = feasible if rule == "commit" else [1, -1]  # free room is the commit rule's alone
+            passable = feasible if rule == "commit" else [1, -1]  # the look-ahead's choice is the commit rule's
+            # A side with no room on the road at the cluster is closed under every rule but plain local avoidance:
+            # within a short horizon its plan may need no slack yet, and the MPC would steer into the gap that
+            # is not there (a car each side of a free lane, seen 0.3 m closer than they are, say).
+            keepable = passable if rule == "local" else feasible
             recheck = rule == "reference" and now % cfg.side_recheck_solves == 0
-            if kept and kept in passable and not recheck:
+            if kept and kept in keepable and not recheck:
                 side = kept  # hysteresis: keep the side while it stays passable
             elif ref_here >= hi_c and 1 in passable and not self._refused(ids, members, 1):
                 side = 1  # the reference itself passes on that side
             elif ref_here <= lo_c and -1 in passable and not self._refused(ids, members, -1):
                 side = -1
             elif rule == "reference":
-                side = UNDECIDED
+                # decided by cost between the open sides; the only open one; none: stay behind (follow)
+                side = UNDECIDED if len(feasible) == 2 else (feasible[0] if feasible else 0)
             elif rule == "local":
                 side = 0
             elif len(feasible) == 1:
@@ -208,8 +214,8 @@ class PassingSides:
                 if side == UNDECIDED:
                     sides[i], self.preferred[i] = UNDECIDED, kept or self.reopened.get(ids[i], 0)
                     continue
-                # no side: the commit rule found none passable (follow); plain local avoidance never commits
-                sides[i] = side if side != 0 else (FOLLOW if in_corridor[i] and rule == "commit" else 0)
+                # no side: no open side (follow); plain local avoidance never commits
+                sides[i] = side if side != 0 else (FOLLOW if in_corridor[i] and rule != "local" else 0)
                 self.waiting[i] = bool(sides[i] == FOLLOW and opens_later)
                 if side == 0:
                     if entry is not None and entry in self.memory:
