@@ -39,6 +39,8 @@ def test_run_prints_the_record_and_writes_a_gif(tmp_path):
         (["run", "--sim", "carla9"], "simulator"),
         (["run", "--theta", "a,b,c,d"], "theta"),
         (["exp3", "--methods", "mpc,foo"], "--method"),
+        (["exp3", "--engine", "spark"], "--engine"),
+        (["exp3", "--address", "auto"], "--address"),
     ],
 )
 def test_bad_closed_loop_options_give_one_line_and_exit_2(args, message):
@@ -55,8 +57,9 @@ def test_exp3_with_one_repeat_writes_records_csv_table_and_figures(tmp_path):
     assert "Experiment 3" in result.stdout and "afsp vs mpc ftime" in result.stdout
     rows = list(csv.DictReader((tmp_path / "runs.csv").open()))
     assert len(rows) == 6 and {r["method"] for r in rows} == {"mpc", "astar", "afsp"}
-    lines = (tmp_path / "runs.jsonl").read_text().splitlines()
+    lines = (tmp_path / "runs.jsonl").read_text().splitlines()  # the suite's journal: one row per run
     assert len(lines) == 6 and all("ftime" in json.loads(line) for line in lines)
+    assert {json.loads(line)["family"] for line in lines} == {"static"} and (tmp_path / "runs.parquet").is_file()
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert len(summary["summary"]) == 6
     assert summary["summary"][0]["paper"]["ftime"] == 17.04

@@ -8,7 +8,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from afsp.cli.app import app, ensure_out_dir, print_json, user_errors
+from afsp.cli.app import UsageError, app, ensure_out_dir, print_json, user_errors
 from afsp.cli.options import (
     ASTAR_HEURISTIC_HELP,
     MPC_SIDE_HELP,
@@ -25,13 +25,15 @@ from afsp.experiments.exp3 import (
     SCENARIOS,
     Exp3Result,
     SweepResult,
+    exp3_spec,
     run_exp3,
     run_latency_sweep,
     write_outputs,
     write_sweep_outputs,
 )
 from afsp.runtime import RunConfig
-from afsp.stacks import has_slow_work, stack_label
+from afsp.stacks import stack_label
+from afsp.suite.engine import ENGINES, ray_module
 
 console = Console(stderr=True)
 
@@ -62,6 +64,9 @@ def print_exp3(result: Exp3Result) -> None:
         out.print(f"{name.replace('_', ' ')}: ours {ours}, paper {paper}")
     out.print(f"wall time {result.wall_s:.1f} s for {result.sim_s:.0f} s simulated "
               f"(real-time factor {result.real_time_factor:.0f}x)")
+    if result.suite is not None and result.suite.skipped:
+        out.print(f"{result.suite.skipped} of the {len(result.records)} runs were already in the folder (resumed); "
+                  "the wall time covers the runs made now")
 
 
 def print_sweep(result: SweepResult) -> None:
@@ -85,7 +90,7 @@ def exp3(
     scenarios: str = typer.Option(",".join(SCENARIOS), "--scenarios", help="Comma-separated scenarios."),
     methods: str = typer.Option("mpc,astar,afsp", "--methods", help="Comma-separated stacks: mpc, astar, afsp or "
                                 "module:ClassName (your own; importable in the worker processes too)."),
-    workers: int = typer.Option(0, "--workers", min=0, help="Worker processes (0: one per CPU)."),
+    workers: int = typer.Option(0, "--workers", min=0, help="Worker processes / local Ray CPUs (0: one per CPU)."),
     sim: str = typer.Option("highway", "--sim", help="Simulator backend: highway (default), kinematic, carla "
                               "(one worker) or module:ClassName (your own)."),
     guide: str | None = typer.Option(None, "--guide", help="Fixed directives for afsp (default: the scenario's)."),
@@ -108,7 +113,11 @@ def exp3(
     mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     planner_moves: str = typer.Option("drivable", "--planner-moves", help=PLANNER_MOVES_HELP),
-    out: Path = typer.Option(Path("afsp-out/exp3"), "--out", help="Directory for records, CSV and figures."),
+    engine: str = typer.Option("local", "--engine", help="local (a process pool) or ray (needs the [ray] extra)."),
+    address: str | None = typer.Option(None, "--address", help="Ray cluster to join with --engine ray (e.g. auto); "
+                                       "default: start a local Ray instance."),
+    out: Path = typer.Option(Path("afsp-out/exp3"), "--out", help="Suite folder for the runs (runs.jsonl, "
+                             "runs.parquet; a rerun resumes), CSV, table and figures."),
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Run MPC, A*-MPC and AFSP on the paper's three scenarios; print the paper's table and write the plots."""
@@ -121,28 +130,35 @@ def exp3(
     names = [s.strip() for s in scenarios.split(",") if s.strip()]
     stacks = parse_methods(methods)
     latencies = parse_latencies(latency_sweep) if latency_sweep is not None else None
-    total = len(names) * len(stacks) * repeats * (len(latencies) if latencies else 1)
-    if latencies:  # a stack without slow work runs once, not at every latency
-        total -= sum(not has_slow_work(m) for m in stacks) * len(names) * repeats * (len(latencies) - 1)
+    if engine not in ENGINES:
+        raise UsageError(f"--engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
+    if address and engine != "ray":
+        raise UsageError("--address: only with --engine ray")
+    if engine == "ray":
+        ray_module()  # the missing extra is one line before anything starts
+    total = exp3_spec(names, stacks, repeats, config, latencies).total
+    folder = ensure_out_dir(out)  # the suite folder: an interrupted exp3 rerun with the same options resumes
+    run = {"workers": workers or None, "out": folder, "engine": engine, "address": address}
     with progress("exp3", total, "runs", transient=json_out, console=console) as tick:
         if latencies:
-            sweep = run_latency_sweep(latencies, names, stacks, repeats, config, workers or None, progress=tick)
+            sweep = run_latency_sweep(latencies, names, stacks, repeats, config, progress=tick, **run)
         else:
-            result = run_exp3(names, stacks, repeats, config, workers or None, progress=tick)
+            result = run_exp3(names, stacks, repeats, config, progress=tick, **run)
     if latencies:
-        write_sweep_outputs(sweep, ensure_out_dir(out))
+        write_sweep_outputs(sweep, folder)
         if json_out:
             print_json(sweep.to_json())
             return
         print_sweep(sweep)
-        typer.echo(f"wrote {out}/sweep-runs.jsonl, sweep.csv, sweep.json and latency-sweep.png")
+        typer.echo(f"wrote {out}/runs.jsonl, runs.parquet, sweep-runs.jsonl, sweep.csv, sweep.json and "
+                   "latency-sweep.png")
         return
-    write_outputs(result, ensure_out_dir(out))
+    write_outputs(result, folder)
     if json_out:
         print_json(result.to_json())
         return
     print_exp3(result)
-    typer.echo(f"wrote {out}/runs.jsonl, runs.csv, summary.json and figures")
+    typer.echo(f"wrote {out}/runs.jsonl, runs.parquet, runs.csv, summary.json and figures")
 
 
 @app.command()

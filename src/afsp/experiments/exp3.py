@@ -1,12 +1,15 @@
 """Experiment 3: closed-loop comparison of MPC, A*-MPC and AFSP on paper-s1/s2/s3 (DESIGN §6, §7).
 
-Every run is independent (its own simulator and seed), so the sweep fans out over worker processes. Each run
-writes one record (JSON line); the sweep writes a CSV of all runs, the table of mean ± std, the average
-relative change of AFSP against MPC and A* next to the paper's, and the figures.
+Experiment 3 is a suite (:mod:`afsp.suite`, docs/suite.md): the ``static`` family at level 0 on fixed
+scenarios, every stack, seeds 0..R-1, run by the suite's engine (a local process pool or Ray) into a suite
+folder (``runs.jsonl`` journal, ``runs.parquet``), so an interrupted Exp 3 resumes. From the rows of this
+configuration it writes a CSV of all runs, the table of mean ± std, the average relative change of AFSP
+against MPC and A* next to the paper's, and the figures.
 
-The latency sweep (:func:`run_latency_sweep`) repeats the experiment with a fixed slow-layer latency L per job
-(each stack's cloud reference is usable only from request time + L) and reports FTime, MLat and collisions
-against L. The MPC stack has no slow layer, so its runs are made once and listed under every L.
+The latency sweep (:func:`run_latency_sweep`) is the suite's ``latency`` family at the sweep's levels on the
+same scenarios: a fixed slow-layer latency L per job (each stack's cloud reference is usable only from request
+time + L), reported as FTime, MLat and collisions against L. The MPC stack has no slow layer, so its runs are
+made once (at the first L) and listed under every L.
 """
 
 from __future__ import annotations
@@ -14,21 +17,20 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import statistics
-import time
+import sys
+import tempfile
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from afsp.experiments.metrics import FAILURES, METRIC_KEYS, run_record
-from afsp.runtime import LatencyModel, RunConfig, check_components, run_closed_loop
+from afsp.experiments.metrics import FAILURES, METRIC_KEYS
+from afsp.runtime import RunConfig
 from afsp.safe_names import file_stem
 from afsp.scenario import Scenario, load_scenario
 from afsp.stacks import BUILTIN_STACKS, has_slow_work
+from afsp.suite import RunKey, RunSettings, SuiteResult, SuiteSpec, read_rows, run_suite
+from afsp.suite.store import JOURNAL, TABLE, Journal, done_keys, write_table
 
 SCENARIOS = ("paper-s1", "paper-s2", "paper-s3")
 
@@ -46,31 +48,6 @@ PAPER_TABLE: dict[tuple[str, str], dict[str, float]] = {
 """The paper's Experiment-3 table (CARLA, 10 runs each)."""
 
 
-@dataclass(frozen=True)
-class RunSpec:
-    scenario: str
-    method: str
-    seed: int
-    config: RunConfig
-    keep_trajectory: bool = False
-    latency_s: float | None = None
-    """The sweep's latency L [s], written into the record (None outside a latency sweep)."""
-
-
-def run_spec(spec: RunSpec) -> dict:
-    """One run in a worker: the run record, plus the driven path when asked (for the figures)."""
-    trace = run_closed_loop(load_scenario(spec.scenario), spec.config.with_stack(spec.method, seed=spec.seed))
-    record = run_record(trace)
-    if spec.latency_s is not None:
-        record["latency_s"] = spec.latency_s
-    if spec.keep_trajectory:
-        record["trajectory"] = np.round(trace.states[:, :2], 3).tolist()
-        if trace.plan is not None and trace.plan.reference is not None:
-            reference = trace.plan.reference
-            record["reference_xy"] = np.round(np.column_stack([reference.x, reference.y])[::2], 3).tolist()
-    return record
-
-
 @dataclass
 class Exp3Result:
     records: list[dict]
@@ -81,6 +58,8 @@ class Exp3Result:
     files: dict[str, str] = field(default_factory=dict)
     scenarios: dict[str, Scenario] = field(default_factory=dict)
     """The scenarios run, by the name their records carry (a file's ``name``, not its path)."""
+    suite: SuiteResult | None = None
+    """What the suite engine did: runs made now and runs found in the folder (a resumed Exp 3)."""
 
     @property
     def real_time_factor(self) -> float:
@@ -89,7 +68,14 @@ class Exp3Result:
     def to_json(self) -> dict:
         return {"summary": self.summary, "relative": self.relative, "runs": len(self.records),
                 "wall_s": self.wall_s, "sim_s": self.sim_s, "real_time_factor": self.real_time_factor,
-                "files": self.files}
+                "suite": _suite_json(self.suite), "files": self.files}
+
+
+def _suite_json(result: SuiteResult | None) -> dict | None:
+    if result is None:
+        return None
+    return {k: v for k, v in result.to_json().items() if k in ("total", "new", "skipped", "engine", "failures",
+                                                               "worker_retries", "files")}
 
 
 def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
@@ -113,9 +99,11 @@ def summarize(records: Sequence[dict]) -> list[dict]:
             group = [r for r in records if r["scenario"] == scenario and r["method"] == method]
             if not group:
                 continue
+            # A run that raised or whose worker died is a failure of its own kind, listed when it happens.
+            kinds = list(FAILURES) + sorted({r["failure"] for r in group if r.get("failure")} - set(FAILURES))
             row = {"scenario": scenario, "method": method, "runs": len(group),
                    "success": sum(r["success"] for r in group), "collisions": sum(r["collisions"] for r in group),
-                   "failures": {kind: sum(r.get("failure") == kind for r in group) for kind in FAILURES}}
+                   "failures": {kind: sum(r.get("failure") == kind for r in group) for kind in kinds}}
             for key in METRIC_KEYS:
                 mean, std = _mean_std([r[key] for r in group])
                 row[key], row[f"{key}_std"] = mean, std
@@ -148,6 +136,46 @@ def relative_changes(summary: Sequence[dict]) -> dict:
     return result
 
 
+def exp3_spec(scenarios: Sequence[str] = SCENARIOS, methods: Sequence[str] = BUILTIN_STACKS, repeats: int = 10,
+              config: RunConfig = RunConfig(), latencies: Sequence[float] | None = None) -> SuiteSpec:
+    """Exp 3 as a suite: the ``static`` family on ``scenarios`` (or, with ``latencies``, the ``latency`` family
+    at those levels, stacks without slow work at the first only), ``config`` driven by every stack."""
+    settings = RunSettings.of_config(config, scenarios=tuple(dict.fromkeys(scenarios)), keep_paths=latencies is None)
+    common = {"stacks": tuple(dict.fromkeys(methods)), "scenes": len(settings.scenarios), "repeats": repeats,
+              "settings": settings}
+    if latencies is None:
+        return SuiteSpec(families=("static",), **common)
+    levels = tuple(dict.fromkeys(float(v) for v in latencies))
+    return SuiteSpec(families=("latency",), levels=(("latency", levels),),
+                     level_free=tuple(m for m in methods if not has_slow_work(m)), **common)
+
+
+@dataclass
+class _Made:
+    records: list[dict]
+    suite: SuiteResult
+    new_sim_s: float
+
+
+def _run(spec: SuiteSpec, out: Path | None, engine: str, workers: int | None, address: str | None,
+         progress: Callable[[int, int], None] | None) -> _Made:
+    """The runs of ``spec`` missing from ``out`` on the engine, then ``spec``'s rows in key order (a folder can
+    hold rows of other settings too; they are left out)."""
+    if spec.settings.simulator == "carla":
+        if engine != "local":
+            raise ValueError("--engine: the carla simulator drives one synchronous world; use --engine local")
+        workers = 1  # every worker would drive the same synchronous CARLA world
+    with tempfile.TemporaryDirectory(prefix="afsp-exp3-") as scratch:
+        folder = Path(out) if out is not None else Path(scratch)
+        before = {RunKey.of(r) for r in read_rows(folder)}
+        suite = run_suite(spec, folder, engine=engine, workers=workers, address=address,
+                          command=["afsp", *sys.argv[1:]], progress=progress)
+        rows = {RunKey.of(r): r for r in read_rows(folder)}
+    keys = spec.keys()
+    records = [rows[key] for key in keys]
+    return _Made(records, suite, sum(rows[key]["sim_time"] for key in keys if key not in before))
+
+
 def run_exp3(
     scenarios: Sequence[str] = SCENARIOS,
     methods: Sequence[str] = BUILTIN_STACKS,
@@ -155,18 +183,19 @@ def run_exp3(
     config: RunConfig = RunConfig(),
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    *,
+    out: Path | None = None,
+    engine: str = "local",
+    address: str | None = None,
 ) -> Exp3Result:
-    """Run the sweep. ``workers`` defaults to the CPU count; 1 runs in this process."""
-    specs = [RunSpec(s, m, seed, config, keep_trajectory=seed == 0)
-             for s in scenarios for m in methods for seed in range(repeats)]
+    """Run Exp 3 as a suite into the folder ``out`` (None: a temporary one), resuming what it holds.
+    ``workers`` defaults to the CPU count; 1 runs in this process. ``wall_s`` and ``sim_s`` cover the runs made
+    now."""
     loaded = load_distinct(scenarios)  # fails fast, before starting workers
-    check_components(config)
-    started = time.perf_counter()
-    records = _run_specs(specs, workers, progress)
-    wall = time.perf_counter() - started
-    summary = summarize(records)
-    return Exp3Result(records, summary, relative_changes(summary), wall, sum(r["sim_time"] for r in records),
-                      scenarios=loaded)
+    made = _run(exp3_spec(scenarios, methods, repeats, config), out, engine, workers, address, progress)
+    summary = summarize(made.records)
+    return Exp3Result(made.records, summary, relative_changes(summary), made.suite.wall_s, made.new_sim_s,
+                      scenarios=loaded, suite=made.suite)
 
 
 def load_distinct(sources: Sequence[str]) -> dict[str, Scenario]:
@@ -181,26 +210,6 @@ def load_distinct(sources: Sequence[str]) -> dict[str, Scenario]:
                              f"{scenario.name!r}; give each scenario its own name")
         loaded[scenario.name], origin[scenario.name] = scenario, source
     return loaded
-
-
-def _run_specs(specs: Sequence[RunSpec], workers: int | None,
-               progress: Callable[[int, int], None] | None) -> list[dict]:
-    workers = workers or os.cpu_count() or 1
-    if any(spec.config.simulator == "carla" for spec in specs):
-        workers = 1  # every worker would drive the same synchronous CARLA world
-    records: list[dict] = []
-    if workers == 1:
-        for spec in specs:
-            records.append(run_spec(spec))
-            if progress:
-                progress(len(records), len(specs))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for record in pool.map(run_spec, specs):
-                records.append(record)
-                if progress:
-                    progress(len(records), len(specs))
-    return records
 
 
 @dataclass
@@ -226,7 +235,7 @@ def _sweep_row(group: Sequence[dict], **keys: object) -> dict:
     for key in ("ftime", "mlat", "avg_ld", "z_mean", "cloud_first_used_s", "reference_age_max_s"):
         values = [r[key] for r in group if not (key == "ftime" and not r["success"])]
         row[key], row[f"{key}_std"] = _mean_std(values)
-    row["faults"] = sum(sum(r.get("faults", {}).values()) for r in group)
+    row["faults"] = sum(r.get("faults_total") or 0 for r in group)
     return row
 
 
@@ -252,41 +261,55 @@ def run_latency_sweep(
     config: RunConfig = RunConfig(),
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    *,
+    out: Path | None = None,
+    engine: str = "local",
+    address: str | None = None,
 ) -> SweepResult:
-    """Experiment 3 at each fixed slow-layer latency L [s] (module docstring). The sweep's L replaces the
-    config's latency model; its faults and other runtime options stay."""
+    """Experiment 3 at each fixed slow-layer latency L [s] (module docstring), as a suite into ``out``. The
+    sweep's L replaces the config's latency model; its faults and other runtime options stay."""
     load_distinct(scenarios)
-    check_components(config)
-    # A stack without slow work (pure MPC) drives the same run at every L: it is run once.
-    fast_only = {m for m in methods if not has_slow_work(m)}
-    specs: list[RunSpec] = []
-    for latency in latencies:
-        runtime = replace(config.runtime, latency=LatencyModel.fixed(latency))
-        for s in scenarios:
-            for m in methods:
-                if m in fast_only and latency != latencies[0]:
-                    continue
-                specs.extend(RunSpec(s, m, seed, replace(config, runtime=runtime), latency_s=float(latency))
-                             for seed in range(repeats))
-    started = time.perf_counter()
-    records = _run_specs(specs, workers, progress)
-    for record in [r for r in records if r["method"] in fast_only]:
-        records.extend({**record, "latency_s": float(latency)} for latency in latencies[1:])
+    spec = exp3_spec(scenarios, methods, repeats, config, latencies)
+    made = _run(spec, out, engine, workers, address, progress)
+    levels = spec.family_levels("latency")
+    records = [{**row, "latency_s": row["level"]} for row in made.records]
+    # A stack without slow work (pure MPC) drives the same run at every L: its rows stand for every L.
+    records.extend({**row, "latency_s": level} for row in made.records if row["stack"] in spec.level_free
+                   for level in levels[1:])
     rows, by_scenario = summarize_sweep(records)
-    return SweepResult(tuple(float(v) for v in latencies), records, rows, by_scenario,
-                       time.perf_counter() - started)
+    return SweepResult(levels, records, rows, by_scenario, made.suite.wall_s)
+
+
+def store_rows(records: Sequence[dict], out: Path) -> dict[str, str]:
+    """Make ``out`` the suite folder of ``records``: its journal gets the rows it lacks (none when the runs were
+    made there) and its table is rebuilt then."""
+    out.mkdir(parents=True, exist_ok=True)
+    have = done_keys(out)
+    missing = []
+    for row in records:
+        key = RunKey.of(row)
+        if key not in have:  # once per key: a sweep lists each MPC row under every L
+            have.add(key)
+            missing.append(row)
+    if missing:
+        with Journal(out) as journal:
+            for row in missing:
+                journal.write(row)
+    if missing or not (out / TABLE).exists():
+        write_table(out)
+    return {"runs_jsonl": str(out / JOURNAL), "runs_parquet": str(out / TABLE)}
 
 
 def write_sweep_outputs(result: SweepResult, out: Path) -> dict[str, str]:
-    """sweep-runs.jsonl, sweep.csv (one row per L and stack), sweep.json and latency-sweep.png."""
+    """sweep-runs.jsonl (every run under each L it stands for), sweep.csv (one row per L and stack), sweep.json
+    and latency-sweep.png (runs.jsonl and runs.parquet: :func:`store_rows`)."""
     from afsp.experiments.timeline import save_latency_sweep_plot
 
-    out.mkdir(parents=True, exist_ok=True)
-    files: dict[str, str] = {}
+    files = store_rows(result.records, out)
     with (out / "sweep-runs.jsonl").open("w", encoding="utf-8") as handle:
         for record in result.records:
             handle.write(json.dumps(record) + "\n")
-    files["runs_jsonl"] = str(out / "sweep-runs.jsonl")
+    files["sweep_runs_jsonl"] = str(out / "sweep-runs.jsonl")
     columns = ["latency_s", "method", "runs", "success", "collisions", "ftime", "ftime_std", "mlat", "mlat_std",
                "avg_ld", "z_mean", "cloud_first_used_s", "reference_age_max_s", "faults"]
     with (out / "sweep.csv").open("w", newline="", encoding="utf-8") as handle:
@@ -302,17 +325,10 @@ def write_sweep_outputs(result: SweepResult, out: Path) -> dict[str, str]:
 
 
 def write_outputs(result: Exp3Result, out: Path) -> dict[str, str]:
-    """runs.jsonl, runs.csv, summary.json and the figures."""
+    """runs.csv, summary.json and the figures (runs.jsonl and runs.parquet: :func:`store_rows`)."""
     from afsp.experiments.plots import save_bar_plots, save_trajectory_figure
 
-    out.mkdir(parents=True, exist_ok=True)
-    files: dict[str, str] = {}
-    jsonl = out / "runs.jsonl"
-    with jsonl.open("w", encoding="utf-8") as handle:
-        for record in result.records:
-            handle.write(json.dumps({k: v for k, v in record.items() if k not in ("trajectory", "reference_xy")})
-                         + "\n")
-    files["runs_jsonl"] = str(jsonl)
+    files = store_rows(result.records, out)
     columns = ["scenario", "method", "seed", "success", "failure", "collisions", *METRIC_KEYS, "min_clearance",
                "mpc_ms_median", "mpc_ms_p99", "missed_deadlines", "mpc_fallbacks", "steps", "wall_s", "latency",
                "z_mean", "cloud_first_used_s", "reference_age_max_s", "uplink_bytes", "jpeg_bytes_per_decision",

@@ -32,7 +32,8 @@ def _finish(row: dict[str, Any], attempts: int, errors: list[str], engine: str) 
 
 
 def _dead(task: RunTask, attempts: int, errors: list[str], engine: str) -> dict[str, Any]:
-    row = flat_row(task.key, {"success": False, "failure": "worker-died", "collisions": 0})
+    row = flat_row(task.key, {"success": False, "failure": "worker-died", "collisions": 0},
+                   task.settings.run_seed(task.key))
     row["error"] = errors[-1]
     return _finish(row, attempts, errors, engine)
 

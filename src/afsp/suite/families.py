@@ -16,9 +16,13 @@ A family then changes one thing at a level:
 - ``wrong-directives``: the AFSP stack is given the rule-based decision maker's directives for the start
   scene with a share ``level`` of its LEFT/RIGHT mirrored (which ones: drawn from the scene seed). Levels 0,
   0.5, 1. Stacks that take no directives drive the unperturbed scene.
+- ``moving-traffic``: moving IDM+MOBIL cars at a density of ``level`` vehicles per km per lane (a ``traffic``
+  block, docs/traffic.md) between the start and the goal, slower than the ego (``TRAFFIC_SPEED_SHARE`` of the
+  scene's target speed), spawned by the closed loop from the run seed, so every stack meets the same cars.
+  Levels 0, 5, 10, 20 (on the default 100 m, 3-lane scene: 0, 1, 3, 5 cars). A scene whose free slots hold fewer cars than the density asks gets as many as fit;
+  the row's ``traffic_vehicles`` says how many.
 
-The registry is open (:func:`register_family`): moving traffic, once the simulator has it, is one more
-:class:`Family` (not registered here yet).
+The registry is open (:func:`register_family`): a user's family is one more :class:`Family`.
 """
 
 from __future__ import annotations
@@ -64,6 +68,8 @@ class Case:
 
     scenario: Scenario
     config: RunConfig
+    info: dict[str, float | int | str] = field(default_factory=dict)
+    """Extra columns of the run's row: what the family actually made of the level (e.g. the cars that fit)."""
 
 
 Builder = Callable[[Scenario, float, int, RunConfig], Case]
@@ -133,6 +139,38 @@ def _latency(scene: Scenario, level: float, scene_seed: int, config: RunConfig) 
     return Case(scene, replace(config, runtime=replace(config.runtime, latency=LatencyModel.fixed(level))))
 
 
+TRAFFIC_SPEED_SHARE = (0.4, 0.9)
+"""Initial speeds of the moving-traffic family's cars, as shares of the scene's target speed (uniform): slower
+than the ego, so it meets them instead of following the traffic at a distance."""
+
+
+TRAFFIC_MIN_GAP = 6.0
+"""Spawn-slot spacing of the moving-traffic cars [m] (they start at least 3 m apart, bumper to bumper)."""
+
+
+def moving_traffic(scene: Scenario, density: float) -> tuple[Scenario, int]:
+    """``scene`` with a ``traffic`` block of ``density`` cars per km per lane between the start and the goal
+    (as many as fit when fewer do), and the number of cars it spawns."""
+    from afsp.scenario.model import Traffic
+    from afsp.scenario.traffic import free_slots, requested_count
+
+    if density <= 0:
+        return scene, 0
+    low, high = (share * scene.target_speed for share in TRAFFIC_SPEED_SHARE)
+    block = Traffic(density=density, speed=(low, high), behavior="idm-mobil", x=(scene.ego.x, scene.goal.x),
+                    length=4.5, width=1.8, min_gap=TRAFFIC_MIN_GAP)
+    room = len(free_slots(scene, block))
+    count = min(requested_count(scene, block), room)
+    if count == 0:
+        return scene, 0
+    return scene.with_changes(traffic=block.model_copy(update={"density": None, "count": count})), count
+
+
+def _moving_traffic(scene: Scenario, level: float, scene_seed: int, config: RunConfig) -> Case:
+    world, count = moving_traffic(scene, level)
+    return Case(world, config, {"traffic_vehicles": count})
+
+
 def rules_directives(scene: Scenario) -> tuple[Directive, ...]:
     """The rule-based decision maker's directives for the start scene (what ``--decider rules`` says first)."""
     from afsp.decision import RulesDecisionMaker
@@ -171,8 +209,10 @@ for _family in (
     Family("latency", (0.0, 1.0, 2.0, 4.0), "s", "fixed slow-layer latency per job", _latency),
     Family("wrong-directives", (0.0, 0.5, 1.0), "share", "share of AFSP's LEFT/RIGHT directives mirrored",
            _wrong_directives),
+    Family("moving-traffic", (0.0, 5.0, 10.0, 20.0), "veh/km/lane", "moving IDM+MOBIL cars, slower than the ego",
+           _moving_traffic),
 ):
     register_family(_family)
 
-__all__ = ["FAMILIES", "Case", "Family", "SceneParams", "base_scene", "build_case", "get_family",
-           "register_family", "rules_directives", "wrong_directives"]
+__all__ = ["FAMILIES", "TRAFFIC_SPEED_SHARE", "Case", "Family", "SceneParams", "base_scene", "build_case",
+           "get_family", "moving_traffic", "register_family", "rules_directives", "wrong_directives"]

@@ -7,6 +7,10 @@ and rows made with other settings stay in the folder but never count as done.
 
 Pairing: the closed-loop run seed is a function of (scene seed, repeat) only, so every stack and every level of
 a family drives the same start jitter and noise draws on the same scene.
+
+Fixed scenarios (``RunSettings.scenarios``: built-in names or YAML files, as ``afsp exp3`` runs them) replace
+the generated scenes: scene seed i names the i-th scenario, and the run seed is the repeat (seeds 0..R-1, the
+seeds ``afsp exp3`` has always used), again the same for every stack and level.
 """
 
 from __future__ import annotations
@@ -15,16 +19,18 @@ import hashlib
 import json
 import math
 import traceback
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from afsp.control import MPCConfig
 from afsp.experiments.metrics import RECORD_VERSION, run_record
-from afsp.runtime import RunConfig, RuntimeConfig, run_closed_loop
-from afsp.stacks import BUILTIN_STACKS, StackConfig
-from afsp.suite.families import SceneParams, build_case, get_family
+from afsp.runtime import RunConfig, run_closed_loop
+from afsp.scenario import Scenario
+from afsp.stacks import BUILTIN_STACKS
+from afsp.suite.families import SceneParams, base_scene, get_family
 
 MAX_SCENES = 100_000
 MAX_REPEATS = 1000
@@ -43,18 +49,67 @@ class RunSettings:
     jpeg_compare: bool = False
     """Off by default: the camera frame per decision is a bandwidth figure, not a driving metric, and costs time."""
 
+    base: RunConfig | None = None
+    """The rest of every run's configuration (the AFSP stack's decider, θ, guide and refinement, the latency
+    model, faults, ...: ``afsp exp3``'s options); None: the defaults. The fields above take precedence."""
+    scenarios: tuple[str, ...] = ()
+    """Fixed scenarios (built-in names or YAML files) instead of generated scenes: scene seed i is the i-th."""
+    keep_paths: bool = False
+    """Rows of repeat 0 also carry the driven path (``trajectory``) and the reference (``reference_xy``)."""
+
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_time) and 1.0 <= self.max_time <= 600.0):
             raise ValueError(f"--max-time: expected 1..600 s, got {self.max_time!r}")
         MPCConfig(side_rule=self.mpc_side)  # names the option when the value is bad
 
+    @classmethod
+    def of_config(cls, config: RunConfig, **fields: Any) -> RunSettings:
+        """Settings whose runs are ``config`` driven by each stack (its simulator, time limit, MPC side rule and
+        camera comparison included)."""
+        return cls(simulator=config.simulator, max_time=config.max_time, mpc_side=config.mpc.side_rule,
+                   jpeg_compare=config.runtime.jpeg_compare, base=config, **fields)
+
     def config_hash(self) -> str:
-        data = {"settings": asdict(self), "record_version": RECORD_VERSION}
-        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:12]
+        data = asdict(self)
+        # The fields added for fixed scenarios enter the hash only when set, so the folders of suites made before
+        # them keep their hash and still resume.
+        for name in ("base", "scenarios", "keep_paths"):
+            data.pop(name)
+        settings: dict[str, Any] = {"settings": data, "record_version": RECORD_VERSION}
+        if self.base is not None:
+            settings["base"] = asdict(self.base)
+        if self.scenarios:
+            settings["scenarios"] = [_source_identity(source) for source in self.scenarios]
+        if self.keep_paths:
+            settings["keep_paths"] = True
+        text = json.dumps(settings, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
 
     def run_config(self, stack: str, seed: int) -> RunConfig:
-        return RunConfig(stack=StackConfig(stack), seed=seed, simulator=self.simulator, max_time=self.max_time,
-                         mpc=MPCConfig(side_rule=self.mpc_side), runtime=RuntimeConfig(jpeg_compare=self.jpeg_compare))
+        base = self.base or RunConfig()
+        return replace(base, stack=replace(base.stack, name=stack), seed=seed, simulator=self.simulator,
+                       max_time=self.max_time, mpc=replace(base.mpc, side_rule=self.mpc_side),
+                       runtime=replace(base.runtime, jpeg_compare=self.jpeg_compare))
+
+    def run_seed(self, key: RunKey) -> int:
+        """The closed-loop seed of ``key``'s run (module docstring: pairing)."""
+        return key.repeat if self.scenarios else run_seed(key.scene_seed, key.repeat)
+
+    def start_scene(self, scene_seed: int) -> Scenario:
+        """The scene a family starts from: the generated one of ``scene_seed``, or the fixed scenario it names."""
+        if not self.scenarios:
+            return base_scene(scene_seed, self.scene)
+        from afsp.scenario import load_scenario
+
+        return load_scenario(self.scenarios[scene_seed])
+
+
+def _source_identity(source: str) -> str:
+    # A scenario file is named by its content too: an edited file is a different suite, not a finished one.
+    path = Path(source)
+    if path.is_file():
+        return f"{source}#{hashlib.sha256(path.read_bytes()).hexdigest()[:12]}"
+    return source
 
 
 @dataclass(frozen=True, order=True)
@@ -92,8 +147,15 @@ class SuiteSpec:
     levels: tuple[tuple[str, tuple[float, ...]], ...] = ()
     """Levels per family, overriding the family's own (``()``: every family's default levels)."""
     settings: RunSettings = field(default_factory=RunSettings)
+    level_free: tuple[str, ...] = ()
+    """Stacks whose runs cannot depend on the level (the MPC stack in the latency family: it has no slow
+    layer): made at each family's first level only."""
 
     def __post_init__(self) -> None:
+        if self.settings.scenarios and (self.scenes, self.first_seed) != (len(self.settings.scenarios), 0):
+            raise ValueError(f"--scenes: a suite of {len(self.settings.scenarios)} fixed scenarios has "
+                             f"{len(self.settings.scenarios)} scenes from seed 0, got {self.scenes} from "
+                             f"{self.first_seed}")
         if not self.families:
             raise ValueError("--families: expected at least one family")
         for name in self.families:
@@ -123,18 +185,24 @@ class SuiteSpec:
     def family_levels(self, family: str) -> tuple[float, ...]:
         return dict(self.levels).get(family, get_family(family).levels)
 
+    def family_stacks(self, family: str, level: float) -> tuple[str, ...]:
+        first = self.family_levels(family)[0]
+        return tuple(s for s in self.stacks if level == first or s not in self.level_free)
+
     @property
     def total(self) -> int:
-        return sum(len(self.family_levels(f)) for f in self.families) * self.scenes * len(self.stacks) * self.repeats
+        return sum(len(self.family_stacks(f, level)) for f in self.families for level in self.family_levels(f)
+                   ) * self.scenes * self.repeats
 
     def keys(self) -> list[RunKey]:
         digest = self.settings.config_hash()
         return [RunKey(family, float(level), self.first_seed + scene, stack, repeat, digest)
                 for family in self.families for level in self.family_levels(family)
-                for scene in range(self.scenes) for stack in self.stacks for repeat in range(self.repeats)]
+                for scene in range(self.scenes) for stack in self.family_stacks(family, level)
+                for repeat in range(self.repeats)]
 
     def to_json(self) -> dict:
-        data = asdict(self)
+        data = json.loads(json.dumps(asdict(self), default=str))  # the base config's enums as their text
         data["levels"] = {family: list(levels) for family, levels in self.levels}
         data["config_hash"] = self.settings.config_hash()
         return data
@@ -155,13 +223,14 @@ TIMING_FIELDS = ("wall_s", "mpc_ms_median", "mpc_ms_p99", "step_ms_median", "ste
 _NESTED = ("slow_jobs", "slow_jobs_unresolved", "plan", "plan_verification", "faults", "directives", "theta")
 
 
-def flat_row(key: RunKey, record: dict[str, Any]) -> dict[str, Any]:
+def flat_row(key: RunKey, record: dict[str, Any], seed: int | None = None) -> dict[str, Any]:
+    """``record`` as a flat row under ``key``; ``seed``: the run seed (default: a generated scene's)."""
     row: dict[str, Any] = dict(zip(KEY_FIELDS, key.as_tuple(), strict=True))
     row.update({k: v for k, v in record.items() if k not in _NESTED and k not in row})
     row["faults_total"] = int(sum((record.get("faults") or {}).values()))
     row["directives"] = ",".join(record.get("directives") or []) or None
     row["theta"] = ",".join(f"{v:g}" for v in record["theta"]) if record.get("theta") else None
-    row["run_seed"] = run_seed(key.scene_seed, key.repeat)
+    row["run_seed"] = run_seed(key.scene_seed, key.repeat) if seed is None else seed
     row["error"] = None
     return row
 
@@ -170,12 +239,25 @@ def run_task(task: RunTask) -> dict[str, Any]:
     """One closed-loop run → its flat row. An exception in the run (a user's stack that raises) is a row with
     ``error`` set and ``failure = "error"``: deterministic, so it is recorded, not retried."""
     key, settings = task.key, task.settings
-    config = settings.run_config(key.stack, run_seed(key.scene_seed, key.repeat))
+    seed = settings.run_seed(key)
+    config = settings.run_config(key.stack, seed)
     try:
-        case = build_case(key.family, key.level, key.scene_seed, settings.scene, config)
-        row = flat_row(key, run_record(run_closed_loop(case.scenario, case.config)))
+        case = get_family(key.family).build(settings.start_scene(key.scene_seed), key.level, key.scene_seed, config)
+        trace = run_closed_loop(case.scenario, case.config)
+        row = flat_row(key, run_record(trace), seed) | case.info
+        if settings.keep_paths and key.repeat == 0:
+            row.update(driven_paths(trace))
     except Exception as exc:  # noqa: BLE001 - one bad run must not end a suite of thousands
-        row = flat_row(key, {"success": False, "failure": "error", "collisions": 0})
+        row = flat_row(key, {"success": False, "failure": "error", "collisions": 0}, seed)
         row["error"] = f"{type(exc).__name__}: {exc} | {traceback.format_exc(limit=3)[-400:]}"
     return row
+
+
+def driven_paths(trace) -> dict[str, list]:
+    """The driven path and the cloud reference (every second point) of a run [m, to the mm], for the figures."""
+    paths = {"trajectory": np.round(trace.states[:, :2], 3).tolist()}
+    if trace.plan is not None and trace.plan.reference is not None:
+        reference = trace.plan.reference
+        paths["reference_xy"] = np.round(np.column_stack([reference.x, reference.y])[::2], 3).tolist()
+    return paths
 
