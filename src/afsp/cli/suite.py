@@ -50,7 +50,7 @@ def parse_levels(text: str | None, families: tuple[str, ...]) -> tuple[tuple[str
 @user_errors
 def suite_run(
     families: str = typer.Option("static", "--families", help="Comma-separated families: static, misalignment, "
-                                 "perception-noise, latency, wrong-directives."),
+                                 "perception-noise, latency, wrong-directives, moving-traffic."),
     scenes: int = typer.Option(10, "--scenes", help="Scenes per family and level (scene seeds SEED..SEED+N-1)."),
     stacks: str = typer.Option("mpc,astar,afsp", "--stacks", help="Comma-separated stacks: mpc, astar, afsp or "
                                "module:ClassName (importable on every worker)."),

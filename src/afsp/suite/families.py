@@ -19,8 +19,8 @@ A family then changes one thing at a level:
 - ``moving-traffic``: moving IDM+MOBIL cars at a density of ``level`` vehicles per km per lane (a ``traffic``
   block, docs/traffic.md) between the start and the goal, slower than the ego (``TRAFFIC_SPEED_SHARE`` of the
   scene's target speed), spawned by the closed loop from the run seed, so every stack meets the same cars.
-  Levels 0, 5, 10, 20 (on the default 100 m, 3-lane scene: 0, 1, 3, 5 cars). A scene whose free slots hold fewer cars than the density asks gets as many as fit;
-  the row's ``traffic_vehicles`` says how many.
+  Levels 0, 5, 10, 20 (on the default 100 m, 3-lane scene: 0, 1, 3, 5 cars). A scene whose free slots hold
+  fewer cars than the density asks gets as many as fit; the row's ``traffic_vehicles`` says how many.
 
 The registry is open (:func:`register_family`): a user's family is one more :class:`Family`.
 """

@@ -203,10 +203,15 @@ def render_report(folder: Path, treatment: str = "afsp") -> str:
         commands = "\n".join(" ".join(_quote(a) for a in i.get("command") or ["(library call)"]) for i in invocations)
         parts.append(f"<p>Commands that made these runs (in order):</p><pre>{html.escape(commands)}</pre>")
         last = invocations[-1]["spec"]
-        seeds = f"{last['first_seed']}..{last['first_seed'] + last['scenes'] - 1}"
         versions = ", ".join(sorted({i.get("version", "?") for i in invocations}))
-        parts.append(f"<p>Scene seeds {seeds}; run seed = SeedSequence([scene seed, repeat]) (afsp.suite.spec."
-                     f"run_seed); afsp versions: {html.escape(versions)}.</p>")
+        fixed = last.get("settings", {}).get("scenarios")
+        if fixed:  # afsp exp3 and its latency sweep: scene seed i is the i-th scenario, run seed the repeat
+            scenes = ", ".join(f"{i}: {name}" for i, name in enumerate(fixed))
+            seeding = f"Fixed scenarios (scene seed: scenario) {scenes}; run seed = repeat"
+        else:
+            seeds = f"{last['first_seed']}..{last['first_seed'] + last['scenes'] - 1}"
+            seeding = f"Scene seeds {seeds}; run seed = SeedSequence([scene seed, repeat]) (afsp.suite.spec.run_seed)"
+        parts.append(f"<p>{html.escape(seeding)}; afsp versions: {html.escape(versions)}.</p>")
         parts.append(f"<pre>{html.escape(json.dumps(last, indent=2))}</pre>")
     hashes = sorted({r["config_hash"] for r in rows})
     parts.append(f"<p>Config hashes in the rows: {html.escape(', '.join(hashes))}.</p></body></html>")
