@@ -130,3 +130,12 @@ def test_a_scenario_file_is_named_by_its_content_in_the_hash(tmp_path):
     before = RunSettings(scenarios=(str(path),)).config_hash()
     path.write_text("a: 2\n")
     assert RunSettings(scenarios=(str(path),)).config_hash() != before
+
+
+def test_the_report_of_an_exp3_folder_names_its_scenarios_and_seed_rule(exp3_pair):
+    from afsp.suite.report import render_report
+
+    folder, _, _ = exp3_pair
+    page = render_report(folder)
+    assert "Fixed scenarios (scene seed: scenario) 0: paper-s1; run seed = repeat" in page
+    assert "SeedSequence" not in page

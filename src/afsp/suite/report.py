@@ -18,12 +18,16 @@ from afsp.suite.store import read_manifest, read_rows
 UNITS = {"ftime": "s", "tlen": "m", "avg_ld": "m", "svar": "m/s", "mlat": "m", "min_clearance": "m"}
 LABELS = {"ftime": "FTime", "tlen": "TLen", "avg_ld": "AvgLD", "svar": "SVar", "mlat": "MLat",
           "min_clearance": "min clearance"}
+DPI = 100
+COLUMNS = 3
+"""Panels per row of the per-metric figures: at this width a figure is shown at its own size on the page (max
+1200 px), so its 9-pt labels stay readable; six panels in one row were scaled down to about 7 px text."""
 COLORS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860", "#da8bc3")
 
 
 def _png(fig) -> str:
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=90, bbox_inches="tight")
+    fig.savefig(buffer, format="png", dpi=DPI, bbox_inches="tight")
     import matplotlib.pyplot as plt
 
     plt.close(fig)
@@ -48,45 +52,52 @@ def _pct_ci(rate: float | None, ci: Sequence[float]) -> str:
     return "–" if rate is None else f"{100 * rate:.0f} % [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]"
 
 
-def distribution_figure(rows: Sequence[dict], family: str, metrics: Sequence[str] = METRICS) -> str:
+def _panels(count: int, height: float):
+    """A grid of ``count`` panels, ``COLUMNS`` per row, each ``height`` in tall; the unused ones hidden."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    rows = -(-count // COLUMNS)
+    fig, axes = plt.subplots(rows, COLUMNS, figsize=(3.5 * COLUMNS, height * rows), squeeze=False)
+    flat = list(axes.flat)
+    for ax in flat[count:]:
+        ax.set_visible(False)
+    return fig, flat[:count]
+
+
+def distribution_figure(rows: Sequence[dict], family: str, metrics: Sequence[str] = METRICS) -> str:
     stacks = stack_order(rows)
-    fig, axes = plt.subplots(1, len(metrics), figsize=(2.6 * len(metrics), 2.8))
+    fig, axes = _panels(len(metrics), 2.7)
     for ax, metric in zip(axes, metrics, strict=True):
         data = [[float(r[metric]) for r in rows if r["stack"] == s and r.get(metric) is not None
                  and (metric != "ftime" or r.get("success"))] for s in stacks]
         shown = [(s, d) for s, d in zip(stacks, data, strict=True) if d]
         if shown:
-            parts = ax.boxplot([d for _, d in shown], patch_artist=True, widths=0.6)
+            # Black medians: matplotlib's default orange vanished inside the second stack's orange box.
+            parts = ax.boxplot([d for _, d in shown], patch_artist=True, widths=0.6,
+                               medianprops={"color": "black", "linewidth": 1.5})
             for patch, (stack, _) in zip(parts["boxes"], shown, strict=True):
                 patch.set_facecolor(COLORS[stacks.index(stack) % len(COLORS)])
                 patch.set_alpha(0.7)
-            ax.set_xticks(range(1, len(shown) + 1), [s for s, _ in shown], rotation=30, fontsize=8)
-        ax.set_title(f"{LABELS[metric]} [{UNITS[metric]}]", fontsize=9)
-        ax.tick_params(labelsize=8)
+            ax.set_xticks(range(1, len(shown) + 1), [s for s, _ in shown], fontsize=9)
+        ax.set_title(LABELS[metric], fontsize=10)
+        ax.set_ylabel(UNITS[metric], fontsize=9)
+        ax.tick_params(labelsize=9)
         ax.grid(axis="y", alpha=0.3)
-    fig.suptitle(f"{family}: metric distributions (FTime over successful runs)", fontsize=10)
+    fig.suptitle(f"{family}: metric distributions per stack (FTime over successful runs)", fontsize=11)
     fig.tight_layout()
     return _png(fig)
 
 
 def forest_figure(paired: Sequence[dict], family: str) -> str | None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     items = [p for p in paired if p["family"] == family and p["mean_diff"] is not None]
     if not items:
         return None
     metrics = list(dict.fromkeys(p["metric"] for p in items))
-    fig, axes = plt.subplots(1, len(metrics), figsize=(2.6 * len(metrics), 0.5 + 0.45 * len(
-        {p["baseline"] for p in items}) + 0.6), squeeze=False)
-    for ax, metric in zip(axes[0], metrics, strict=True):
+    fig, axes = _panels(len(metrics), 1.3 + 0.45 * len({p["baseline"] for p in items}))
+    for ax, metric in zip(axes, metrics, strict=True):
         sub = [p for p in items if p["metric"] == metric]
         for y, p in enumerate(sub):
             low = p["ci_low"] if p["ci_low"] is not None else p["mean_diff"]
@@ -94,13 +105,15 @@ def forest_figure(paired: Sequence[dict], family: str) -> str | None:
             ax.errorbar(p["mean_diff"], y, xerr=[[p["mean_diff"] - low], [high - p["mean_diff"]]], fmt="o",
                         color=COLORS[y % len(COLORS)], capsize=3)
         ax.axvline(0.0, color="grey", lw=1, ls="--")
-        ax.set_yticks(range(len(sub)), [f"vs {p['baseline']}" for p in sub], fontsize=8)
+        ax.set_yticks(range(len(sub)), [f"vs {p['baseline']}" for p in sub], fontsize=9)
         ax.set_ylim(-0.6, len(sub) - 0.4)
         better = "higher" if metric == "min_clearance" else "lower"
-        ax.set_title(f"Δ{LABELS[metric]} [{UNITS[metric]}] ({better} better)", fontsize=9)
-        ax.tick_params(labelsize=8)
+        ax.set_title(f"Δ{LABELS[metric]} ({better} is better)", fontsize=10)
+        ax.set_xlabel(f"Δ [{UNITS[metric]}]", fontsize=9)
+        ax.tick_params(labelsize=9)
+        ax.grid(axis="x", alpha=0.3)
     fig.suptitle(f"{family}: paired difference {items[0]['treatment']} − baseline, mean and 95 % bootstrap CI",
-                 fontsize=10)
+                 fontsize=11)
     fig.tight_layout()
     return _png(fig)
 
@@ -115,7 +128,7 @@ def level_figure(levels: Sequence[dict], family: str) -> str | None:
     if len({r["level"] for r in rows}) < 2:
         return None
     stacks = list(dict.fromkeys(r["stack"] for r in rows))
-    fig, ax = plt.subplots(figsize=(4.6, 3.0))
+    fig, ax = plt.subplots(figsize=(5.6, 3.2))
     values = sorted({r["level"] for r in rows})
     # Stacks at one rate would hide each other: each is drawn a little to the side of the level.
     dodge = 0.06 * min(b - a for a, b in zip(values, values[1:], strict=False))
@@ -134,7 +147,8 @@ def level_figure(levels: Sequence[dict], family: str) -> str | None:
     ax.set_ylim(-5, 105)
     ax.set_title(f"{family}: success against level", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    # Outside the axes: inside, the legend covered the points of whichever corner the rates fell in.
+    ax.legend(fontsize=9, title="stack", title_fontsize=9, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.tight_layout()
     return _png(fig)
 
@@ -143,7 +157,8 @@ STYLE = """
 body{font-family:system-ui,sans-serif;margin:2em;max-width:1200px;color:#222}
 table{border-collapse:collapse;margin:0.6em 0 1.4em;font-size:13px}
 th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}th{background:#f0f0f0}
-td:first-child,td:nth-child(2){text-align:left}
+td:first-child,td:nth-child(2),table.paired td:nth-child(3),table.levels td:nth-child(3){text-align:left}
+table.levels td:nth-child(2){text-align:right}
 img{max-width:100%;display:block;margin:0.4em 0 1.2em}
 code,pre{background:#f6f6f6;padding:2px 4px;font-size:12px}pre{padding:8px;overflow-x:auto;white-space:pre-wrap}
 .good{color:#1a7f37}.bad{color:#b42318}
