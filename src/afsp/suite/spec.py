@@ -30,6 +30,7 @@ from afsp.experiments.metrics import RECORD_VERSION, run_record
 from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import Scenario
 from afsp.stacks import BUILTIN_STACKS
+from afsp.stacks.factory import TRAFFIC_STACKS
 from afsp.suite.families import SceneParams, base_scene, get_family
 
 MAX_SCENES = 100_000
@@ -163,9 +164,9 @@ class SuiteSpec:
         if not self.stacks:
             raise ValueError("--stacks: expected at least one stack")
         for name in self.stacks:
-            if name not in BUILTIN_STACKS and ":" not in name:
-                raise ValueError(f"--stacks: unknown stack {name!r}; expected {', '.join(BUILTIN_STACKS)} or "
-                                 "module:ClassName")
+            if name not in BUILTIN_STACKS + TRAFFIC_STACKS and ":" not in name:
+                raise ValueError(f"--stacks: unknown stack {name!r}; expected "
+                                 f"{', '.join(BUILTIN_STACKS + TRAFFIC_STACKS)} or module:ClassName")
         if not 1 <= self.scenes <= MAX_SCENES:
             raise ValueError(f"--scenes: expected 1..{MAX_SCENES} scenes, got {self.scenes}")
         if not 0 <= self.first_seed <= 2**31 - 1 - MAX_SCENES:
