@@ -59,6 +59,9 @@ def test_run_resume_report_and_merge(tmp_path):
         (["--length", "10"], "--length: expected a road length of 40..1000 m"),
         (["--address", "auto"], "--address: only with --engine ray"),
         (["--stacks", "no_such_module:Stack"], "cannot import no_such_module"),
+        (["--scenarios", "nope-s9"], "nope-s9"),
+        (["--scenarios", "paper-s1", "--scenes", "2"], "--scenes: not with --scenarios"),
+        (["--scenarios", "paper-s1", "--seed", "3"], "--seed: fixed scenarios"),
     ],
 )
 def test_bad_input_is_one_line(tmp_path, args, message):
@@ -87,3 +90,14 @@ def test_help_of_every_suite_command():
     for command in ("run", "merge", "report"):
         result = afsp_here("suite", command, "--help")
         assert result.exit_code == 0 and "--json" in result.stdout and "--out" in result.stdout
+
+
+def test_a_suite_on_fixed_scenarios_runs_each_named_scenario_with_the_repeat_as_seed(tmp_path):
+    out = tmp_path / "fixed"
+    result = afsp_here("suite", "run", "--scenarios", "paper-s1,moving-lead", "--families", "static", "--stacks",
+                       "mpc", "--repeats", "2", "--sim", "kinematic", "--max-time", "4", "--workers", "1",
+                       "--out", str(out), "--json")
+    assert result.exit_code == 0, result.output
+    rows = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert sorted((r["scene_seed"], r["scenario"], r["repeat"], r["run_seed"]) for r in rows) == [
+        (0, "paper-s1", 0, 0), (0, "paper-s1", 1, 1), (1, "moving-lead", 0, 0), (1, "moving-lead", 1, 1)]

@@ -60,3 +60,13 @@ def test_a_moving_traffic_suite_runs_paired_and_records_the_cars(tmp_path, tiny_
     assert by[(0.0, "mpc")]["traffic_vehicles"] == by[(0.0, "afsp")]["traffic_vehicles"] == 0
     assert by[(40.0, "mpc")]["traffic_vehicles"] == by[(40.0, "afsp")]["traffic_vehicles"] > 0
     assert len({r["run_seed"] for r in rows.values()}) == 1
+
+
+def test_on_a_fixed_scenario_the_level_replaces_its_own_traffic():
+    from afsp.scenario import load_scenario
+
+    scene = load_scenario("traffic-idm")  # nine seeded cars of its own
+    world, count = moving_traffic(scene, 10.0)
+    assert world.traffic.count == count == 7  # 10 x 0.22 km x 3 lanes = 6.6 → 7, its own block replaced
+    assert world.traffic.behavior == "idm-mobil" and world.traffic.x == (scene.ego.x, scene.goal.x)
+    assert moving_traffic(scene, 0.0)[0].traffic is None

@@ -51,7 +51,10 @@ def parse_levels(text: str | None, families: tuple[str, ...]) -> tuple[tuple[str
 def suite_run(
     families: str = typer.Option("static", "--families", help="Comma-separated families: static, misalignment, "
                                  "perception-noise, latency, wrong-directives, moving-traffic."),
-    scenes: int = typer.Option(10, "--scenes", help="Scenes per family and level (scene seeds SEED..SEED+N-1)."),
+    scenes: int | None = typer.Option(None, "--scenes", help="Generated scenes per family and level (scene seeds "
+                                      "SEED..SEED+N-1; default 10)."),
+    scenarios: str | None = typer.Option(None, "--scenarios", help="Fixed scenarios instead of generated scenes: "
+                                         "comma-separated built-in names or YAML files (run seeds 0..R-1)."),
     stacks: str = typer.Option("mpc,astar,afsp", "--stacks", help="Comma-separated stacks: mpc, astar, afsp or "
                                "module:ClassName (importable on every worker)."),
     repeats: int = typer.Option(1, "--repeats", help="Runs per scene and stack (different run seeds)."),
@@ -80,11 +83,15 @@ def suite_run(
         raise UsageError(f"--engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
     if address and engine != "ray":
         raise UsageError("--address: only with --engine ray")
+    fixed = parse_names(scenarios, "--scenarios") if scenarios is not None else ()
+    if fixed and scenes is not None:
+        raise UsageError("--scenes: not with --scenarios (each fixed scenario is one scene)")
+    scenes = len(fixed) if fixed else (10 if scenes is None else scenes)
     if scenes < 1:
         raise UsageError(f"--scenes: expected at least 1 scene, got {scenes}")
     names = parse_names(families, "--families")
     settings = RunSettings(simulator=sim, scene=SceneParams(length=length, lanes=lanes, obstacles=obstacles),
-                           max_time=max_time)
+                           max_time=max_time, scenarios=fixed)
     spec = SuiteSpec(families=names, stacks=parse_names(stacks, "--stacks"), scenes=scenes, first_seed=seed,
                      repeats=repeats, levels=parse_levels(levels, names), settings=settings)
     if engine == "ray":

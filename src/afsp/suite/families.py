@@ -154,16 +154,18 @@ def moving_traffic(scene: Scenario, density: float) -> tuple[Scenario, int]:
     from afsp.scenario.model import Traffic
     from afsp.scenario.traffic import free_slots, requested_count
 
+    # The level sets the traffic: at 0 (or when no car fits) a fixed scenario's own traffic block goes too.
+    without = scene if scene.traffic is None else scene.with_changes(traffic=None)
     if density <= 0:
-        return scene, 0
+        return without, 0
     low, high = (share * scene.target_speed for share in TRAFFIC_SPEED_SHARE)
-    block = Traffic(density=density, speed=(low, high), behavior="idm-mobil", x=(scene.ego.x, scene.goal.x),
-                    length=4.5, width=1.8, min_gap=TRAFFIC_MIN_GAP)
-    room = len(free_slots(scene, block))
-    count = min(requested_count(scene, block), room)
+    shape = {"speed": (low, high), "behavior": "idm-mobil", "x": (scene.ego.x, scene.goal.x), "length": 4.5,
+             "width": 1.8, "min_gap": TRAFFIC_MIN_GAP}
+    asked = Traffic(density=density, **shape)
+    count = min(requested_count(scene, asked), len(free_slots(scene, asked)))
     if count == 0:
-        return scene, 0
-    return scene.with_changes(traffic=block.model_copy(update={"density": None, "count": count})), count
+        return without, 0
+    return scene.with_changes(traffic=Traffic(count=count, **shape)), count
 
 
 def _moving_traffic(scene: Scenario, level: float, scene_seed: int, config: RunConfig) -> Case:

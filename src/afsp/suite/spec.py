@@ -153,10 +153,12 @@ class SuiteSpec:
     layer): made at each family's first level only."""
 
     def __post_init__(self) -> None:
-        if self.settings.scenarios and (self.scenes, self.first_seed) != (len(self.settings.scenarios), 0):
+        if self.settings.scenarios and self.scenes != len(self.settings.scenarios):
             raise ValueError(f"--scenes: a suite of {len(self.settings.scenarios)} fixed scenarios has "
-                             f"{len(self.settings.scenarios)} scenes from seed 0, got {self.scenes} from "
-                             f"{self.first_seed}")
+                             f"{len(self.settings.scenarios)} scenes, got {self.scenes}")
+        if self.settings.scenarios and self.first_seed != 0:
+            raise ValueError(f"--seed: fixed scenarios are scenes 0..{len(self.settings.scenarios) - 1} (the run "
+                             f"seed is the repeat), got a first seed {self.first_seed}")
         if not self.families:
             raise ValueError("--families: expected at least one family")
         for name in self.families:
@@ -182,6 +184,8 @@ class SuiteSpec:
 
         for stack in self.stacks:
             check_components(self.settings.run_config(stack, 0))
+        for index in range(len(self.settings.scenarios)):
+            self.settings.start_scene(index)  # a bad name or file: one error before any run
 
     def family_levels(self, family: str) -> tuple[float, ...]:
         return dict(self.levels).get(family, get_family(family).levels)
