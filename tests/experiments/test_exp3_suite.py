@@ -139,3 +139,23 @@ def test_the_report_of_an_exp3_folder_names_its_scenarios_and_seed_rule(exp3_pai
     page = render_report(folder)
     assert "Fixed scenarios (scene seed: scenario) 0: paper-s1; run seed = repeat" in page
     assert "SeedSequence" not in page
+
+
+def test_a_run_that_raises_is_a_counted_failure_not_a_crash(tmp_path, monkeypatch):
+    import afsp.suite.spec as spec
+
+    real = spec.run_closed_loop
+
+    def afsp_raises(scenario, config):
+        if config.stack.name == "afsp":
+            raise RuntimeError("boom")
+        return real(scenario, config)
+
+    monkeypatch.setattr(spec, "run_closed_loop", afsp_raises)
+    result = run_exp3(["paper-s1"], ["mpc", "afsp"], repeats=1, config=CONFIG, workers=1, out=tmp_path)
+    rows = {r["method"]: r for r in result.summary}
+    assert rows["afsp"]["runs"] == 1 and rows["afsp"]["success"] == 0 and rows["afsp"]["ftime"] is None
+    assert rows["afsp"]["failures"]["error"] == 1
+    assert "error" not in rows["mpc"]["failures"] and rows["mpc"]["runs"] == 1
+    failed = next(r for r in result.records if r["method"] == "afsp")
+    assert failed["scenario"] == "paper-s1" and "RuntimeError: boom" in failed["error"]

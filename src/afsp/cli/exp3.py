@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import typer
@@ -64,6 +65,10 @@ def print_exp3(result: Exp3Result) -> None:
         out.print(f"{name.replace('_', ' ')}: ours {ours}, paper {paper}")
     out.print(f"wall time {result.wall_s:.1f} s for {result.sim_s:.0f} s simulated "
               f"(real-time factor {result.real_time_factor:.0f}x)")
+    errors = [r for r in result.records if r.get("error")]
+    if errors:
+        out.print(f"{len(errors)} runs raised or lost their worker (failure 'error' / 'worker-died'); the first: "
+                  f"{errors[0]['error'].splitlines()[0][:300]}")
     if result.suite is not None and result.suite.skipped:
         out.print(f"{result.suite.skipped} of the {len(result.records)} runs were already in the folder (resumed); "
                   "the wall time covers the runs made now")
@@ -138,7 +143,8 @@ def exp3(
         ray_module()  # the missing extra is one line before anything starts
     total = exp3_spec(names, stacks, repeats, config, latencies).total
     folder = ensure_out_dir(out)  # the suite folder: an interrupted exp3 rerun with the same options resumes
-    run = {"workers": workers or None, "out": folder, "engine": engine, "address": address}
+    run = {"workers": workers or None, "out": folder, "engine": engine, "address": address,
+           "command": ["afsp", *sys.argv[1:]]}
     with progress("exp3", total, "runs", transient=json_out, console=console) as tick:
         if latencies:
             sweep = run_latency_sweep(latencies, names, stacks, repeats, config, progress=tick, **run)

@@ -18,7 +18,6 @@ import csv
 import json
 import math
 import statistics
-import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -105,7 +104,7 @@ def summarize(records: Sequence[dict]) -> list[dict]:
                    "success": sum(r["success"] for r in group), "collisions": sum(r["collisions"] for r in group),
                    "failures": {kind: sum(r.get("failure") == kind for r in group) for kind in kinds}}
             for key in METRIC_KEYS:
-                mean, std = _mean_std([r[key] for r in group])
+                mean, std = _mean_std([r.get(key) for r in group])
                 row[key], row[f"{key}_std"] = mean, std
             row["paper"] = PAPER_TABLE.get((scenario, method))
             rows.append(row)
@@ -158,7 +157,7 @@ class _Made:
 
 
 def _run(spec: SuiteSpec, out: Path | None, engine: str, workers: int | None, address: str | None,
-         progress: Callable[[int, int], None] | None) -> _Made:
+         progress: Callable[[int, int], None] | None, command: Sequence[str]) -> _Made:
     """The runs of ``spec`` missing from ``out`` on the engine, then ``spec``'s rows in key order (a folder can
     hold rows of other settings too; they are left out)."""
     if spec.settings.simulator == "carla":
@@ -169,11 +168,20 @@ def _run(spec: SuiteSpec, out: Path | None, engine: str, workers: int | None, ad
         folder = Path(out) if out is not None else Path(scratch)
         before = {RunKey.of(r) for r in read_rows(folder)}
         suite = run_suite(spec, folder, engine=engine, workers=workers, address=address,
-                          command=["afsp", *sys.argv[1:]], progress=progress)
+                          command=command, progress=progress)
         rows = {RunKey.of(r): r for r in read_rows(folder)}
     keys = spec.keys()
-    records = [rows[key] for key in keys]
-    return _Made(records, suite, sum(rows[key]["sim_time"] for key in keys if key not in before))
+    records = [_named(rows[key], spec.settings) for key in keys]
+    return _Made(records, suite, sum(rows[key].get("sim_time") or 0.0 for key in keys if key not in before))
+
+
+def _named(row: dict, settings: RunSettings) -> dict:
+    """A row as the tables read it. A run that raised (or whose worker died) has no record, only its key and
+    ``error``: it is named as a record would be, so the table counts it as a failure of its own kind."""
+    if "scenario" in row:
+        return row
+    return {**row, "scenario": settings.start_scene(row["scene_seed"]).name, "method": row["stack"],
+            "seed": row["run_seed"], "sim_time": 0.0}
 
 
 def run_exp3(
@@ -187,12 +195,13 @@ def run_exp3(
     out: Path | None = None,
     engine: str = "local",
     address: str | None = None,
+    command: Sequence[str] = (),
 ) -> Exp3Result:
     """Run Exp 3 as a suite into the folder ``out`` (None: a temporary one), resuming what it holds.
     ``workers`` defaults to the CPU count; 1 runs in this process. ``wall_s`` and ``sim_s`` cover the runs made
-    now."""
+    now; ``command`` is the command line recorded in the folder's ``suite.json``."""
     loaded = load_distinct(scenarios)  # fails fast, before starting workers
-    made = _run(exp3_spec(scenarios, methods, repeats, config), out, engine, workers, address, progress)
+    made = _run(exp3_spec(scenarios, methods, repeats, config), out, engine, workers, address, progress, command)
     summary = summarize(made.records)
     return Exp3Result(made.records, summary, relative_changes(summary), made.suite.wall_s, made.new_sim_s,
                       scenarios=loaded, suite=made.suite)
@@ -233,7 +242,7 @@ def _sweep_row(group: Sequence[dict], **keys: object) -> dict:
     row.update({"runs": len(group), "success": sum(r["success"] for r in group),
                 "collisions": sum(r["collisions"] for r in group)})
     for key in ("ftime", "mlat", "avg_ld", "z_mean", "cloud_first_used_s", "reference_age_max_s"):
-        values = [r[key] for r in group if not (key == "ftime" and not r["success"])]
+        values = [r.get(key) for r in group if not (key == "ftime" and not r["success"])]
         row[key], row[f"{key}_std"] = _mean_std(values)
     row["faults"] = sum(r.get("faults_total") or 0 for r in group)
     return row
@@ -265,12 +274,13 @@ def run_latency_sweep(
     out: Path | None = None,
     engine: str = "local",
     address: str | None = None,
+    command: Sequence[str] = (),
 ) -> SweepResult:
     """Experiment 3 at each fixed slow-layer latency L [s] (module docstring), as a suite into ``out``. The
     sweep's L replaces the config's latency model; its faults and other runtime options stay."""
     load_distinct(scenarios)
     spec = exp3_spec(scenarios, methods, repeats, config, latencies)
-    made = _run(spec, out, engine, workers, address, progress)
+    made = _run(spec, out, engine, workers, address, progress, command)
     levels = spec.family_levels("latency")
     records = [{**row, "latency_s": row["level"]} for row in made.records]
     # A stack without slow work (pure MPC) drives the same run at every L: its rows stand for every L.
