@@ -63,15 +63,17 @@ def print_exp3(result: Exp3Result) -> None:
         ours = "-" if change["ours_pct"] is None else f"{change['ours_pct']:+.1f} %"
         paper = "-" if change["paper_pct"] is None else f"{change['paper_pct']:+.1f} %"
         out.print(f"{name.replace('_', ' ')}: ours {ours}, paper {paper}")
-    out.print(f"wall time {result.wall_s:.1f} s for {result.sim_s:.0f} s simulated "
-              f"(real-time factor {result.real_time_factor:.0f}x)")
+    if result.suite is None or result.suite.new:
+        out.print(f"wall time {result.wall_s:.1f} s for {result.sim_s:.0f} s simulated "
+                  f"(real-time factor {result.real_time_factor:.0f}x)")
     errors = [r for r in result.records if r.get("error")]
     if errors:
         out.print(f"{len(errors)} runs raised or lost their worker (failure 'error' / 'worker-died'); the first: "
                   f"{errors[0]['error'].splitlines()[0][:300]}")
     if result.suite is not None and result.suite.skipped:
+        made = "the wall time covers the runs made now" if result.suite.new else "no run was made"
         out.print(f"{result.suite.skipped} of the {len(result.records)} runs were already in the folder (resumed); "
-                  "the wall time covers the runs made now")
+                  f"{made}")
 
 
 def print_sweep(result: SweepResult) -> None:
