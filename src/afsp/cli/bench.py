@@ -7,7 +7,7 @@ from rich.console import Console
 from rich.table import Table
 
 from afsp.cli.app import app, print_json, user_errors
-from afsp.cli.options import MPC_SIDE_HELP
+from afsp.cli.options import MPC_SIDE_HELP, MPC_SOLVER_HELP
 
 bench_app = typer.Typer(help="Benchmarks (medians and ratios measured in one run).", no_args_is_help=True)
 app.add_typer(bench_app, name="bench")
@@ -50,14 +50,17 @@ def bench_mpc_command(
     horizon: int = typer.Option(15, "--horizon", min=2, help="Prediction horizon H."),
     obstacles: int = typer.Option(7, "--obstacles", min=0, help="Obstacles around the lane change."),
     mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
+    mpc_solver: str = typer.Option("osqp", "--mpc-solver", help=MPC_SOLVER_HELP),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the obstacle layout."),
     json_out: bool = typer.Option(False, "--json", help="Print machine-readable JSON."),
 ) -> None:
-    """OSQP solve time of the LTV-MPC: a lane change among obstacles, a stopped car on the lane and moving
-    traffic (a lead car to follow, cars passing from behind), each against the p99 <= 10 ms target."""
+    """QP solve time of the LTV-MPC (OSQP, or PIQP with --mpc-solver piqp): a lane change among obstacles, a
+    stopped car on the lane and moving traffic (a lead car to follow, cars passing from behind), each against the
+    p99 <= 10 ms target."""
     from afsp.control import bench_mpc
 
-    result = bench_mpc(solves=solves, horizon=horizon, obstacles=obstacles, seed=seed, side_rule=mpc_side)
+    result = bench_mpc(solves=solves, horizon=horizon, obstacles=obstacles, seed=seed, side_rule=mpc_side,
+                       qp_solver=mpc_solver)
     if json_out:
         print_json(result)
         return

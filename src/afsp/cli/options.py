@@ -65,6 +65,8 @@ DECIDER_CHOICES = ("rules", "scenario", "openai", "replay")
 MPC_SIDE_HELP = ("How the MPC picks the side to pass a stopped obstacle on: reference (default: the side the "
                  "reference passes on, else the cheaper of two solves; the paper's baselines), commit (the "
                  "look-ahead rule, free room and obstacle clusters) or local (plain local avoidance).")
+MPC_SOLVER_HELP = ("The MPC's QP solver: osqp (default, first-order ADMM) or piqp (interior point, the optional "
+                   "afsp[piqp] extra: the steps OSQP needs thousands of iterations for, in 12-25).")
 ASTAR_HEURISTIC_HELP = ("The A* stack's heuristic: plain (default: distance only, the classical A*) or potential "
                         "(plus the repulsive field the Semantic-Guided A* keeps).")
 PLANNER_MOVES_HELP = ("The planners' move set: drivable (default: a lane change spans the rows its smooth reference "

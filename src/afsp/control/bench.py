@@ -229,7 +229,7 @@ def _traffic_sequence(solves: int, slots: int, rng: np.random.Generator, params:
 
 
 def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: int = 0,
-              time_limit: float | None = None, side_rule: str = "reference") -> dict:
+              time_limit: float | None = None, side_rule: str = "reference", qp_solver: str = "osqp") -> dict:
     """Time ``solves`` MPC calls closed-loop against the bicycle at 10 Hz; restart the drive when it ends.
 
     Returns {median_ms, p99_ms, mean_ms, max_ms, total_median_ms, total_p99_ms, solves, horizon, obstacles,
@@ -242,14 +242,15 @@ def bench_mpc(solves: int = 500, horizon: int = 15, obstacles: int = 7, seed: in
     (:func:`_traffic_sequence`: episodes_finished, passes, min_clearance_m, min_time_headway_s,
     standstill_s). ``time_limit`` [s] replaces the MPC's real-time
     limit on a solve (a test of what the controller does, not of how fast, sets it high: on a loaded machine
-    the real-time limit turns slow solves into fallbacks); ``side_rule`` is the MPC's ``--mpc-side``.
+    the real-time limit turns slow solves into fallbacks); ``side_rule`` is the MPC's ``--mpc-side``, ``qp_solver``
+    its ``--mpc-solver``.
     """
     if solves < 1 or horizon < 2 or obstacles < 0:
         raise ValueError("bench_mpc: expected solves >= 1, horizon >= 2, obstacles >= 0")
     rng = np.random.default_rng(seed)
     params = VehicleParams()
     slots = max(10, 3 * min(obstacles, 3) + max(obstacles - 3, 0))
-    config = MPCConfig(horizon=horizon, max_obstacles=slots, side_rule=side_rule,
+    config = MPCConfig(horizon=horizon, max_obstacles=slots, side_rule=side_rule, qp_solver=qp_solver,
                        **({"time_limit": time_limit} if time_limit is not None else {}))
     mpc = LTVMPC(params, config)
     speed = 4.2

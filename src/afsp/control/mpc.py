@@ -20,8 +20,9 @@ v)``, ``u = (a, delta)``, one slack per obstacle slot and step and one road-edge
 ``w_s`` on the lateral (and, scaled by ``longitudinal_factor``, the longitudinal) position error in the
 reference's frame, ``w_psi`` on the heading error, ``w_u`` on the speed error, input magnitudes (steering
 relative to the curvature feed-forward), input rates (the first relative to the previous command) and slacks
-(a small linear plus a heavy quadratic term: see ``MPCConfig.slack_weight`` for why not a large exact
-penalty). Input bounds and rate limits are hard.
+(a small linear plus a heavy quadratic term, or an exact penalty: ``MPCConfig.slack_weight``). The QP is
+therefore always feasible; what makes OSQP slow on some steps is conditioning, not infeasibility (docs/mpc.md,
+"Solve time"). Input bounds and rate limits are hard.
 
 Obstacles. Each obstacle slot and step is one half-space ``n . (c_k - o_k) >= r_o + r_e + d0 - s`` where
 ``c_k`` is the ego footprint disc (radius ``r_e``) nearest to the obstacle at the nominal and ``o_k`` the
@@ -80,9 +81,11 @@ import scipy.sparse as sp
 
 from afsp.control.osqp_guard import checked_update, solver_output_to_stderr
 from afsp.control.passing import FOLLOW, SIDE_RULES, UNDECIDED, PassingSides
-from afsp.control.vehicle import VehicleParams, bicycle_step, steer_for_curvature
+from afsp.control.piqp_backend import PiqpQP
+from afsp.control.vehicle import VehicleParams, steer_for_curvature
 from afsp.scenario.reference import Reference
 from afsp.scenario.state import Control, VehicleState
+from afsp.sim.bicycle import bicycle_step as euler_step
 
 __all__ = ["FOLLOW", "LTVMPC", "MPCConfig", "MPCSolution", "ObstacleCircle", "circles_for_box", "horizon_reference"]
 
@@ -94,6 +97,7 @@ _NU = 2
 _CORNERS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
 """Body corners as (front +1 / rear -1, left +1 / right -1), in the order of the road-edge row groups."""
 
+QP_SOLVERS = ("osqp", "piqp")
 _ACCEPTED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
@@ -128,12 +132,18 @@ class MPCConfig:
     safety_distance: float = 0.5
     """Safety distance d0 added to the obstacle and ego disc radii [m]."""
     slack_weight: float = 5.0
-    """Linear penalty on each obstacle slack [1/m]. Kept small: a large linear weight becomes the dual of
-    every inactive ``s >= 0`` row and OSQP then needs thousands of iterations whenever a constraint is active
-    (measured: p99 > 30 ms with 1000); the quadratic term does the heavy lifting."""
+    """Linear penalty on each obstacle slack [1/m]. The default, small, with the heavy quadratic term below,
+    keeps the behaviour the stacks' regression fixture was recorded with. ``slack_weight = 50,
+    slack_quadratic = 5`` (and the same for the road slack) is an exact penalty instead: a constraint whose
+    multiplier in the hard QP stays below 50 keeps its full clearance (slack 0) and no multiplier grows much
+    past 50 however hopeless the side, which cuts OSQP's iterations on the hard steps two- to tenfold
+    (docs/mpc.md, "Solve time"; a weight of 1000 is too much: every inactive ``s >= 0`` row then carries a dual
+    of 1000 and p99 > 30 ms)."""
     slack_quadratic: float = 500.0
-    """Quadratic penalty on each obstacle slack [1/m^2]; an active multiplier lambda eats lambda / 1000 m of
-    the safety distance (a few cm in a squeeze)."""
+    """Quadratic penalty on each obstacle slack [1/m^2]; an active multiplier lambda eats (lambda - 5) / 1000 m
+    of the safety distance (a few cm in a squeeze). On a side that needs metres of slack (the wrong side of a
+    stopped car, tried by the ``reference`` side rule) it gives multipliers of 1e5-1e6, the cause of OSQP's
+    runs of thousands of iterations there."""
     max_obstacles: int = 10
     """Number of obstacle constraint slots per step; extra obstacles beyond it are dropped, farthest first."""
     ego_circles: int = 5
@@ -159,9 +169,9 @@ class MPCConfig:
     road_margin: float = 0.1
     """Margin between the body's corners and a road edge [m]."""
     road_slack_weight: float = 5.0
-    """Linear penalty on the road-edge slack [1/m] (small for the reason given at ``slack_weight``)."""
+    """Linear penalty on the road-edge slack [1/m] (see ``slack_weight``)."""
     road_slack_quadratic: float = 500.0
-    """Quadratic penalty on the road-edge slack [1/m^2]."""
+    """Quadratic penalty on the road-edge slack [1/m^2] (see ``slack_quadratic``)."""
     pass_speed_max: float = 1.0
     """Obstacles slower than this [m/s] (stopped cars, static objects) get a committed passing side; faster
     ones keep the ordinary normal, so the ego follows them rather than swerving."""
@@ -196,6 +206,11 @@ class MPCConfig:
     ``pass_speed_max`` only; stopped ones keep the passing rules."""
     standstill_gap: float = 2.0
     """Bumper-to-bumper gap [m] the headway law keeps at standstill behind a lead car."""
+    qp_solver: str = "osqp"
+    """The QP solver: ``osqp`` (default; first-order ADMM, warm-started) or ``piqp`` (an interior-point method,
+    the optional ``afsp[piqp]`` extra: :mod:`afsp.control.piqp_backend`), which solves the steps that take OSQP
+    thousands of iterations in 12-25 (docs/mpc.md). ``eps_abs``/``eps_rel``/``max_iter`` apply to both;
+    ``check_termination`` and OSQP's own time limit to OSQP only (the wall-time check after a solve to both)."""
     side_rule: str = "reference"
     """How a slow obstacle in the corridor gets its passing side (:mod:`afsp.control.passing`): ``reference``
     (default: the reference's side, else the cheaper of two solves; the paper's baselines), ``commit`` (the
@@ -229,6 +244,8 @@ class MPCConfig:
         if not (self.wait_standoff >= 0 and self.time_headway > 0 and self.standstill_gap >= 0):
             raise ValueError("MPCConfig.wait_standoff/time_headway/standstill_gap: expected wait_standoff >= 0 m, "
                              "time_headway > 0 s and standstill_gap >= 0 m")
+        if self.qp_solver not in QP_SOLVERS:
+            raise ValueError(f"--mpc-solver: expected one of {', '.join(QP_SOLVERS)}, got {self.qp_solver!r}")
         if self.side_rule not in SIDE_RULES:
             raise ValueError(f"--mpc-side: expected one of {', '.join(SIDE_RULES)}, got {self.side_rule!r}")
 
@@ -460,15 +477,30 @@ class LTVMPC:
         self._A_work = self._A0.copy()
         self._p_diag_pos = np.flatnonzero(self._P0.indices == p_cols)
         self._p_diag_col = p_cols[self._p_diag_pos]
+        self._p_rows, self._p_cols = self._P0.indices.astype(np.intp), p_cols
+        self._a_rows = self._A0.indices.astype(np.intp)
+        self._a_cols = np.repeat(np.arange(self._nvar), np.diff(self._A0.indptr))
         self._xbar = np.zeros(self._nvar)
-        self._solver = osqp.OSQP()
-        self._solver.setup(
-            self._P0, np.zeros(self._nvar), self._A0, self._l0, self._u0,
-            eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter, time_limit=cfg.time_limit,
-            check_termination=cfg.check_termination,
-            warm_starting=True, polishing=False, verbose=False,
-        )
+        self._build_cost_constants()
+        self._osqp = cfg.qp_solver == "osqp"
+        if self._osqp:
+            self._solver = osqp.OSQP()
+            self._solver.setup(
+                self._P0, np.zeros(self._nvar), self._A0, self._l0, self._u0,
+                eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter, time_limit=cfg.time_limit,
+                check_termination=cfg.check_termination,
+                warm_starting=True, polishing=False, verbose=False,
+            )
+        else:
+            # rows that bound one variable: the inputs, the obstacle slacks and the road slacks (s >= 0)
+            box_rows = np.concatenate([np.arange(self._r_inp, self._r_rate), np.arange(self._r_slk, self._r_road),
+                                       np.arange(self._r_road + 4 * h, self._ncon)])
+            box_cols = np.concatenate([np.arange(self._iu, self._is), np.arange(self._is, self._ir),
+                                       np.arange(self._ir, self._nvar)])
+            self._solver = PiqpQP(self._P0, self._A0, self._r_inp, box_rows, box_cols, eps_abs=cfg.eps_abs,
+                                  eps_rel=cfg.eps_rel, max_iter=cfg.max_iter)
 
+        self._osqp_time_limit = cfg.time_limit
         self._plan_inputs: np.ndarray | None = None
         self._plan_age = 0
         self._last_command: Control | None = None
@@ -485,6 +517,9 @@ class LTVMPC:
         """(n, 5) obstacles [x, y, radius, vx, vy] the last solve constrained."""
         self.last_speed_cap: float = math.inf
         """The speed cap [m/s] of the time-headway law in the last solve (inf: no lead car followed)."""
+        self.last_slack: float = 0.0
+        """The largest obstacle slack [m] of the last accepted plan: how far it eats into the safety distance
+        (0 while every clearance is kept; NaN after a fallback)."""
 
     # -- indices
     def _z(self, k: np.ndarray | int, i: int) -> np.ndarray:
@@ -496,6 +531,38 @@ class LTVMPC:
     def _s(self, k: np.ndarray, m: np.ndarray) -> np.ndarray:
         # k in 1..H, m in 0..M-1
         return self._is + (np.asarray(k) - 1) * self._m + np.asarray(m)
+
+    def _build_cost_constants(self) -> None:
+        """The cost entries that depend on the configuration only (and on whether there is a previous command)."""
+        cfg, h, gp = self.config, self._h, self._pp.groups
+        wk = np.ones(h)
+        wk[-1] = cfg.terminal_factor
+        self._wk = wk
+        k1 = np.arange(1, h + 1)
+        self._iz = [self._z(k1, i) for i in range(_NX)]
+        self._iu_steer = self._u(np.arange(h), 1)
+        self._q_psi, self._q_v = -2 * cfg.w_psi * wk, -2 * cfg.w_u * wk
+        self._pv_const = {}
+        for no_prev in (False, True):
+            pv = np.zeros(self._pp.size)
+            pv[gp["pp"]] = 2 * cfg.w_psi * wk
+            pv[gp["vv"]] = 2 * cfg.w_u * wk
+            for jn, (w_mag, w_rate) in enumerate(((cfg.w_accel, cfg.w_accel_rate), (cfg.w_steer, cfg.w_steer_rate))):
+                diag = np.full(h, 2 * (w_mag + 2 * w_rate))
+                diag[-1] -= 2 * w_rate  # the last input has only one rate term
+                if no_prev:  # nor has the first one without a previous command
+                    diag[0] -= 2 * w_rate
+                pv[gp[f"u{jn}"]] = diag
+                pv[gp[f"u{jn}_off"]] = -2 * w_rate
+            if self._m > 0:
+                pv[gp["ss"]] = 2 * cfg.slack_quadratic
+            pv[gp["rr"]] = 2 * cfg.road_slack_quadratic
+            self._pv_const[no_prev] = pv
+        q = np.zeros(self._nvar)
+        if self._m > 0:
+            q[self._is : self._ir] = cfg.slack_weight
+        q[self._ir :] = cfg.road_slack_weight
+        self._q_const = q
 
     def _build_pattern(self) -> None:
         h, m = self._h, self._m
@@ -653,16 +720,19 @@ class LTVMPC:
                 href = horizon_reference(state, reference, self._h, self.config.dt, self.last_speed_cap)
             passes = 1 if self._plan_inputs is not None else self.config.cold_start_iterations
             t_qp = time.perf_counter()
+            # One real-time budget for the whole step: with two side trials (and a follow re-solve) each OSQP call
+            # gets what the earlier ones left, so their sum never exceeds ``time_limit`` when one of them is usable.
+            deadline = t_qp + self.config.time_limit
             undecided = sides == UNDECIDED
             if undecided.any():
                 # No side from the reference: solve for each and keep the cheaper plan (then remembered).
                 trials = []
-                for side in (1, -1):
+                preferred = int(np.sign(self._sides.preferred[undecided].sum()))
+                for side in self._trial_order(state, obs, undecided, preferred):
                     trial_sides = np.where(undecided, side, sides)
-                    outcome = self._passes(state, st, href, obs, trial_sides, road_now, u_prev, passes)
+                    outcome = self._passes(state, st, href, obs, trial_sides, road_now, u_prev, passes, deadline)
                     trials.append((outcome, side, trial_sides))
                 usable = [t for t in trials if t[0][1] in _ACCEPTED and t[0][3] is not None]
-                preferred = int(np.sign(self._sides.preferred[undecided].sum()))
                 margin = self.config.side_switch_margin
 
                 def cost(trial) -> float:  # the side chosen before keeps a head start (hysteresis)
@@ -674,12 +744,13 @@ class LTVMPC:
                     # Neither side can be passed within the horizon: stay behind (and decide again later).
                     sides = np.where(undecided, FOLLOW, sides)
                     status, status_val, iters, x, _ = self._passes(state, st, href, obs, sides, road_now, u_prev,
-                                                                   passes)
+                                                                   passes, deadline)
                 elif usable:
                     self._sides.remember(obs, ids, undecided, side, self.solves)
                 self.last_sides = sides
             else:
-                status, status_val, iters, x, _ = self._passes(state, st, href, obs, sides, road_now, u_prev, passes)
+                status, status_val, iters, x, _ = self._passes(state, st, href, obs, sides, road_now, u_prev, passes,
+                                                               deadline)
                 self._reopen_blocked_sides(x, obs, ids, status_val)
             solve_ms = (time.perf_counter() - t_qp) * 1e3
         except Exception as exc:  # noqa: BLE001 - the control loop must never see a solver exception
@@ -705,6 +776,7 @@ class LTVMPC:
             self.inaccurate += 1
             reason = "accepted solved inaccurate"
 
+        self.last_slack = float(np.max(x[self._is : self._ir], initial=0.0))
         inputs = self._project_inputs(x[self._iu : self._is].reshape(self._h, _NU), u_prev)
         self._plan_inputs = inputs
         self._plan_age = 0
@@ -749,15 +821,28 @@ class LTVMPC:
         slack = x[self._is : self._ir].reshape(self._h, self._m)[:, : len(which)]
         return float(slack[:, which].max()) if which.any() else 0.0
 
+    def _trial_order(self, state: VehicleState, obs: np.ndarray, undecided: np.ndarray, preferred: int) -> tuple:
+        """The order of the two side trials: the side chosen before, else the side of the undecided obstacles
+        the ego is on, else left. The first trial has the whole budget, the second what is left of it."""
+        first = preferred or int(np.sign(state.y - float(np.mean(obs[undecided, 1])))) or 1
+        return first, -first
+
     def _passes(self, state: VehicleState, st: np.ndarray, href: np.ndarray, obs: np.ndarray, sides: np.ndarray,
-                road: tuple[float, float] | None, u_prev: Control | None, passes: int) -> tuple:
-        """Linearise and solve ``passes`` times: (status, status value, iterations, solution or None,
-        objective; infinite when not solved)."""
+                road: tuple[float, float] | None, u_prev: Control | None, passes: int,
+                deadline: float = math.inf) -> tuple:
+        """Linearise and solve ``passes`` times, OSQP's time limit being what is left until ``deadline``
+        (``time.perf_counter`` seconds): (status, status value, iterations, solution or None, objective;
+        infinite when not solved)."""
         ubar = self._nominal_inputs(href)
         status, status_val, iters, x, objective = "", None, 0, None, math.inf
         for _ in range(passes):
             zbar = self._rollout(state, ubar)
             self._update_qp(st, zbar, ubar, href, obs, sides, road, u_prev)
+            budget = max(min(self.config.time_limit, deadline - time.perf_counter()), 1e-6)
+            # a settings update costs ~0.1 ms: only when the budget is really shorter
+            if self._osqp and abs(budget - self._osqp_time_limit) > 1e-3:
+                self._solver.update_settings(time_limit=budget)
+                self._osqp_time_limit = budget
             with solver_output_to_stderr():
                 res = self._solver.solve(raise_error=False)
             status, status_val, iters = res.info.status, res.info.status_val, res.info.iter
@@ -798,12 +883,12 @@ class LTVMPC:
 
     def _rollout(self, state: VehicleState, inputs: np.ndarray) -> np.ndarray:
         out = np.empty((inputs.shape[0] + 1, _NX))
-        cur = state
-        out[0] = (cur.x, cur.y, cur.psi, cur.v)
-        for k in range(inputs.shape[0]):
-            cur = bicycle_step(cur, Control(float(inputs[k, 0]), float(inputs[k, 1])), self.config.dt,
-                               self.params)
-            out[k + 1] = (cur.x, cur.y, cur.psi, cur.v)
+        cur = (state.x, state.y, state.psi, state.v)
+        out[0] = cur
+        dt, length = self.config.dt, self.params.length
+        for k, (accel, steer) in enumerate(inputs.tolist()):  # the scalar step: no state objects per step
+            cur = euler_step(*cur, accel, steer, dt, length)
+            out[k + 1] = cur
         return out
 
     def _update_qp(self, st: np.ndarray, zbar: np.ndarray, ubar: np.ndarray, href: np.ndarray,
@@ -920,12 +1005,11 @@ class LTVMPC:
                 else:
                     lo[rows] = edge_lo - offset
 
-        # --- cost
-        pv = np.zeros(self._pp.size)
+        # --- cost (the parts that do not depend on the reference or the previous command are built once)
+        pv = self._pv_const[u_prev is None].copy()
         gp = self._pp.groups
-        q = np.zeros(self._nvar)
-        wk = np.ones(h)
-        wk[-1] = cfg.terminal_factor
+        q = self._q_const.copy()
+        wk = self._wk
         pr = href[1:]
         c_r, s_r = np.cos(pr[:, 2]), np.sin(pr[:, 2])
         w_lat = cfg.w_s * wk
@@ -934,32 +1018,16 @@ class LTVMPC:
         qxy = (w_lon - w_lat) * c_r * s_r
         qyy = w_lon * s_r**2 + w_lat * c_r**2
         pv[gp["xx"]], pv[gp["xy"]], pv[gp["yy"]] = 2 * qxx, 2 * qxy, 2 * qyy
-        pv[gp["pp"]] = 2 * cfg.w_psi * wk
-        pv[gp["vv"]] = 2 * cfg.w_u * wk
-        k1 = np.arange(1, h + 1)
-        q[self._z(k1, 0)] = -2 * (qxx * pr[:, 0] + qxy * pr[:, 1])
-        q[self._z(k1, 1)] = -2 * (qxy * pr[:, 0] + qyy * pr[:, 1])
-        q[self._z(k1, 2)] = -2 * cfg.w_psi * wk * pr[:, 2]
-        q[self._z(k1, 3)] = -2 * cfg.w_u * wk * pr[:, 4]
+        iz = self._iz
+        q[iz[0]] = -2 * (qxx * pr[:, 0] + qxy * pr[:, 1])
+        q[iz[1]] = -2 * (qxy * pr[:, 0] + qyy * pr[:, 1])
+        q[iz[2]] = self._q_psi * pr[:, 2]
+        q[iz[3]] = self._q_v * pr[:, 4]
         steer_ff = np.array([steer_for_curvature(float(kp), prm) for kp in href[:h, 3]])
-        ks = np.arange(h)
-        pairs = ((cfg.w_accel, cfg.w_accel_rate), (cfg.w_steer, cfg.w_steer_rate))
-        for jn, (w_mag, w_rate) in enumerate(pairs):
-            diag = np.full(h, 2 * (w_mag + 2 * w_rate))
-            diag[-1] -= 2 * w_rate  # the last input has only one rate term
-            if u_prev is None:
-                diag[0] -= 2 * w_rate
-            pv[gp[f"u{jn}"]] = diag
-            pv[gp[f"u{jn}_off"]] = -2 * w_rate
-            target = steer_ff if jn == 1 else np.zeros(h)
-            q[self._u(ks, jn)] = -2 * w_mag * target
-            if u_prev is not None:
-                q[self._u(0, jn)] += -2 * w_rate * (u_prev.accel if jn == 0 else u_prev.steer)
-        if m > 0:
-            pv[gp["ss"]] = 2 * cfg.slack_quadratic
-            q[self._is : self._ir] = cfg.slack_weight
-        pv[gp["rr"]] = 2 * cfg.road_slack_quadratic
-        q[self._ir :] = cfg.road_slack_weight
+        q[self._iu_steer] = -2 * cfg.w_steer * steer_ff
+        if u_prev is not None:
+            q[self._u(0, 0)] += -2 * cfg.w_accel_rate * u_prev.accel
+            q[self._u(0, 1)] += -2 * cfg.w_steer_rate * u_prev.steer
 
         # The QP is solved in deviations d = x - xbar from the nominal (slacks: xbar = 0), so every variable
         # is O(1) wherever the car is on the map: 0.5 d'Pd + (q + P xbar)'d, l - A xbar <= A d <= u - A xbar.
@@ -969,11 +1037,17 @@ class LTVMPC:
         px, ax = pv[self._p_order], av[self._a_order]
         self._P_work.data[:] = px
         self._A_work.data[:] = ax
-        p_xbar = self._P_work @ xbar + self._P_work.T @ xbar
+        # P xbar with P given by its upper triangle, and A xbar, on the fixed patterns: bincount over the CSC
+        # entries adds in the same order as scipy's matvec (same floats) without building P' on every call
+        p_xbar = (np.bincount(self._p_rows, px * xbar[self._p_cols], self._nvar)
+                  + np.bincount(self._p_cols, px * xbar[self._p_rows], self._nvar))
         p_xbar[self._p_diag_col] -= px[self._p_diag_pos] * xbar[self._p_diag_col]
-        a_xbar = self._A_work @ xbar
-        checked_update(self._solver, q=q + p_xbar, l=lo - a_xbar, u=up - a_xbar, Px=px, Ax=ax)
-        self._solver.warm_start(x=np.zeros(self._nvar))
+        a_xbar = np.bincount(self._a_rows, ax * xbar[self._a_cols], self._ncon)
+        if self._osqp:
+            checked_update(self._solver, q=q + p_xbar, l=lo - a_xbar, u=up - a_xbar, Px=px, Ax=ax)
+            self._solver.warm_start(x=np.zeros(self._nvar))
+        else:
+            self._solver.update(q=q + p_xbar, l=lo - a_xbar, u=up - a_xbar, Px=px, Ax=ax)
 
     def _project_inputs(self, raw: np.ndarray, u_prev: Control | None) -> np.ndarray:
         """Clip the plan into the hard bounds and rate limits (removes OSQP's ~eps_abs residuals)."""
@@ -995,6 +1069,7 @@ class LTVMPC:
     def _fallback(self, state: VehicleState, u_prev: Control | None, reason: str, t_start: float,
                   solve_ms: float, status: str = "") -> MPCSolution:
         self.fallbacks += 1
+        self.last_slack = math.nan
         cfg, prm = self.config, self.params
         h, dt = self._h, cfg.dt
         inputs: np.ndarray | None = None
