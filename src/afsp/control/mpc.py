@@ -346,16 +346,20 @@ def _validate_reference(reference: Reference) -> np.ndarray:
     return reference.as_array()
 
 
-def horizon_reference(state: VehicleState, reference: Reference, horizon: int, dt: float,
-                      speed_cap: float = math.inf) -> np.ndarray:
-    """Sample ``horizon + 1`` reference points: the ego's projection on the path, then ``v_ref * dt`` steps.
+_geometry_cache: tuple[np.ndarray, tuple] | None = None
 
-    ``speed_cap`` [m/s] bounds the reference speed (and so the steps) everywhere, e.g. behind a lead car.
 
-    Past the path's end the last point is extended along its heading. Headings are unwrapped and shifted by a
-    multiple of 2 pi so that the first one lies within pi of the ego's heading.
-    """
-    ref = _validate_reference(reference)
+def _reference_geometry(ref: np.ndarray) -> tuple:
+    """The path's distinct points, segments, segment lengths, arc length at the nodes and unwrapped headings.
+
+    A Reference's samples are a read-only array that lives as long as the reference, and the closed loop tracks
+    one reference for many steps (the MPC asks twice per step behind a lead car): the last result is kept for
+    that array object and reused while the same array comes again."""
+    global _geometry_cache
+    cached = _geometry_cache
+    if cached is not None and cached[0] is ref:
+        return cached[1]
+    raw = ref
     seg = np.diff(ref[:, :2], axis=0)
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
     keep = np.concatenate(([True], seg_len > 1e-9))
@@ -366,6 +370,22 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
     if ref.shape[0] < 2:
         raise ValueError("reference: expected at least two distinct points")
     s_nodes = np.concatenate(([0.0], np.cumsum(seg_len)))
+    out = (ref, seg, seg_len, s_nodes, np.unwrap(ref[:, 2]))
+    if not raw.flags.writeable:  # only a read-only array cannot change under the cache
+        _geometry_cache = (raw, out)
+    return out
+
+
+def horizon_reference(state: VehicleState, reference: Reference, horizon: int, dt: float,
+                      speed_cap: float = math.inf) -> np.ndarray:
+    """Sample ``horizon + 1`` reference points: the ego's projection on the path, then ``v_ref * dt`` steps.
+
+    ``speed_cap`` [m/s] bounds the reference speed (and so the steps) everywhere, e.g. behind a lead car.
+
+    Past the path's end the last point is extended along its heading. Headings are unwrapped and shifted by a
+    multiple of 2 pi so that the first one lies within pi of the ego's heading.
+    """
+    ref, seg, seg_len, s_nodes, psi_nodes = _reference_geometry(_validate_reference(reference))
     rel = np.array([state.x, state.y]) - ref[:-1, :2]
     t = np.clip(np.einsum("ij,ij->i", rel, seg) / seg_len**2, 0.0, 1.0)
     foot = ref[:-1, :2] + seg * t[:, None]
@@ -373,7 +393,6 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
     i = int(np.argmin(d2))
     s = s_nodes[i] + t[i] * seg_len[i]
 
-    psi_nodes = np.unwrap(ref[:, 2])
     s_end = s_nodes[-1]
     s_k = np.empty(horizon + 1)
     s_k[0] = s
@@ -1052,19 +1071,24 @@ class LTVMPC:
     def _project_inputs(self, raw: np.ndarray, u_prev: Control | None) -> np.ndarray:
         """Clip the plan into the hard bounds and rate limits (removes OSQP's ~eps_abs residuals)."""
         prm, cfg = self.params, self.config
-        lo = np.array([prm.accel_min, -prm.steer_max])
-        hi = np.array([prm.accel_max, prm.steer_max])
-        rate = np.array([prm.jerk_max, prm.steer_rate_max])
-        out = np.empty_like(raw)
-        prev = None if u_prev is None else np.array([u_prev.accel, u_prev.steer])
-        for k in range(raw.shape[0]):
-            lo_k, hi_k = lo, hi
-            if prev is not None:
-                step = rate * (cfg.control_period if k == 0 else cfg.dt)
-                lo_k, hi_k = np.maximum(lo, prev - step), np.minimum(hi, prev + step)
-            out[k] = np.clip(raw[k], lo_k, hi_k)
-            prev = out[k]
-        return out
+        lo = (prm.accel_min, -prm.steer_max)
+        hi = (prm.accel_max, prm.steer_max)
+        rate = (prm.jerk_max, prm.steer_rate_max)
+        rows = []
+        prev = None if u_prev is None else (u_prev.accel, u_prev.steer)
+        # plain floats: 15 x 2 values, where numpy's per-call overhead was most of the time
+        for k, row in enumerate(raw.tolist()):
+            period = cfg.control_period if k == 0 else cfg.dt
+            cur = []
+            for j in range(_NU):
+                lo_j, hi_j = lo[j], hi[j]
+                if prev is not None:
+                    step = rate[j] * period
+                    lo_j, hi_j = max(lo_j, prev[j] - step), min(hi_j, prev[j] + step)
+                cur.append(min(max(row[j], lo_j), hi_j))
+            rows.append(cur)
+            prev = cur
+        return np.array(rows, dtype=float).reshape(raw.shape)
 
     def _fallback(self, state: VehicleState, u_prev: Control | None, reason: str, t_start: float,
                   solve_ms: float, status: str = "") -> MPCSolution:
