@@ -61,7 +61,8 @@ bounds are infinite.
 
 Failure policy: OSQP statuses ``solved`` and ``solved inaccurate`` (the latter only with a finite
 solution; counted in ``inaccurate``) are accepted; anything else, an exception, a non-finite input or a
-wall time over ``time_limit`` triggers the fallback: the last accepted plan shifted by the time elapsed
+wall time over ``time_limit`` (one budget per step: side trials and a follow re-solve share it, each OSQP call
+getting what the earlier ones left) triggers the fallback: the last accepted plan shifted by the time elapsed
 since it was made, and once that plan is used up, or when there is none, a jerk-limited stop at
 ``VehicleParams.comfort_decel`` with the steering straightened. Inputs are always projected onto the hard
 bounds and rate limits before they are returned.
