@@ -5,8 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from afsp.control import LTVMPC, MPCConfig, VehicleParams, circles_for_box, lane_keeping_reference
+from afsp.control.mpc import _interp_one
 from afsp.scenario.state import VehicleState
 
 PARAMS = VehicleParams()
@@ -122,3 +125,16 @@ def test_piqp_failure_is_a_fallback_not_an_accepted_plan():
     pytest.importorskip("piqp")
     sol, mpc, _ = solve_once(MPCConfig(time_limit=5.0, qp_solver="piqp", max_iter=1), *BESIDE)
     assert sol.used_fallback and "piqp" in sol.reason and mpc.failures == 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(0.01, 50.0), min_size=1, max_size=12), st.lists(st.floats(-20.0, 20.0), min_size=13,
+                                                                           max_size=13), st.floats(-10.0, 400.0),
+       st.integers(0, 12))
+def test_the_scalar_interpolation_is_numpys_to_the_last_bit(steps, values, x, node):
+    # horizon_reference interpolates the speed 15 times a step in Python; the static regression fixture needs
+    # the very same doubles numpy.interp gives, at nodes, between them and off both ends.
+    xp = np.concatenate(([0.0], np.cumsum(steps)))
+    fp = np.array(values[: xp.size])
+    for point in (x, float(xp[min(node, xp.size - 1)])):
+        assert _interp_one(point, xp.tolist(), fp.tolist()) == float(np.interp(point, xp, fp))

@@ -70,6 +70,7 @@ bounds and rate limits before they are returned.
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 import time
@@ -377,6 +378,34 @@ def _reference_geometry(ref: np.ndarray) -> tuple:
     return out
 
 
+def _reference_lists(ref: np.ndarray, s_nodes: np.ndarray) -> tuple[list[float], list[float]]:
+    """Arc length and speed at the nodes as Python lists (kept with the cached geometry)."""
+    global _lists_cache
+    cached = _lists_cache
+    if cached is not None and cached[0] is s_nodes:
+        return cached[1]
+    out = (s_nodes.tolist(), ref[:, 4].tolist())
+    _lists_cache = (s_nodes, out)
+    return out
+
+
+_lists_cache: tuple[np.ndarray, tuple] | None = None
+
+
+def _interp_one(x: float, xp: list[float], fp: list[float]) -> float:
+    """``numpy.interp`` at one point, with numpy's case analysis and arithmetic (the same double), without its
+    per-call overhead (the horizon loop asks 15 times a step)."""
+    if x < xp[0]:
+        return fp[0]
+    if x > xp[-1]:
+        return fp[-1]
+    j = bisect.bisect_right(xp, x) - 1
+    if j == len(xp) - 1 or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
+
+
 def horizon_reference(state: VehicleState, reference: Reference, horizon: int, dt: float,
                       speed_cap: float = math.inf) -> np.ndarray:
     """Sample ``horizon + 1`` reference points: the ego's projection on the path, then ``v_ref * dt`` steps.
@@ -395,11 +424,12 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
     s = s_nodes[i] + t[i] * seg_len[i]
 
     s_end = s_nodes[-1]
-    s_k = np.empty(horizon + 1)
-    s_k[0] = s
+    s_list, v_list = _reference_lists(ref, s_nodes)
+    s_k = [float(s)]
     for k in range(horizon):
-        v_here = min(float(np.interp(s_k[k], s_nodes, ref[:, 4])), speed_cap)
-        s_k[k + 1] = s_k[k] + max(v_here, 0.0) * dt
+        v_here = min(_interp_one(s_k[k], s_list, v_list), speed_cap)
+        s_k.append(s_k[k] + max(v_here, 0.0) * dt)
+    s_k = np.array(s_k)
     out = np.empty((horizon + 1, 5))
     for col, values in ((0, ref[:, 0]), (1, ref[:, 1]), (2, psi_nodes), (3, ref[:, 3]), (4, ref[:, 4])):
         out[:, col] = np.interp(s_k, s_nodes, values)
