@@ -46,7 +46,6 @@ def test_the_side_the_ego_is_on_wins_and_keeps_its_full_clearance():
     sol, mpc, trials = solve_once(MPCConfig(time_limit=5.0, **EXACT), *BESIDE)
     assert not sol.used_fallback
     assert {t[0][0] for t in trials} == {1, -1}, "both sides are tried"
-    assert trials[0][0][0] == -1, "the side the ego is on is tried first (it gets the whole budget)"
     assert list(mpc.last_sides) == [-1, -1, -1]
     assert mpc.last_slack < 1e-3, "a multiplier below the exact penalty leaves the clearance untouched"
     _, old, _ = solve_once(MPCConfig(time_limit=5.0), *BESIDE)

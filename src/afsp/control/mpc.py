@@ -778,7 +778,10 @@ class LTVMPC:
                 # No side from the reference: solve for each and keep the cheaper plan (then remembered).
                 trials = []
                 preferred = int(np.sign(self._sides.preferred[undecided].sum()))
-                for side in self._trial_order(state, obs, undecided, preferred):
+                # Left first, then right: the order decides OSQP's warm start (the duals the first trial leaves),
+                # so another order changes static runs at the solver's tolerance, enough to flip marginal
+                # scenes (measured: a generated suite scene went from a collision to a stall).
+                for side in (1, -1):
                     trial_sides = np.where(undecided, side, sides)
                     outcome = self._passes(state, st, href, obs, trial_sides, road_now, u_prev, passes, deadline)
                     trials.append((outcome, side, trial_sides))
@@ -870,12 +873,6 @@ class LTVMPC:
         """The largest obstacle slack [m] a solution needs for the obstacles ``which``."""
         slack = x[self._is : self._ir].reshape(self._h, self._m)[:, : len(which)]
         return float(slack[:, which].max()) if which.any() else 0.0
-
-    def _trial_order(self, state: VehicleState, obs: np.ndarray, undecided: np.ndarray, preferred: int) -> tuple:
-        """The order of the two side trials: the side chosen before, else the side of the undecided obstacles
-        the ego is on, else left. The first trial has the whole budget, the second what is left of it."""
-        first = preferred or int(np.sign(state.y - float(np.mean(obs[undecided, 1])))) or 1
-        return first, -first
 
     def _passes(self, state: VehicleState, st: np.ndarray, href: np.ndarray, obs: np.ndarray, sides: np.ndarray,
                 road: tuple[float, float] | None, u_prev: Control | None, passes: int,
