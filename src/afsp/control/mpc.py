@@ -531,6 +531,7 @@ class LTVMPC:
         self._a_rows = self._A0.indices.astype(np.intp)
         self._a_cols = np.repeat(np.arange(self._nvar), np.diff(self._A0.indptr))
         self._xbar = np.zeros(self._nvar)
+        self._objective_offset = 0.0
         self._build_cost_constants()
         self._osqp = cfg.qp_solver == "osqp"
         if self._osqp:
@@ -896,7 +897,7 @@ class LTVMPC:
             x = None if res.x is None else res.x + self._xbar
             if status_val not in _ACCEPTED or x is None or not np.all(np.isfinite(x)):
                 return status, status_val, iters, x, math.inf
-            objective = float(res.info.obj_val)
+            objective = float(res.info.obj_val) + self._objective_offset
             ubar = x[self._iu : self._is].reshape(self._h, _NU).copy()
         return status, status_val, iters, x, objective
 
@@ -1090,6 +1091,9 @@ class LTVMPC:
                   + np.bincount(self._p_cols, px * xbar[self._p_rows], self._nvar))
         p_xbar[self._p_diag_col] -= px[self._p_diag_pos] * xbar[self._p_diag_col]
         a_xbar = np.bincount(self._a_rows, ax * xbar[self._a_cols], self._ncon)
+        # The solver's objective leaves out the nominal's own cost; side trials with different nominals (a
+        # cold start's second pass) are compared on the whole 0.5 x'Px + q'x.
+        self._objective_offset = float(xbar @ (0.5 * p_xbar + q))
         if self._osqp:
             checked_update(self._solver, q=q + p_xbar, l=lo - a_xbar, u=up - a_xbar, Px=px, Ax=ax)
             self._solver.warm_start(x=np.zeros(self._nvar))
