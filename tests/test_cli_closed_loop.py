@@ -41,6 +41,8 @@ def test_run_prints_the_record_and_writes_a_gif(tmp_path):
         (["exp3", "--methods", "mpc,foo"], "--method"),
         (["exp3", "--engine", "spark"], "--engine"),
         (["exp3", "--address", "auto"], "--address"),
+        (["run", "--mpc-solver", "cvxpy"], "--mpc-solver"),
+        (["exp3", "--mpc-solver", "cvxpy"], "--mpc-solver"),
     ],
 )
 def test_bad_closed_loop_options_give_one_line_and_exit_2(args, message):
@@ -48,6 +50,15 @@ def test_bad_closed_loop_options_give_one_line_and_exit_2(args, message):
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in result.stderr
+
+
+def test_run_with_the_interior_point_solver_drives_like_osqp():
+    """--mpc-solver piqp reaches the same outcome as the default OSQP (the two differ by their 1e-3 tolerances)."""
+    pytest.importorskip("piqp")
+    args = ("run", "--scenario", "paper-s1", "--method", "mpc", "--sim", "kinematic", "--json")
+    osqp, piqp = (json.loads(afsp(*args, *extra).stdout) for extra in ((), ("--mpc-solver", "piqp")))
+    assert piqp["success"] and piqp["collisions"] == 0 and piqp["mpc_fallbacks"] == 0
+    assert abs(piqp["ftime"] - osqp["ftime"]) <= 0.2 and abs(piqp["min_clearance"] - osqp["min_clearance"]) < 0.05
 
 
 def test_exp3_with_one_repeat_writes_records_csv_table_and_figures(tmp_path):

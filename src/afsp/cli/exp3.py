@@ -13,6 +13,7 @@ from afsp.cli.app import UsageError, app, ensure_out_dir, print_json, user_error
 from afsp.cli.options import (
     ASTAR_HEURISTIC_HELP,
     MPC_SIDE_HELP,
+    MPC_SOLVER_HELP,
     PLANNER_MOVES_HELP,
     mpc_config,
     parse_latencies,
@@ -118,6 +119,7 @@ def exp3(
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Refine theta in afsp's slow layer."),
     jpeg: bool = typer.Option(True, "--jpeg/--no-jpeg", help="Record the JPEG size of each decision's front frame."),
     mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
+    mpc_solver: str = typer.Option("osqp", "--mpc-solver", help=MPC_SOLVER_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     planner_moves: str = typer.Option("drivable", "--planner-moves", help=PLANNER_MOVES_HELP),
     engine: str = typer.Option("local", "--engine", help="local (a process pool) or ray (needs the [ray] extra)."),
@@ -132,7 +134,7 @@ def exp3(
     config = RunConfig(stack=stack_config("afsp", theta=theta, guide=guide, decider=decider, base_url=base_url,
                                           model=model, cassette=cassette, refine=refine,
                                           astar_heuristic=astar_heuristic, planner_moves=planner_moves),
-                       simulator=sim, mpc=mpc_config(mpc_side),
+                       simulator=sim, mpc=mpc_config(mpc_side, mpc_solver),
                        runtime=runtime_config(latency=latency, slow_delay=slow_delay, fault=fault, jpeg_compare=jpeg))
     names = [s.strip() for s in scenarios.split(",") if s.strip()]
     stacks = parse_methods(methods)
@@ -176,6 +178,7 @@ def demo(
     scenario: str = typer.Option("paper-s1", "--scenario", "-s", help="Scenario to drive."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the runs."),
     mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
+    mpc_solver: str = typer.Option("osqp", "--mpc-solver", help=MPC_SOLVER_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     planner_moves: str = typer.Option("drivable", "--planner-moves", help=PLANNER_MOVES_HELP),
     json_out: bool = typer.Option(False, "--json", help="Print the three run records as JSON."),
@@ -185,7 +188,7 @@ def demo(
 
     check_out_dir(out)
     config = RunConfig(stack=stack_config(astar_heuristic=astar_heuristic, planner_moves=planner_moves),
-                       mpc=mpc_config(mpc_side))
+                       mpc=mpc_config(mpc_side, mpc_solver))
     result = run_demo(ensure_out_dir(out), scenario, seed, config)
     if json_out:
         print_json(result)

@@ -87,9 +87,9 @@ def stack_config(method: str = "afsp", *, theta: str | None = None, guide: str |
                        detector=detector, astar_heuristic=astar_heuristic, planner_moves=planner_moves, **source)
 
 
-def mpc_config(side: str = "reference") -> MPCConfig:
-    """The MPCConfig of ``--mpc-side``."""
-    return MPCConfig(side_rule=side)
+def mpc_config(side: str = "reference", solver: str = "osqp") -> MPCConfig:
+    """The MPCConfig of ``--mpc-side`` and ``--mpc-solver``."""
+    return MPCConfig(side_rule=side, qp_solver=solver)
 
 
 def decider_options(decider: str, base_url: str | None, model: str | None, cassette: str | None,

@@ -10,6 +10,7 @@ from afsp.cli.app import app, print_json, user_errors
 from afsp.cli.options import (
     ASTAR_HEURISTIC_HELP,
     MPC_SIDE_HELP,
+    MPC_SOLVER_HELP,
     PLANNER_MOVES_HELP,
     mpc_config,
     runtime_config,
@@ -66,6 +67,7 @@ def run(
                                  "vlm:PATH (a local VLM checkpoint, needs the [vlm] extra) or module:ClassName "
                                  "(your own, with detect(objects, ego))."),
     mpc_side: str = typer.Option("reference", "--mpc-side", help=MPC_SIDE_HELP),
+    mpc_solver: str = typer.Option("osqp", "--mpc-solver", help=MPC_SOLVER_HELP),
     astar_heuristic: str = typer.Option("plain", "--astar-heuristic", help=ASTAR_HEURISTIC_HELP),
     planner_moves: str = typer.Option("drivable", "--planner-moves", help=PLANNER_MOVES_HELP),
     timeline: Path | None = typer.Option(None, "--timeline", help="Write a PNG of z_t and the reference age."),
@@ -82,7 +84,7 @@ def run(
                          cassette=cassette, refine=refine, detector=detector, astar_heuristic=astar_heuristic,
                          planner_moves=planner_moves)
     config = RunConfig(stack=stack, seed=seed, simulator=sim, max_time=max_time, record_frames=gif is not None,
-                       mpc=mpc_config(mpc_side),
+                       mpc=mpc_config(mpc_side, mpc_solver),
                        runtime=runtime_config(clock=clock, latency=latency, slow_delay=slow_delay, fault=fault,
                                               uplink_kbps=uplink_kbps, rtt_ms=rtt_ms, replan_period=replan_period,
                                               job_timeout=job_timeout))
