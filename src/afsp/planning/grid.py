@@ -1,6 +1,9 @@
 """The lane grid the planner searches (DESIGN §4), built from a scenario as the planner believes it.
 
-Row i runs along x (cell length Δx), column j is lane j (cell width = lane width). The planner's map is the
+Row i runs along x (cell length Δx), column j is lane j (cell width = lane width). Δx is the scenario's
+``grid.cell_length``; with ``grid.cell_time`` τ set it is ``max(cell_length, v·τ)`` at the planned speed v
+(:meth:`afsp.scenario.model.GridSpec.length_at`), so that at highway speeds a row stays a fixed time of driving
+and the grid a fixed number of rows per second of look-ahead (the paper's scenes leave τ unset). The planner's map is the
 scenario's map shifted by ``perturbation.map_shift``: cell (i, j) has its centre at
 ``(ego.x + dx + i·Δx, dy + j·W)`` in the world, while the obstacles stay where they are in the world. That is how
 a map misalignment reaches the planner.
@@ -235,15 +238,15 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
     index of a lead car the plan follows at its speed; it is predicted without growth, since the controller's
     headway, not the plan, absorbs its speed changes."""
     dx, dy = scenario.perturbation.map_shift
-    cell_length = scenario.grid.cell_length
+    planned = speed if speed is not None else scenario.target_speed
+    if not (math.isfinite(planned) and planned > 0):
+        raise ValueError(f"speed: expected a planned speed > 0 m/s, got {planned!r}")
+    cell_length = scenario.grid.length_at(planned)
     lane_width = scenario.road.lane_width
     goal_row = max(1, round((scenario.goal.x - scenario.ego.x) / cell_length))
     rows, lanes = goal_row + 1, scenario.road.lanes
     origin_x = scenario.ego.x + dx
     margin = 0.5 * scenario.ego.width
-    planned = speed if speed is not None else scenario.target_speed
-    if not (math.isfinite(planned) and planned > 0):
-        raise ValueError(f"speed: expected a planned speed > 0 m/s, got {planned!r}")
     cell_time = cell_length / planned
     true_shapes = true_footprints(scenario)
     inflated = tuple(planner_footprint(k, o, scenario) for k, o in enumerate(scenario.obstacles))

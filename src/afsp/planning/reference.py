@@ -9,7 +9,8 @@ bound for an isolated change; where steps overlap (consecutive lane changes) D g
 curvature ``κ = y''/(1 + y'²)^{3/2}`` is within the bound everywhere. The bound is
 ``κ_max = min(a_lat,max / v², κ_vehicle)``: at the target speed the lateral acceleration stays under
 ``a_lat,max`` (default 2 m/s²) and the curve stays within the vehicle's turning ability. Heading is
-ψ = atan(y'); the speed is the target speed, capped by ``sqrt(a_lat,max/|κ|)``. Samples are equally spaced in
+ψ = atan(y'); the speed is the target speed, capped by ``sqrt(a_lat,max/|κ|)``; a plan that follows a
+slower car reshapes that speed column into a profile that keeps a time headway to it (:func:`follow_profile`). Samples are equally spaced in
 arc length, at most ``spacing`` (default 0.5 m) apart, from ``lead_in`` behind the start to ``tail`` beyond the
 goal so that the MPC horizon never runs off the end.
 
@@ -51,6 +52,14 @@ class ReferenceParams:
     """Length of reference behind the start [m]."""
     tail: float = 30.0
     """Length of reference beyond the goal [m]."""
+    time_headway: float = 1.5
+    """Following: the time gap [s] kept to the lead car at every sample (issue 15: at least 1.5 s)."""
+    standstill_gap: float = 2.0
+    """Following: the bumper gap [m] kept on top of the time gap (the MPC's ``standstill_gap``)."""
+    follow_decel: float = 2.0
+    """Following: the largest deceleration along the profile [m/s²] (comfortable braking)."""
+    follow_accel: float = 1.0
+    """Following: the largest acceleration along the profile [m/s²]."""
 
 
 def curvature_bound(speed: float, params: ReferenceParams = ReferenceParams()) -> float:
@@ -191,9 +200,95 @@ def lane_sequence_reference(
     y, dy, ddy = _lateral_profile(x, y0, placed, length)
     kappa = ddy / (1.0 + dy**2) ** 1.5
     psi = np.arctan(dy)
-    with np.errstate(divide="ignore"):
-        v = np.minimum(speed, np.sqrt(params.max_lateral_accel / np.maximum(np.abs(kappa), 1e-12)))
+    v = curvature_speed(kappa, speed, params)
     return ReferenceTrajectory(np.column_stack([x, y, psi, kappa, v]), kappa_max, length)
+
+
+def curvature_speed(kappa: np.ndarray, speed: float, params: ReferenceParams = ReferenceParams()) -> np.ndarray:
+    """The speed [m/s] a reference may have where its curvature is ``kappa``: ``speed`` capped by
+    ``sqrt(a_lat,max / |κ|)`` (the one place this cap lives)."""
+    with np.errstate(divide="ignore"):
+        return np.minimum(speed, np.sqrt(params.max_lateral_accel / np.maximum(np.abs(kappa), 1e-12)))
+
+
+@dataclass(frozen=True)
+class Lead:
+    """The car a plan follows, predicted at constant velocity from the plan's time (t = 0)."""
+
+    x: float
+    """Centre x [m] at t = 0."""
+    y: float
+    """Centre y [m] at t = 0."""
+    speed: float
+    """[m/s] along ``heading``."""
+    heading: float = 0.0
+    half_length: float = 2.5
+    half_width: float = 1.0
+
+    def rear_x(self, t: float) -> float:
+        """x [m] of its rear bumper at time ``t``."""
+        return self.x - self.half_length + self.speed * math.cos(self.heading) * t
+
+    def center_y(self, t: float) -> float:
+        return self.y + self.speed * math.sin(self.heading) * t
+
+
+def follow_profile(reference: ReferenceTrajectory, lead: Lead, ego_x: float, ego_half_length: float,
+                   style_speed: float, lane_width: float,
+                   params: ReferenceParams = ReferenceParams()) -> ReferenceTrajectory:
+    """The reference's speed column reshaped to follow ``lead`` (geometry unchanged).
+
+    Each sample's speed is the largest one such that (1) it is at most ``style_speed`` and the curvature cap
+    (:func:`curvature_speed`); (2) wherever the sample lies behind the lead and within half a lane of its centre
+    line, the bumper gap to the lead predicted at the time the ego gets there (driving this profile from ``ego_x``
+    at t = 0 with constant acceleration between samples, Δt = 2Δs / (v_a + v_b); samples behind ``ego_x`` at
+    t = 0) is at least ``standstill_gap + time_headway * v``; (3) speed changes from sample to sample stay
+    within ``follow_accel`` and ``follow_decel`` (along the path, v² changes by at most 2·a·Δs).
+
+    Method: a forward pass takes at each sample the largest speed meeting (1), the acceleration bound and (2)
+    (for the arrival time that speed itself implies: the largest root of a quadratic), then a backward pass lowers
+    speeds where the next sample needs more than ``follow_decel`` to reach. Lowering a speed only delays every
+    later arrival, and a lead that moves forward is then further ahead, so (2) still holds after it."""
+    x, y = reference.x, reference.y
+    cap = curvature_speed(reference.curvature, style_speed, params)
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    now = float(np.interp(ego_x, x, along))
+    ahead = np.diff(np.maximum(along - now, 0.0))
+    step = np.diff(along)
+    h, d0 = params.time_headway, params.standstill_gap
+    v_lead = lead.speed * math.cos(lead.heading)
+    n = len(x)
+    v = np.empty(n)
+    t = 0.0
+
+    def headway_speed(k: int, t_before: float, v_before: float, ds: float) -> float:
+        """The largest v at sample k whose gap at its arrival time (from the sample before) is >= d0 + h·v."""
+        if not math.isfinite(t_before) or x[k] >= lead.x + v_lead * t_before:
+            return math.inf  # a lead out of reach, or the sample is not behind it
+        if abs(y[k] - lead.center_y(t_before)) >= 0.5 * lane_width:
+            return math.inf
+        b = lead.rear_x(t_before) - (x[k] + ego_half_length) - d0
+        if ds <= 0.0:
+            return max(b / h, 0.0)
+        # (b - h v)(v_before + v) + 2 v_lead ds >= 0, the arrival at Δt = 2 ds / (v_before + v).
+        p, q = b - h * v_before, b * v_before + 2.0 * v_lead * ds
+        disc = p * p + 4.0 * h * q
+        if disc < 0.0:
+            return 0.0
+        return max((p + math.sqrt(disc)) / (2.0 * h), 0.0)
+
+    v[0] = min(cap[0], headway_speed(0, 0.0, 0.0, 0.0))
+    for k in range(1, n):
+        accel = math.sqrt(v[k - 1] ** 2 + 2.0 * params.follow_accel * step[k - 1])
+        v[k] = min(cap[k], accel, headway_speed(k, t, v[k - 1], ahead[k - 1]))
+        if ahead[k - 1] > 0.0:
+            t = t + 2.0 * ahead[k - 1] / (v[k - 1] + v[k]) if v[k - 1] + v[k] > 0.0 else math.inf
+    for k in range(n - 2, -1, -1):
+        v[k] = min(v[k], math.sqrt(v[k + 1] ** 2 + 2.0 * params.follow_decel * step[k]))
+    samples = reference.as_array().copy()
+    samples[:, 4] = v
+    return ReferenceTrajectory(samples, reference.max_curvature, reference.transition_length, reference.source,
+                               reference.observed_at)
 
 
 def reference_from_cells(grid: LaneGrid, cells: Sequence[tuple[int, int]], speed: float,

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from afsp.planning.grid import DEFAULT_PREDICTION, LaneGrid, Prediction, build_grid
-from afsp.planning.reference import ReferenceParams, ReferenceTrajectory, reference_from_cells
+from afsp.planning.reference import Lead, ReferenceParams, ReferenceTrajectory, follow_profile, reference_from_cells
 from afsp.planning.semantic_astar import (
     DEFAULT_COSTS,
     Heuristic,
@@ -77,10 +77,14 @@ def plan_scenario(
 
     Moving obstacles block the cells where they will be when the ego gets there (:mod:`afsp.planning.grid`), so
     the search passes a slower car where a gap lets it. Where none does (no complete plan) and a slower car is
-    ahead in the ego's lane, the plan follows it: grid and search again at the lead's speed, which the
-    reference then runs at (``reason`` says so)."""
+    ahead in the ego's lane, the plan follows it: grid and search again at the lead's speed, and the reference
+    carries a speed profile (:func:`afsp.planning.reference.follow_profile`): never above the style speed, and
+    wherever it runs behind the lead in its lane, a bumper gap of at least ``standstill_gap + time_headway·v``
+    (1.5 s) to the lead predicted at the time the ego gets there (``reason`` says it follows). Plans that do not
+    follow run at the style speed, capped only where the path curves."""
     directives = tuple(guide) if guide is not None else (scenario.guide or ())
-    planned_speed = reference_speed(speed, scenario)
+    planned_speed = style_speed = reference_speed(speed, scenario)
+    followed: int | None = None
     grid = grid or build_grid(scenario, speed=planned_speed, prediction=prediction)
     vanilla = vanilla or not directives
 
@@ -99,13 +103,26 @@ def plan_scenario(
         if following.found and (following.complete or not result.found):
             why = (f"following vehicle {index} at {follow_speed:g} m/s: no gap to pass it at {planned_speed:g} m/s"
                    + (f"; {following.reason}" if following.reason else ""))
-            grid, result, planned_speed = follow_grid, replace(following, reason=why), follow_speed
+            grid, result, planned_speed, followed = follow_grid, replace(following, reason=why), follow_speed, index
     reference = None
     if result.found:
         # Where only shorter lane changes leave a path, the whole reference slows to the speed they allow.
         driven = min(planned_speed, result.speed) if result.speed is not None else planned_speed
         reference = reference_from_cells(grid, result.cells, driven, reference_params)
+        if followed is not None:
+            # The lane changes were drawn for ``driven``; the profile's curvature cap keeps them drivable.
+            reference = follow_profile(reference, lead_of(scenario, followed), scenario.ego.x,
+                                       0.5 * scenario.ego.length, style_speed, scenario.road.lane_width,
+                                       reference_params)
     return ScenarioPlan(grid, result, reference)
+
+
+def lead_of(scenario: Scenario, index: int) -> Lead:
+    """Obstacle ``index`` as the lead car a plan follows."""
+    obstacle = scenario.obstacles[index]
+    half_length, half_width = obstacle.half_extents()
+    return Lead(obstacle.x, obstacle.y_world(scenario.road.lane_width), obstacle.speed, obstacle.heading,
+                half_length, half_width)
 
 
 def parse_guide(text: str) -> tuple[Directive, ...]:

@@ -18,6 +18,8 @@ MIN_LANE_WIDTH_M, MAX_LANE_WIDTH_M = 1.0, 10.0
 """Lane width [m]."""
 MIN_CELL_LENGTH_M, MAX_CELL_LENGTH_M = 0.5, 50.0
 """Planner cell length along the road [m]."""
+MAX_CELL_TIME_S = 5.0
+"""Planner cell time (``grid.cell_time``) [s]: cells scale with speed up to the largest cell length."""
 MAX_ROWS = 2000
 """Planner grid rows between the start and the goal ((goal.x - ego.x) / cell_length): 6 km at 3 m cells."""
 MAX_OBSTACLES = 200

@@ -110,6 +110,18 @@ class Goal(_Strict):
 class GridSpec(_Strict):
     cell_length: float = Field(3.0, ge=L.MIN_CELL_LENGTH_M, le=L.MAX_CELL_LENGTH_M,
                                description="cell length along x [m]; the cell width is the lane width")
+    cell_time: float | None = Field(None, gt=0.0, le=L.MAX_CELL_TIME_S, allow_inf_nan=False,
+                                    description="[s] when set, a cell is at least as long as the ego drives in this "
+                                                "time at the planned speed (cells scale with speed); unset: "
+                                                "cell_length at every speed")
+
+    def length_at(self, speed: float) -> float:
+        """The cell length [m] a grid planned at ``speed`` [m/s] uses: ``max(cell_length, speed * cell_time)``
+        (capped at the largest cell length), or ``cell_length`` when ``cell_time`` is unset. Never shorter than
+        ``cell_length``, so a scene's row count stays within what its validation checked."""
+        if self.cell_time is None:
+            return self.cell_length
+        return min(max(self.cell_length, speed * self.cell_time), L.MAX_CELL_LENGTH_M)
 
 
 class Obstacle(_Strict):

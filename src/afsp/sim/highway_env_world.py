@@ -21,7 +21,8 @@ steering change sign, and highway-env's lane i is our lane ``lanes - 1 - i``; x 
 
 :meth:`HighwayEnvWorld.build` resets the environment for a seed and returns the :class:`Scenario` that
 describes that world for the closed loop (road, the ego's start, a goal beyond reach so that an episode ends
-at ``duration``, no scenario obstacles: the traffic is reported by :meth:`objects`). :meth:`reset` ignores
+at ``duration``, planner cells that scale with speed (``CELL_TIME``), no scenario obstacles: the traffic is
+reported by :meth:`objects`). :meth:`reset` ignores
 the scenario's ego (highway-env places it) and rebuilds the same world from the seed. Every step's ego and
 objects are kept in :attr:`history` for the traffic metrics.
 """
@@ -59,6 +60,11 @@ SIMULATION_FREQUENCY = 20
 GOAL_SPEED_BOUND = 45.0
 """The goal lies ``GOAL_SPEED_BOUND * duration`` m ahead of the ego's start: beyond reach, so an episode ends at
 ``duration`` [m/s]."""
+
+CELL_TIME = 0.5
+"""[s] The planner's cells here are ``max(3 m, v * CELL_TIME)`` long at the planned speed v (``grid.cell_time``):
+12.5 m at 25 m/s, so a lane change (its length grows with v, see :mod:`afsp.planning.reference`) spans about
+7 rows at any highway speed instead of 29 three-metre rows, and the 1.8 km grid has 144 rows instead of 600."""
 
 
 class EnvConfig(BaseModel):
@@ -169,7 +175,7 @@ class HighwayEnvWorld:
             "ego": {"lane": self._lane_of(ego.y), "x": ego.x, "y": ego.y, "heading": ego.psi, "speed": ego.v},
             "goal": {"lane": self._lane_of(ego.y), "x": goal},
             "target_speed": self.target_speed,
-            "grid": {"cell_length": 3.0},
+            "grid": {"cell_length": 3.0, "cell_time": CELL_TIME},
         })
 
     def _lane_of(self, y: float) -> int:
