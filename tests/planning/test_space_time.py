@@ -92,7 +92,11 @@ def test_with_no_gap_the_plan_follows_the_lead_at_its_speed():
     assert plan.result.complete and "following vehicle 0 at 2.5 m/s" in plan.result.reason
     assert [j for _, j in plan.result.cells] == [0] * plan.grid.rows
     assert plan.grid.planned_speed == 2.5
-    assert np.max(plan.reference.speed) <= 2.5 + 1e-9
+    # The speed profile (tests/planning/test_speed_profile.py): the bumper gap is 12 - 2.25 - 2.5 = 7.25 m, so it
+    # starts at (7.25 - 2) / 1.5 = 3.5 m/s < 4.2 m/s, and it settles at the lead's 2.5 m/s.
+    ref = plan.reference
+    assert np.max(ref.speed) == pytest.approx(3.5, abs=1e-6)
+    assert np.allclose(ref.speed[ref.x > 60.0], 2.5, atol=0.05)
 
 
 def _inside(box_x, box_y, heading, half_length, half_width, px, py) -> bool:

@@ -267,7 +267,8 @@ def follow_profile(reference: ReferenceTrajectory, lead: Lead, ego_x: float, ego
             return math.inf  # a lead out of reach, or the sample is not behind it
         if abs(y[k] - lead.center_y(t_before)) >= 0.5 * lane_width:
             return math.inf
-        b = lead.rear_x(t_before) - (x[k] + ego_half_length) - d0
+        # Samples behind the ego (the lead-in) get the speed of where it is now.
+        b = lead.rear_x(t_before) - (max(x[k], ego_x) + ego_half_length) - d0
         if ds <= 0.0:
             return max(b / h, 0.0)
         # (b - h v)(v_before + v) + 2 v_lead ds >= 0, the arrival at Δt = 2 ds / (v_before + v).
