@@ -55,6 +55,11 @@ def test_is_a_simulator_and_describes_its_world(world):
     assert scenario.road.lanes == 3 and scenario.road.lane_width == 4.0 and scenario.target_speed == 25.0
     assert scenario.ego.x == pytest.approx(state.ego.x) and scenario.goal.x >= state.ego.x + 45.0 * 2.0 - 1e-9
     assert len(world.objects()) == 4 and all(o.category == "vehicle" for o in world.objects())
+    # The planner's cells scale with speed here: half a second of driving, 12.5 m at 25 m/s, 3 m when slow.
+    from afsp.planning import build_grid
+
+    assert build_grid(scenario).cell_length == pytest.approx(12.5)
+    assert build_grid(scenario, speed=4.0).cell_length == pytest.approx(3.0)
 
 
 def test_left_steering_moves_the_ego_left_in_our_frame(world):
