@@ -3,10 +3,10 @@
 Row i runs along x (cell length Δx), column j is lane j (cell width = lane width). Δx is the scenario's
 ``grid.cell_length``; with ``grid.cell_time`` τ set it is ``max(cell_length, v·τ)`` at the planned speed v
 (:meth:`afsp.scenario.model.GridSpec.length_at`), so that at highway speeds a row stays a fixed time of driving
-and the grid a fixed number of rows per second of look-ahead (the paper's scenes leave τ unset). The planner's map is the
-scenario's map shifted by ``perturbation.map_shift``: cell (i, j) has its centre at
-``(ego.x + dx + i·Δx, dy + j·W)`` in the world, while the obstacles stay where they are in the world. That is how
-a map misalignment reaches the planner.
+and the grid a fixed number of rows per second of look-ahead (the paper's scenes leave τ unset). The planner's
+map is the scenario's map shifted by ``perturbation.map_shift``: cell (i, j) has its centre at
+``(ego.x + dx + i·Δx, dy + j·W)`` in the world, while the obstacles stay where they are in the world. That is
+how a map misalignment reaches the planner.
 
 Blocking. Obstacles are inflated as in the paper (vehicles ×1.1 in length and width, small static and dynamic
 objects get their enlarged radius ``r·radius_scale + static_inflation``; ``radius_scale`` also scales vehicles)

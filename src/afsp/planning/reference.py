@@ -10,9 +10,9 @@ curvature ``κ = y''/(1 + y'²)^{3/2}`` is within the bound everywhere. The boun
 ``κ_max = min(a_lat,max / v², κ_vehicle)``: at the target speed the lateral acceleration stays under
 ``a_lat,max`` (default 2 m/s²) and the curve stays within the vehicle's turning ability. Heading is
 ψ = atan(y'); the speed is the target speed, capped by ``sqrt(a_lat,max/|κ|)``; a plan that follows a
-slower car reshapes that speed column into a profile that keeps a time headway to it (:func:`follow_profile`). Samples are equally spaced in
-arc length, at most ``spacing`` (default 0.5 m) apart, from ``lead_in`` behind the start to ``tail`` beyond the
-goal so that the MPC horizon never runs off the end.
+slower car reshapes that speed column into a profile that keeps a time headway to it (:func:`follow_profile`).
+Samples are equally spaced in arc length, at most ``spacing`` (default 0.5 m) apart, from ``lead_in`` behind the
+start to ``tail`` beyond the goal so that the MPC horizon never runs off the end.
 
 A step never begins before the start: a change the grid makes in its first rows is pushed forward until it
 fits, since no vehicle can change lanes within one 3 m cell. Two changes in the same direction are kept at
