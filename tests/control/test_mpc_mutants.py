@@ -1,17 +1,22 @@
-"""MPC pieces the sampled mutation run of issue #19 found unchecked (``MUTATION_SAMPLE=20 scripts/mutation.sh mpc``).
+"""MPC pieces the sampled mutation runs of issue #19 found unchecked (``MUTATION_SAMPLE=20 scripts/mutation.sh mpc``).
 
 Expected values from the documented rules: a horizon of at least 2 steps; a box covered by ceil(long / short)
-discs, at most 3, on its long axis, each carrying the box's id; the counters ``stats`` reports.
+discs, at most 3, on its long axis, each carrying the box's id; the counters ``stats`` reports; the horizon
+reference (projection, steps of ``v_ref * dt``, linear interpolation, extension past the end, speed cap); the
+fallback (the last plan shifted by the elapsed time, then a jerk-limited stop that never reverses). The QP
+itself is checked against an independent build in ``test_mpc_qp.py``.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
-from afsp.control import LTVMPC, MPCConfig, circles_for_box, lane_keeping_reference
-from afsp.scenario.state import VehicleState
+from afsp.control import LTVMPC, MPCConfig, VehicleParams, circles_for_box, horizon_reference, lane_keeping_reference
+from afsp.scenario import Reference
+from afsp.scenario.state import Control, VehicleState
 
 
 def test_the_shortest_horizon_is_two_steps():
@@ -79,3 +84,133 @@ def test_every_mpc_setting_may_sit_at_its_documented_minimum():
                        side_match_distance=0.0, side_room_tie=0.0, side_memory_solves=1, side_recheck_solves=1,
                        side_reopen_slack=0.0, side_switch_margin=0.0)
     assert (config.horizon, config.side_recheck_solves, config.side_memory_solves) == (2, 1, 1)
+
+
+# ----------------------------------------------------------------------------- horizon reference (documented rule)
+
+
+def test_horizon_reference_advances_by_the_local_reference_speed_and_interpolates_every_column():
+    # Along x with a speed of 2 + x/10 m/s and a (made-up) curvature column x/100: each step advances by the
+    # speed where it starts, and every column is read off linearly at the reached arc length.
+    x = np.arange(0.0, 30.0, 0.5)
+    ref = Reference.from_columns(x, 0.0, 0.0, x / 100.0, 2.0 + x / 10.0)
+    href = horizon_reference(VehicleState(1.0, 0.4, 0.0, 3.0), ref, horizon=5, dt=0.2)
+    s = [1.0]
+    for _ in range(5):
+        s.append(s[-1] + (2.0 + s[-1] / 10.0) * 0.2)
+    np.testing.assert_allclose(href[:, 0], s, atol=1e-9)
+    np.testing.assert_allclose(href[:, 3], np.array(s) / 100.0, atol=1e-9)
+    np.testing.assert_allclose(href[:, 4], 2.0 + np.array(s) / 10.0, atol=1e-9)
+
+
+def test_horizon_reference_past_the_end_continues_along_the_last_heading():
+    # A 3 m segment at 0.5 rad, 5 m/s, 0.2 s steps: 1 m per step, the last 2 points beyond its end.
+    d = np.array([math.cos(0.5), math.sin(0.5)])
+    pts = np.outer([0.0, 1.5, 3.0], d)
+    ref = Reference.from_columns(pts[:, 0], pts[:, 1], 0.5, 0.0, 5.0)
+    href = horizon_reference(VehicleState(0.0, 0.0, 0.5, 5.0), ref, horizon=5, dt=0.2)
+    np.testing.assert_allclose(href[:, :2], np.outer(np.arange(6.0), d), atol=1e-9)
+    np.testing.assert_allclose(href[:, 2], 0.5)
+
+
+def test_horizon_reference_skips_repeated_points_and_refuses_a_single_point():
+    x = np.array([0.0, 1.0, 1.0, 2.0, 3.0, 4.0])
+    ref = Reference.from_columns(x, 0.0, 0.0, 0.0, 2.0)
+    clean = Reference.from_columns(np.array([0.0, 1.0, 2.0, 3.0, 4.0]), 0.0, 0.0, 0.0, 2.0)
+    state = VehicleState(1.0, 0.5, 0.0, 2.0)
+    np.testing.assert_allclose(horizon_reference(state, ref, 4, 0.2), horizon_reference(state, clean, 4, 0.2))
+    assert np.all(np.isfinite(horizon_reference(state, ref, 4, 0.2)))
+    with pytest.raises(ValueError, match="two distinct points"):
+        horizon_reference(state, Reference.from_columns(np.ones(4), 0.0, 0.0, 0.0, 2.0), 4, 0.2)
+
+
+def test_horizon_reference_projects_onto_the_nearest_segment_of_a_bent_path():
+    # An L-shaped path: (0,0) -> (10,0) -> (10,10). The ego at (9, 4) is nearest to the second leg (1 m away),
+    # at arc length 10 + 4.
+    ref = Reference.from_columns(np.array([0.0, 10.0, 10.0]), np.array([0.0, 0.0, 10.0]),
+                                 np.array([0.0, 0.0, math.pi / 2]), 0.0, 1.0)
+    href = horizon_reference(VehicleState(9.0, 4.0, math.pi / 2, 1.0), ref, 2, 1.0)
+    np.testing.assert_allclose(href[:, :2], [[10.0, 4.0], [10.0, 5.0], [10.0, 6.0]], atol=1e-9)
+
+
+@pytest.mark.parametrize(("cap", "step", "speed"), [(2.0, 0.4, 2.0), (-1.0, 0.0, 0.0), (9.0, 0.8, 4.0)])
+def test_horizon_reference_speed_cap_bounds_the_steps_and_the_speed(cap, step, speed):
+    ref = lane_keeping_reference(VehicleState(0, 0, 0, 0), 0.0, 4.0)
+    href = horizon_reference(VehicleState(0.0, 0.0, 0.0, 4.0), ref, 6, 0.2, speed_cap=cap)
+    np.testing.assert_allclose(np.diff(href[:, 0]), step, atol=1e-12)
+    np.testing.assert_allclose(href[:, 4], speed)
+
+
+def test_horizon_reference_heading_is_shifted_down_to_the_ego_too():
+    ref = lane_keeping_reference(VehicleState(0, 0, 0, 0), 0.0, 4.0)
+    href = horizon_reference(VehicleState(0.0, 0.0, -2 * math.pi - 0.1, 4.0), ref, 3, 0.2)
+    np.testing.assert_allclose(href[:, 2], -2 * math.pi)
+
+
+# ----------------------------------------------------------------------------------- fallback (documented rule)
+
+
+def _project(inputs, prev, params, period, dt):
+    """Clip a plan into the bounds and, step by step, the rate limits (the first against ``prev``)."""
+    out, last = [], np.array([prev.accel, prev.steer])
+    rate = np.array([params.jerk_max, params.steer_rate_max])
+    lo, hi = np.array([params.accel_min, -params.steer_max]), np.array([params.accel_max, params.steer_max])
+    for k, u in enumerate(inputs):
+        step = rate * (period if k == 0 else dt)
+        last = np.clip(u, np.maximum(lo, last - step), np.minimum(hi, last + step))
+        out.append(last)
+    return np.array(out)
+
+
+def test_a_fallback_replays_the_last_plan_shifted_by_the_time_since_it_was_made():
+    params, cfg = VehicleParams(), MPCConfig(time_limit=5.0)
+    state = VehicleState(0.0, 0.8, 0.0, 4.0)
+    path = lane_keeping_reference(state, 0.0, 6.0)
+    mpc = LTVMPC(params, cfg)
+    plan = mpc.solve(state, path).inputs
+    broken = VehicleState(float("nan"), 0.8, 0.0, 4.0)  # a non-finite state: no QP, the fallback
+    prev = Control(*plan[0])
+    first = mpc.solve(broken, path, previous_control=prev)  # 0.1 s on: still the plan's first step
+    assert first.used_fallback and first.status == "fallback-plan" and first.reason == "non-finite state or reference"
+    np.testing.assert_allclose(first.inputs, _project(plan, prev, params, cfg.control_period, cfg.dt), atol=1e-12)
+    assert first.predicted.shape == (cfg.horizon + 1, 4) and np.isnan(first.predicted).all()
+    second = mpc.solve(broken, path, previous_control=first.control)  # 0.2 s on: one step on, then a brake
+    shifted = np.vstack([plan[1:], [[-params.comfort_decel, 0.0]]])
+    np.testing.assert_allclose(second.inputs, _project(shifted, first.control, params, cfg.control_period, cfg.dt),
+                               atol=1e-12)
+    last = second
+    for _ in range(27):  # 2.9 s on: only the plan's last step is left
+        last = mpc.solve(broken, path, previous_control=last.control)
+    assert last.status == "fallback-plan"
+    used_up = mpc.solve(broken, path, previous_control=last.control)  # 3.0 s on: the plan is used up
+    assert used_up.status == "fallback-stop"
+    assert mpc.stats()["fallbacks"] == 30 and mpc.stats()["solves"] == 31
+
+
+def test_the_fallback_stop_ramps_the_brake_by_the_jerk_bound_and_straightens_the_wheels():
+    # From (0.5 m/s^2, 0.2 rad): 0.1 s to the first command (-0.6 and -0.08 at most), then 0.2 s per step
+    # (-1.2 and -0.16 at most) down to the comfortable -3 m/s^2 and straight wheels.
+    mpc = LTVMPC()
+    state = VehicleState(float("nan"), 0.0, 0.0, 4.0)
+    sol = mpc.solve(state, lane_keeping_reference(VehicleState(0, 0, 0, 0), 0.0, 4.0),
+                    previous_control=Control(0.5, 0.2))
+    assert sol.status == "fallback-stop" and sol.used_fallback
+    np.testing.assert_allclose(sol.inputs[:5], [[-0.1, 0.12], [-1.3, 0.0], [-2.5, 0.0], [-3.0, 0.0], [-3.0, 0.0]],
+                               atol=1e-12)
+
+
+def test_the_fallback_stop_never_reverses_from_a_crawl():
+    # At 0.2 m/s after full braking: the jerk bound alone would allow -2.4 m/s^2 over 0.1 s, which reverses;
+    # the command brakes to a stop instead (-2 m/s^2).
+    mpc = LTVMPC()
+    sol = mpc.solve(VehicleState(0.0, float("inf"), 0.0, 0.2),
+                    lane_keeping_reference(VehicleState(0, 0, 0, 0), 0.0, 4.0), previous_control=Control(-3.0, 0.0))
+    assert sol.accel == pytest.approx(-2.0, abs=1e-12) and sol.steer == 0.0
+
+
+def test_a_fallback_is_logged_with_its_kind_and_reason(caplog):
+    mpc = LTVMPC()
+    with caplog.at_level("INFO", logger="afsp.control.mpc"):
+        mpc.solve(VehicleState(float("nan"), 0.0, 0.0, 4.0), lane_keeping_reference(VehicleState(0, 0, 0, 0), 0.0, 4.0))
+    records = [r for r in caplog.records if getattr(r, "kind", None)]
+    assert [(r.kind, r.reason) for r in records] == [("fallback-stop", "non-finite state or reference")]

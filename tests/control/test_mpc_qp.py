@@ -365,3 +365,38 @@ def test_the_next_solve_is_linearised_around_the_previous_plan_shifted_by_the_el
     ref = reference_plan(state2, second.reference, cfg, PARAMS, u_prev=first.control, nominal=first.inputs[idx],
                          passes=1)
     np.testing.assert_allclose(second.inputs, ref["inputs"], atol=ATOL)
+
+
+def test_plan_of_a_smaller_car_uses_its_own_geometry_and_limits():
+    # Every vehicle number differs from the defaults: wheelbase (slip point), body (discs, road corners) and
+    # the actuator envelope (bounds, rates); the prediction is the rollout of the plan under these params.
+    params = VehicleParams(length=4.0, width=1.7, accel_min=-4.0, accel_max=2.0, steer_max=0.5,
+                           steer_rate_max=0.6, jerk_max=4.0, comfort_decel=2.5)
+    cfg = MPCConfig(horizon=10, ego_circles=3, side_rule="local", **TIGHT)
+    state = VehicleState(0.0, 0.8, 0.1, 3.0)
+    obstacle = ObstacleCircle(8.0, -0.8, 0.8)
+    road = (-2.0, 1.2)
+    prev = Control(1.0, 0.1)
+    mpc = LTVMPC(params, cfg)
+    sol = mpc.solve(state, lane_keeping_reference(state, 0.0, 6.0), [obstacle], prev, road=road)
+    ref = reference_plan(state, sol.reference, cfg, params, [obstacle], sides=list(mpc.last_sides), road=road,
+                         u_prev=prev)
+    _check(sol, ref, without=reference_plan(state, sol.reference, cfg, params, u_prev=prev))
+    rollout = [state]
+    for a, d in sol.inputs:
+        rollout.append(bicycle_step(rollout[-1], Control(float(a), float(d)), cfg.dt, params))
+    np.testing.assert_allclose(sol.predicted, [[s.x, s.y, s.psi, s.v] for s in rollout], atol=1e-12)
+
+
+def test_a_previous_command_beyond_the_bounds_is_clipped_before_it_anchors_the_rates():
+    # A command outside the envelope (e.g. a human's) counts as the nearest one inside it: steer 0.6, accel 3.
+    cfg = MPCConfig(horizon=8, **TIGHT)
+    state = VehicleState(0.0, 0.0, 0.0, 4.0)
+    sol = LTVMPC(PARAMS, cfg).solve(state, lane_keeping_reference(state, 0.0, 4.0),
+                                    previous_control=Control(9.0, 1.5))
+    ref = reference_plan(state, sol.reference, cfg, PARAMS, u_prev=Control(PARAMS.accel_max, PARAMS.steer_max))
+    _check(sol, ref)
+    below = LTVMPC(PARAMS, cfg).solve(state, lane_keeping_reference(state, 0.0, 4.0),
+                                      previous_control=Control(-9.0, -1.5))
+    ref = reference_plan(state, below.reference, cfg, PARAMS, u_prev=Control(PARAMS.accel_min, -PARAMS.steer_max))
+    _check(below, ref)
