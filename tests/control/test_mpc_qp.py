@@ -87,6 +87,7 @@ class _QP:
                      polishing=True, verbose=False)
         res = solver.solve(raise_error=False)
         assert res.info.status == "solved", res.info.status
+        self.objective = 0.5 * res.x @ self.P @ res.x + self.q @ res.x
         return res.x
 
 
@@ -207,7 +208,8 @@ def reference_plan(state: VehicleState, href: np.ndarray, config: MPCConfig, par
         u = np.array([[w[iu(k, 0)], w[iu(k, 1)]] for k in range(h)])
         out = {"inputs": u, "states": np.array([w[iz(k, 0): iz(k, 0) + 4] for k in range(h + 1)]),
                "slacks": np.array([[w[i_s(k, o)] for o in range(n_obs)] for k in range(1, h + 1)]),
-               "road_slacks": np.array([w[i_r(k)] for k in range(1, h + 1)]), "nominal": ubar.copy()}
+               "road_slacks": np.array([w[i_r(k)] for k in range(1, h + 1)]), "nominal": ubar.copy(),
+               "objective": qp.objective}
         ubar = u
     return out
 
@@ -400,3 +402,26 @@ def test_a_previous_command_beyond_the_bounds_is_clipped_before_it_anchors_the_r
                                       previous_control=Control(-9.0, -1.5))
     ref = reference_plan(state, below.reference, cfg, PARAMS, u_prev=Control(PARAMS.accel_min, -PARAMS.steer_max))
     _check(below, ref)
+
+
+@pytest.mark.parametrize("passes", [
+    1,
+    pytest.param(2, marks=pytest.mark.xfail(strict=True, reason=(
+        "BUG (found by this test, reported, not fixed here: mpc.py is being reworked on another branch): with "
+        "two cold-start passes each side's second QP is linearised around that side's own first plan, and "
+        "the sides are compared by OSQP's objective in deviations from that nominal, which leaves out the "
+        "nominal's own cost; the dearer side wins here"))),
+])
+def test_an_undecided_side_is_decided_for_the_cheaper_plan(passes):
+    # side_rule "reference": the reference runs through a stopped obstacle 0.4 m right of it, so the MPC
+    # solves for both sides and keeps the cheaper plan; the independent QP says that is the left one (the
+    # shorter swerve) by a wide margin.
+    cfg = MPCConfig(horizon=15, cold_start_iterations=passes, **TIGHT)
+    state = VehicleState(0.0, 0.0, 0.0, 4.0)
+    obstacle = ObstacleCircle(14.0, -0.4, 1.0)
+    mpc = LTVMPC(PARAMS, cfg)
+    sol = mpc.solve(state, lane_keeping_reference(state, 0.0, 4.0), [obstacle])
+    plans = {side: reference_plan(state, sol.reference, cfg, PARAMS, [obstacle], sides=[side]) for side in (1, -1)}
+    assert plans[1]["objective"] < plans[-1]["objective"] - 1.0  # control: the left side is clearly cheaper
+    assert list(mpc.last_sides) == [1]
+    np.testing.assert_allclose(sol.inputs, plans[1]["inputs"], atol=ATOL)
