@@ -82,7 +82,7 @@ def test_every_mpc_setting_may_sit_at_its_documented_minimum():
     config = MPCConfig(horizon=2, max_obstacles=0, ego_circles=1, max_iter=1, cold_start_iterations=1,
                        road_margin=0.0, road_slack_weight=0.0, road_slack_quadratic=0.0, pass_speed_max=0.0,
                        side_match_distance=0.0, side_room_tie=0.0, side_memory_solves=1, side_recheck_solves=1,
-                       side_reopen_slack=0.0, side_switch_margin=0.0)
+                       side_reopen_slack=0.0, side_switch_margin=0.0, wait_standoff=0.0, standstill_gap=0.0)
     assert (config.horizon, config.side_recheck_solves, config.side_memory_solves) == (2, 1, 1)
 
 
@@ -214,3 +214,13 @@ def test_a_fallback_is_logged_with_its_kind_and_reason(caplog):
         mpc.solve(VehicleState(float("nan"), 0.0, 0.0, 4.0), lane_keeping_reference(VehicleState(0, 0, 0, 0), 0.0, 4.0))
     records = [r for r in caplog.records if getattr(r, "kind", None)]
     assert [(r.kind, r.reason) for r in records] == [("fallback-stop", "non-finite state or reference")]
+
+
+@pytest.mark.parametrize("road", [(1.0, 1.0), (2.0, -2.0)])
+def test_a_road_without_width_is_refused(road):
+    # y_min < y_max strictly: edges that coincide leave no road
+    with pytest.raises(ValueError, match="y_min < y_max"):
+        MPCConfig(road=road)
+    state = VehicleState(0.0, 0.0, 0.0, 4.0)
+    with pytest.raises(ValueError, match="road"):
+        LTVMPC().solve(state, lane_keeping_reference(state, 0.0, 4.0), road=road)
