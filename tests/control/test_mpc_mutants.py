@@ -224,3 +224,12 @@ def test_a_road_without_width_is_refused(road):
     state = VehicleState(0.0, 0.0, 0.0, 4.0)
     with pytest.raises(ValueError, match="road"):
         LTVMPC().solve(state, lane_keeping_reference(state, 0.0, 4.0), road=road)
+
+
+def test_horizon_reference_past_a_bend_at_the_end_continues_along_the_final_heading():
+    # (0,0) -> (2,0) -> (2,2), the last leg heading +y: 1 m per step from x = 1; past the end (s = 4) the
+    # points continue straight up, not along the first leg's heading.
+    ref = Reference.from_columns(np.array([0.0, 2.0, 2.0]), np.array([0.0, 0.0, 2.0]),
+                                 np.array([0.0, 0.0, math.pi / 2]), 0.0, 5.0)
+    href = horizon_reference(VehicleState(1.0, 0.0, 0.0, 5.0), ref, horizon=5, dt=0.2)
+    np.testing.assert_allclose(href[:, :2], [[1, 0], [2, 0], [2, 1], [2, 2], [2, 3], [2, 4]], atol=1e-9)

@@ -172,6 +172,8 @@ def reference_plan(state: VehicleState, href: np.ndarray, config: MPCConfig, par
                 off = offsets[jn]
                 rx, ry = discs[jn][0] - okx, discs[jn][1] - oky
                 clear = ob.radius + r_e + cfg.safety_distance
+                if math.hypot(rx, ry) < 1e-6:  # a disc centred on the obstacle: pushed back along the heading
+                    rx, ry = -e
                 if sides[o] == FOLLOW and rx < 0:
                     n = np.array([-1.0, 0.0])
                 elif sides[o] in (1, -1):
@@ -252,16 +254,26 @@ def test_plan_from_an_offset_on_a_slanted_line_is_the_documented_qp_optimum(pass
     _check(sol, ref)
 
 
-def test_plan_on_a_tight_arc_with_a_previous_command_is_the_documented_qp_optimum():
+# Rate bounds loose enough that the first input is not held by them: its cost terms (magnitude, feed-forward,
+# rate against the previous command) then set it.
+NIMBLE = VehicleParams(steer_rate_max=3.0, jerk_max=20.0)
+
+
+@pytest.mark.parametrize("params", [PARAMS, NIMBLE], ids=["default", "nimble"])
+def test_plan_on_a_tight_arc_with_a_previous_command_is_the_documented_qp_optimum(params):
     # Curvature 1/12 m: the steering feed-forward (~0.4 rad) is far from zero, where slip-angle derivative
     # terms matter; the previous command anchors the first rate term and bound.
     cfg = MPCConfig(horizon=10, **TIGHT)
     state = VehicleState(0.5, 0.6, 0.15, 4.5)
     prev = Control(0.5, 0.2)
-    sol = LTVMPC(PARAMS, cfg).solve(state, _arc(12.0, 4.0), previous_control=prev)
-    ref = reference_plan(state, sol.reference, cfg, PARAMS, u_prev=prev)
+    sol = LTVMPC(params, cfg).solve(state, _arc(12.0, 4.0), previous_control=prev)
+    ref = reference_plan(state, sol.reference, cfg, params, u_prev=prev)
     _check(sol, ref)
-    assert abs(sol.inputs[0, 1] - prev.steer) <= PARAMS.steer_rate_max * cfg.control_period + 1e-9
+    step = np.array([params.jerk_max, params.steer_rate_max]) * cfg.control_period
+    gap = step - np.abs(sol.inputs[0] - [prev.accel, prev.steer])
+    assert np.all(gap >= -1e-9)
+    if params is NIMBLE:
+        assert np.all(gap > 0.05)  # control: the first input is inside its bounds
 
 
 def test_first_input_is_held_within_one_control_period_of_the_previous_command():
@@ -425,3 +437,29 @@ def test_an_undecided_side_is_decided_for_the_cheaper_plan(passes):
     assert plans[1]["objective"] < plans[-1]["objective"] - 1.0  # control: the left side is clearly cheaper
     assert list(mpc.last_sides) == [1]
     np.testing.assert_allclose(sol.inputs, plans[1]["inputs"], atol=ATOL)
+
+
+def test_plan_beside_an_obstacle_crossing_the_road():
+    # A pedestrian-like disc walking across (vy only): its predicted positions move in y, not in x.
+    cfg = MPCConfig(horizon=10, side_rule="local", **TIGHT)
+    state = VehicleState(0.0, 0.0, 0.0, 4.0)
+    walker = ObstacleCircle(9.0, -3.0, 0.5, vx=0.0, vy=0.8)
+    mpc = LTVMPC(PARAMS, cfg)
+    sol = mpc.solve(state, lane_keeping_reference(state, 0.0, 4.0), [walker])
+    ref = reference_plan(state, sol.reference, cfg, PARAMS, [walker], sides=list(mpc.last_sides))
+    _check(sol, ref, without=reference_plan(state, sol.reference, cfg, PARAMS))
+
+
+def test_an_obstacle_on_a_disc_centre_pushes_the_ego_back_along_its_heading():
+    # Standing still (the nominal stays put): the obstacle sits exactly on the centre of the disc 1 m ahead of
+    # the ego's centre at every step, where no direction from it exists; the documented normal is then the
+    # ego's heading reversed.
+    cfg = MPCConfig(horizon=6, side_rule="local", **TIGHT)
+    state = VehicleState(0.0, 0.0, 0.3, 0.0)
+    offsets, _ = PARAMS.footprint_circles(cfg.ego_circles)
+    on_disc = ObstacleCircle(offsets[3] * math.cos(0.3), offsets[3] * math.sin(0.3), 0.3)
+    mpc = LTVMPC(PARAMS, cfg)
+    path = _line(0.0, 0.0, 0.3, 3.0)
+    sol = mpc.solve(state, path, [on_disc])
+    ref = reference_plan(state, sol.reference, cfg, PARAMS, [on_disc], sides=list(mpc.last_sides))
+    _check(sol, ref, without=reference_plan(state, sol.reference, cfg, PARAMS))
