@@ -14,7 +14,17 @@ import math
 import numpy as np
 import pytest
 
-from afsp.control import LTVMPC, MPCConfig, VehicleParams, circles_for_box, horizon_reference, lane_keeping_reference
+from afsp.control import (
+    LTVMPC,
+    MPCConfig,
+    ObstacleCircle,
+    VehicleParams,
+    bicycle_step,
+    circles_for_box,
+    horizon_reference,
+    lane_keeping_reference,
+)
+from afsp.control.passing import FOLLOW
 from afsp.scenario import Reference
 from afsp.scenario.state import Control, VehicleState
 
@@ -233,3 +243,40 @@ def test_horizon_reference_past_a_bend_at_the_end_continues_along_the_final_head
                                  np.array([0.0, 0.0, math.pi / 2]), 0.0, 5.0)
     href = horizon_reference(VehicleState(1.0, 0.0, 0.0, 5.0), ref, horizon=5, dt=0.2)
     np.testing.assert_allclose(href[:, :2], [[1, 0], [2, 0], [2, 1], [2, 2], [2, 3], [2, 4]], atol=1e-9)
+
+
+def _drive(mpc, state, path, obstacles, steps, road=None):
+    """Closed loop at the control period; the solutions and the sides each solve kept."""
+    sols, sides, prev = [], [], None
+    for _ in range(steps):
+        sol = mpc.solve(state, path, obstacles, prev, road=road)
+        sols.append(sol)
+        sides.append(mpc.last_sides.tolist())
+        prev = sol.control
+        state = bicycle_step(state, prev, mpc.config.control_period)
+    return sols, sides
+
+
+def test_a_wall_across_the_road_is_followed_by_a_solved_plan():
+    # side_rule "reference": 8 m before a wall across the road neither side can be passed within the horizon,
+    # so the MPC stays behind (FOLLOW) and solves once more for that: a real plan, not the fallback.
+    state = VehicleState(17.0, 0.0, 0.0, 1.0)
+    wall = [ObstacleCircle(25.0, y, 1.0) for y in (-3.0, -1.5, 0.0, 1.5, 3.0)]
+    sols, sides = _drive(LTVMPC(config=MPCConfig(time_limit=5.0)), state, lane_keeping_reference(state, 0.0, 4.2),
+                         wall, 5, road=(-3.5, 3.5))
+    assert not any(s.used_fallback for s in sols), [s.reason for s in sols if s.used_fallback]
+    assert all(row[1:4] == [FOLLOW] * 3 for row in sides)  # the three discs in the ego's corridor
+
+
+def test_a_decided_side_is_compared_again_and_kept_without_falling_back():
+    # side_rule "reference": a stopped obstacle 0.4 m right of the reference; the side decided first (left)
+    # is compared with the other every side_recheck_solves solves and kept (it stays the cheaper one). One
+    # cold-start pass: with the default two the first decision is wrong (right; see the xfail in
+    # test_mpc_qp.py) and the first re-check flips it to the left.
+    state = VehicleState(0.0, 0.0, 0.0, 4.0)
+    obstacle = [ObstacleCircle(20.0, -0.4, 1.0)]
+    sols, sides = _drive(LTVMPC(config=MPCConfig(time_limit=5.0, cold_start_iterations=1)), state,
+                         lane_keeping_reference(state, 0.0, 4.0), obstacle, 30)
+    assert not any(s.used_fallback for s in sols), [s.reason for s in sols if s.used_fallback]
+    decided = [row[0] for row in sides if row and row[0] in (1, -1)]
+    assert len(decided) >= 2 * MPCConfig().side_recheck_solves and set(decided) == {1}
