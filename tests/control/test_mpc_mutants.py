@@ -268,14 +268,14 @@ def test_a_wall_across_the_road_is_followed_by_a_solved_plan():
     assert all(row[1:4] == [FOLLOW] * 3 for row in sides)  # the three discs in the ego's corridor
 
 
-def test_a_decided_side_is_compared_again_and_kept_without_falling_back():
-    # side_rule "reference": a stopped obstacle 0.4 m right of the reference; the side decided first (left)
-    # is compared with the other every side_recheck_solves solves and kept (it stays the cheaper one). One
-    # cold-start pass: with the default two the first decision is wrong (right; see the xfail in
-    # test_mpc_qp.py) and the first re-check flips it to the left.
+@pytest.mark.parametrize("passes", [1, 2])
+def test_a_decided_side_is_compared_again_and_kept_without_falling_back(passes):
+    # side_rule "reference": a stopped obstacle 14 m ahead, 0.4 m right of the reference; the side decided
+    # first (left, the clearly cheaper one: test_mpc_qp.py) is compared with the other every
+    # side_recheck_solves solves and kept.
     state = VehicleState(0.0, 0.0, 0.0, 4.0)
-    obstacle = [ObstacleCircle(20.0, -0.4, 1.0)]
-    sols, sides = _drive(LTVMPC(config=MPCConfig(time_limit=5.0, cold_start_iterations=1)), state,
+    obstacle = [ObstacleCircle(14.0, -0.4, 1.0)]
+    sols, sides = _drive(LTVMPC(config=MPCConfig(time_limit=5.0, cold_start_iterations=passes)), state,
                          lane_keeping_reference(state, 0.0, 4.0), obstacle, 30)
     assert not any(s.used_fallback for s in sols), [s.reason for s in sols if s.used_fallback]
     decided = [row[0] for row in sides if row and row[0] in (1, -1)]

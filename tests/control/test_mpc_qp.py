@@ -416,18 +416,13 @@ def test_a_previous_command_beyond_the_bounds_is_clipped_before_it_anchors_the_r
     _check(below, ref)
 
 
-@pytest.mark.parametrize("passes", [
-    1,
-    pytest.param(2, marks=pytest.mark.xfail(strict=True, reason=(
-        "BUG (found by this test, reported, not fixed here: mpc.py is being reworked on another branch): with "
-        "two cold-start passes each side's second QP is linearised around that side's own first plan, and "
-        "the sides are compared by OSQP's objective in deviations from that nominal, which leaves out the "
-        "nominal's own cost; the dearer side wins here"))),
-])
+@pytest.mark.parametrize("passes", [1, 2])
 def test_an_undecided_side_is_decided_for_the_cheaper_plan(passes):
     # side_rule "reference": the reference runs through a stopped obstacle 0.4 m right of it, so the MPC
     # solves for both sides and keeps the cheaper plan; the independent QP says that is the left one (the
-    # shorter swerve) by a wide margin.
+    # shorter swerve) by a wide margin. With two cold-start passes each side's second QP is linearised around
+    # its own first plan, so the comparison must include the nominal's own cost (this test found that it did
+    # not: the dearer side won).
     cfg = MPCConfig(horizon=15, cold_start_iterations=passes, **TIGHT)
     state = VehicleState(0.0, 0.0, 0.0, 4.0)
     obstacle = ObstacleCircle(14.0, -0.4, 1.0)
