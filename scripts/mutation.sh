@@ -37,7 +37,7 @@ MODULES=(
   "planner|src/afsp/planning/semantic_astar.py|tests/planning/|"
   "grid|src/afsp/planning/grid.py|tests/planning/|"
   "reference|src/afsp/planning/reference.py|tests/planning/|"
-  "mpc|src/afsp/control/mpc.py|tests/control/test_mpc.py tests/control/test_mpc_mutants.py tests/control/test_mpc_qp.py tests/control/test_osqp_guard.py tests/control/test_passing.py tests/control/test_vehicle.py|"
+  "mpc|src/afsp/control/mpc.py|tests/control/test_mpc.py tests/control/test_mpc_mutants.py tests/control/test_mpc_qp.py tests/control/test_mpc_conditioning.py tests/control/test_osqp_guard.py tests/control/test_passing.py tests/control/test_vehicle.py|"
   "topology|src/afsp/perception/topology.py|tests/perception/test_topology.py tests/perception/test_topology_mutants.py|"
   "plan|src/afsp/decision/plan.py|tests/decision/|"
   "verify|src/afsp/decision/verify.py|tests/decision/|"

@@ -280,3 +280,27 @@ def test_a_decided_side_is_compared_again_and_kept_without_falling_back(passes):
     assert not any(s.used_fallback for s in sols), [s.reason for s in sols if s.used_fallback]
     decided = [row[0] for row in sides if row and row[0] in (1, -1)]
     assert len(decided) >= 2 * MPCConfig().side_recheck_solves and set(decided) == {1}
+
+
+def test_a_reference_side_that_needs_slack_is_given_up_without_falling_back():
+    # side_rule "reference": the reference (y = 3) runs left of a stopped obstacle near the left road edge,
+    # through a gap narrower than the car; the plan on that side needs slack, so the reference's side is
+    # refused and decided by cost instead (a refusal happens in this scene) — by solved plans throughout.
+    state = VehicleState(0.0, 1.5, 0.0, 4.0)
+    obstacle = [ObstacleCircle(10.0, 1.0, 1.2, obstacle_id=0)]
+    sols, _ = _drive(LTVMPC(config=MPCConfig(time_limit=5.0)), state, lane_keeping_reference(state, 3.0, 4.0),
+                     obstacle, 20, road=(-3.5, 3.5))
+    assert not any(s.used_fallback for s in sols), [s.reason for s in sols if s.used_fallback]
+
+
+def test_before_the_first_solve_nothing_is_constrained():
+    mpc = LTVMPC()
+    assert mpc.last_sides.shape == (0,) and mpc.last_obstacles.shape == (0, 5)
+    assert mpc.last_speed_cap == math.inf
+
+
+def test_an_inflated_box_gets_discs_for_its_inflated_size():
+    # 4 x 2 inflated by 1.5: 6 x 3, so 2 discs of radius hypot(1.5, 1.5), centred 1.5 m either side
+    discs = circles_for_box(0.0, 0.0, 0.0, 4.0, 2.0, inflate=1.5)
+    assert [d.x for d in discs] == pytest.approx([-1.5, 1.5])
+    assert discs[0].radius == pytest.approx(math.hypot(1.5, 1.5))
