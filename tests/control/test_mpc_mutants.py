@@ -99,13 +99,14 @@ def test_every_mpc_setting_may_sit_at_its_documented_minimum():
 # ----------------------------------------------------------------------------- horizon reference (documented rule)
 
 
-def test_horizon_reference_advances_by_the_local_reference_speed_and_interpolates_every_column():
+@pytest.mark.parametrize("start", [0.2, 1.0])  # inside the first segment, and further on
+def test_horizon_reference_advances_by_the_local_reference_speed_and_interpolates_every_column(start):
     # Along x with a speed of 2 + x/10 m/s and a (made-up) curvature column x/100: each step advances by the
     # speed where it starts, and every column is read off linearly at the reached arc length.
     x = np.arange(0.0, 30.0, 0.5)
     ref = Reference.from_columns(x, 0.0, 0.0, x / 100.0, 2.0 + x / 10.0)
-    href = horizon_reference(VehicleState(1.0, 0.4, 0.0, 3.0), ref, horizon=5, dt=0.2)
-    s = [1.0]
+    href = horizon_reference(VehicleState(start, 0.4, 0.0, 3.0), ref, horizon=5, dt=0.2)
+    s = [start]
     for _ in range(5):
         s.append(s[-1] + (2.0 + s[-1] / 10.0) * 0.2)
     np.testing.assert_allclose(href[:, 0], s, atol=1e-9)

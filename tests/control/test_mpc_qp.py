@@ -416,22 +416,24 @@ def test_a_previous_command_beyond_the_bounds_is_clipped_before_it_anchors_the_r
     _check(below, ref)
 
 
+@pytest.mark.parametrize("offset", [-0.4, 0.4])
 @pytest.mark.parametrize("passes", [1, 2])
-def test_an_undecided_side_is_decided_for_the_cheaper_plan(passes):
-    # side_rule "reference": the reference runs through a stopped obstacle 0.4 m right of it, so the MPC
-    # solves for both sides and keeps the cheaper plan; the independent QP says that is the left one (the
+def test_an_undecided_side_is_decided_for_the_cheaper_plan(passes, offset):
+    # side_rule "reference": the reference runs through a stopped obstacle 0.4 m to one side of it, so the MPC
+    # solves for both sides and keeps the cheaper plan; the independent QP says that is the other side (the
     # shorter swerve) by a wide margin. With two cold-start passes each side's second QP is linearised around
     # its own first plan, so the comparison must include the nominal's own cost (this test found that it did
     # not: the dearer side won).
     cfg = MPCConfig(horizon=15, cold_start_iterations=passes, **TIGHT)
     state = VehicleState(0.0, 0.0, 0.0, 4.0)
-    obstacle = ObstacleCircle(14.0, -0.4, 1.0)
+    obstacle = ObstacleCircle(14.0, offset, 1.0)
     mpc = LTVMPC(PARAMS, cfg)
     sol = mpc.solve(state, lane_keeping_reference(state, 0.0, 4.0), [obstacle])
     plans = {side: reference_plan(state, sol.reference, cfg, PARAMS, [obstacle], sides=[side]) for side in (1, -1)}
-    assert plans[1]["objective"] < plans[-1]["objective"] - 1.0  # control: the left side is clearly cheaper
-    assert list(mpc.last_sides) == [1]
-    np.testing.assert_allclose(sol.inputs, plans[1]["inputs"], atol=ATOL)
+    free = 1 if offset < 0 else -1
+    assert plans[free]["objective"] < plans[-free]["objective"] - 1.0  # control: the free side is clearly cheaper
+    assert list(mpc.last_sides) == [free]
+    np.testing.assert_allclose(sol.inputs, plans[free]["inputs"], atol=ATOL)
 
 
 def test_plan_beside_an_obstacle_crossing_the_road():
