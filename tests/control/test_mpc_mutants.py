@@ -305,3 +305,21 @@ def test_an_inflated_box_gets_discs_for_its_inflated_size():
     discs = circles_for_box(0.0, 0.0, 0.0, 4.0, 2.0, inflate=1.5)
     assert [d.x for d in discs] == pytest.approx([-1.5, 1.5])
     assert discs[0].radius == pytest.approx(math.hypot(1.5, 1.5))
+
+
+def test_a_solver_failure_falls_back_naming_the_solver_status():
+    # One OSQP iteration cannot converge: the step falls back (no plan yet: the stop) and says why.
+    mpc = LTVMPC(config=MPCConfig(max_iter=1, time_limit=5.0))
+    state = VehicleState(0.0, 0.5, 0.0, 4.0)
+    sol = mpc.solve(state, lane_keeping_reference(state, 0.0, 4.0))
+    assert sol.used_fallback and sol.reason == "osqp status: maximum iterations reached"
+    assert sol.status == "fallback-stop (maximum iterations reached)"
+    assert isinstance(sol.solve_ms, float) and 0.0 < sol.solve_ms <= sol.total_ms
+    assert mpc.stats()["failures"] == 1 and mpc.stats()["fallbacks"] == 1
+
+
+def test_a_solved_step_reports_its_solve_and_total_time():
+    mpc = LTVMPC(config=MPCConfig(time_limit=5.0))
+    state = VehicleState(0.0, 0.5, 0.0, 4.0)
+    sol = mpc.solve(state, lane_keeping_reference(state, 0.0, 4.0))
+    assert not sol.used_fallback and 0.0 < sol.solve_ms <= sol.total_ms
