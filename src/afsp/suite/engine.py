@@ -84,9 +84,27 @@ def ray_module():
     return ray
 
 
+MAX_WARM_WORKERS = 256
+
+
+def _warm_worker() -> int:
+    """Import what every run needs (the closed loop, the simulators), once per Ray worker."""
+    import time
+
+    import afsp.runtime.closed_loop  # noqa: F401
+    import afsp.sim.highway  # noqa: F401
+
+    time.sleep(0.2)  # held briefly, so that the warm-up tasks spread over the workers instead of queueing on one
+    return os.getpid()
+
+
 def init_ray(address: str | None, workers: int | None):
     """Connect to the cluster at ``address`` (``auto``: the one ``ray start`` made on this machine), or start a
-    local instance with ``workers`` CPUs; an instance this process already started is reused."""
+    local instance with ``workers`` CPUs; an instance this process already started is reused.
+
+    The workers are warmed up here: each imports the closed loop and the simulators before the first run, as
+    the local engine's forked workers inherit them from the driver, so that the runs' time is the runs' on both
+    engines and the imports count as Ray's start-up."""
     ray = ray_module()
     if ray.is_initialized():
         return ray
@@ -94,6 +112,9 @@ def init_ray(address: str | None, workers: int | None):
         ray.init(address=address, log_to_driver=False)
     else:
         ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False, log_to_driver=False)
+    cpus = min(int(ray.cluster_resources().get("CPU", 1)), MAX_WARM_WORKERS)
+    warm = ray.remote(num_cpus=1)(_warm_worker)
+    ray.get([warm.remote() for _ in range(max(cpus, 1))])
     return ray
 
 
