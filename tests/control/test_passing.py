@@ -233,3 +233,32 @@ def test_the_reference_rule_passes_between_cars_that_leave_room():
     assert states[-1, 0] > 60.0
     assert min(body_gap(row, cx, cy) for row in states for cx, cy in true_cars) > 0.5
     assert np.abs(states[:, 1] - LANE_Y).max() < 0.1
+
+
+def _trial_sides(mpc, obstacles):
+    """The sides the reference rule solved the QP for on one step (one solve: the side was not undecided)."""
+    tried = []
+    original = mpc._passes
+
+    def passes(state, st, href, obs, sides, *rest, **kw):
+        tried.append(tuple(int(s) for s in sides[: len(obstacles)]))
+        return original(state, st, href, obs, sides, *rest, **kw)
+
+    mpc._passes = passes
+    state = VehicleState(5.0, LANE_Y, 0.0, SPEED)
+    mpc.solve(state, lane_keeping_reference(state, LANE_Y, SPEED), obstacles, Control(0.0, 0.0), road=ROAD)
+    return tried
+
+
+def test_a_parked_car_beside_closes_that_side_but_a_passing_one_does_not():
+    """Reference rule: a stopped car in the ego's lane with a parked car beside it in lane 2 has one open side
+    (right), taken without trying the other; with the car beside it *driving* (6 m/s, gone in a second) both
+    sides stay open and are decided by the two solves, whose horizon predicts where that car goes."""
+    stopped = stopped_car(20.0, LANE_Y, obstacle_id=1)
+    parked = stopped_car(20.0, 6.0, obstacle_id=2)
+    moving = circles_for_box(20.0, 6.0, 0.0, 4.5, 1.8, inflate=1.1, speed=6.0, obstacle_id=2)
+    config = MPCConfig(time_limit=5.0, side_rule="reference")
+    one = _trial_sides(LTVMPC(PARAMS, config), stopped + parked)
+    assert len(one) == 1 and set(one[0][:3]) == {-1}
+    both = _trial_sides(LTVMPC(PARAMS, config), stopped + moving)
+    assert {trial[0] for trial in both} >= {1, -1}

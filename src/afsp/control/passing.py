@@ -9,8 +9,9 @@ The rules are described with the obstacle constraints in :mod:`afsp.control.mpc`
   lane keeping does through a stopped car), the side is :data:`UNDECIDED` and the MPC decides from its own
   horizon and cost when the obstacle enters the horizon's reach: it solves the QP once per side and keeps the
   cheaper (:meth:`PassingSides.remember`). Only open sides are tried: a side of the cluster with no room for
-  the ego's discs between it and the road edge is closed (the only open one is taken; none open: the ego
-  stays behind, :data:`FOLLOW`), since a plan towards it may need no slack within the short horizon yet. The
+  the ego's discs between it, the obstacles that stand still and the road edge is closed (the only open one is
+  taken; none open: the ego stays behind, :data:`FOLLOW`), since a plan towards it may need no slack within the
+  short horizon yet; moving traffic beside a side is left to the QP's prediction. The
   side is then kept, and checked again every ``side_recheck_solves`` solves (a standstill behind an
   impassable side needs no slack, so only a new comparison finds it) or at once when the plan on it needs
   more obstacle slack than ``side_reopen_slack`` (:meth:`PassingSides.forget`); in every new decision the
@@ -174,17 +175,22 @@ class PassingSides:
             s_above, s_below = still & (oy > centre), still & (oy <= centre)
             s_top = min(side_hi, float(np.min(oy[s_above] - rad[s_above], initial=np.inf)) - clear_e)
             s_bottom = max(side_lo, float(np.max(oy[s_below] + rad[s_below], initial=-np.inf)) + clear_e)
-            opens_later = s_top - (hi_s + clear_e) >= 0.0 or (lo_s - clear_e) - s_bottom >= 0.0
+            still_room = {1: s_top - (hi_s + clear_e), -1: (lo_s - clear_e) - s_bottom}
+            opens_later = still_room[1] >= 0.0 or still_room[-1] >= 0.0
+            # sides with room among what stands still: moving traffic beside them is left to the QP, which
+            # predicts it over the horizon (a car passing now does not close the side for good)
+            still_open = [sd for sd in (1, -1) if still_room[sd] >= 0.0]
             entries = [self._recall(float(ox[i]), float(oy[i]), ids[i], now) for i in members]
             remembered = [e.side for e in entries if e is not None]
             ref_here = float(np.mean(ref_y[mem]))
             side = 0
             kept = int(np.sign(sum(remembered))) if remembered else 0
             passable = feasible if rule == "commit" else [1, -1]  # the look-ahead's choice is the commit rule's
-            # A side with no room on the road at the cluster is closed under every rule but plain local avoidance:
+            # A side with no room on the road at the cluster is closed under every rule but plain local avoidance
+            # (for the reference rule: no room among the obstacles that stand still):
             # within a short horizon its plan may need no slack yet, and the MPC would steer into the gap that
             # is not there (a car each side of a free lane, seen 0.3 m closer than they are, say).
-            keepable = passable if rule == "local" else feasible
+            keepable = {"local": passable, "reference": still_open}.get(rule, feasible)
             recheck = rule == "reference" and now % cfg.side_recheck_solves == 0
             if kept and kept in keepable and not recheck:
                 side = kept  # hysteresis: keep the side while it stays passable
@@ -194,7 +200,7 @@ class PassingSides:
                 side = -1
             elif rule == "reference":
                 # decided by cost between the open sides; the only open one; none: stay behind (follow)
-                side = UNDECIDED if len(feasible) == 2 else (feasible[0] if feasible else 0)
+                side = UNDECIDED if len(still_open) == 2 else (still_open[0] if still_open else 0)
             elif rule == "local":
                 side = 0
             elif len(feasible) == 1:
