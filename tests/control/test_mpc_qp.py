@@ -289,29 +289,21 @@ def test_first_input_is_held_within_one_control_period_of_the_previous_command()
     assert sol.inputs[0, 1] == pytest.approx(prev.steer - PARAMS.steer_rate_max * cfg.control_period, abs=1e-4)
 
 
-def test_plan_beside_a_stopped_obstacle_with_the_ordinary_normal():
-    # side_rule "local": the reference runs through the obstacle's disc, so no side is committed and the
-    # half-space's normal points from the obstacle to the nearest ego disc.
+@pytest.mark.parametrize(("obstacle", "side"), [
+    # the reference runs through the obstacle's disc, so no side is committed and the half-space's normal points
+    # from the obstacle to the nearest ego disc
+    (ObstacleCircle(9.0, -0.9, 1.0), 0),
+    # the reference runs beside the obstacle (above it): the reference's side (left) is committed and the
+    # normal's lateral part is floored at pass_lean * clearance
+    (ObstacleCircle(12.0, -1.3, 1.0), 1),
+], ids=["ordinary-normal", "committed-side"])
+def test_plan_beside_a_stopped_obstacle(obstacle, side):
     cfg = MPCConfig(horizon=10, side_rule="local", **TIGHT)
     state = VehicleState(0.0, 0.0, 0.0, 4.0)
-    obstacle = ObstacleCircle(9.0, -0.9, 1.0)
     mpc = LTVMPC(PARAMS, cfg)
     sol = mpc.solve(state, lane_keeping_reference(state, 0.0, 4.0), [obstacle])
-    assert list(mpc.last_sides) == [0]
-    ref = reference_plan(state, sol.reference, cfg, PARAMS, [obstacle], sides=[0])
-    _check(sol, ref, without=reference_plan(state, sol.reference, cfg, PARAMS))
-
-
-def test_plan_passing_a_stopped_obstacle_on_the_committed_side():
-    # The reference runs beside the obstacle (above it): the reference's side (left) is committed and the
-    # normal's lateral part is floored at pass_lean * clearance.
-    cfg = MPCConfig(horizon=10, side_rule="local", **TIGHT)
-    state = VehicleState(0.0, 0.0, 0.0, 4.0)
-    obstacle = ObstacleCircle(12.0, -1.3, 1.0)
-    mpc = LTVMPC(PARAMS, cfg)
-    sol = mpc.solve(state, lane_keeping_reference(state, 0.0, 4.0), [obstacle])
-    assert list(mpc.last_sides) == [1]
-    ref = reference_plan(state, sol.reference, cfg, PARAMS, [obstacle], sides=[1])
+    assert list(mpc.last_sides) == [side]
+    ref = reference_plan(state, sol.reference, cfg, PARAMS, [obstacle], sides=[side])
     _check(sol, ref, without=reference_plan(state, sol.reference, cfg, PARAMS))
 
 
