@@ -12,7 +12,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from afsp.planning import Category, LaneGrid, PlannerParams, SemanticCosts, plan_path, vanilla_astar
+from afsp.planning import Category, LaneGrid, Move, PlannerParams, SemanticCosts, plan_path, vanilla_astar
+from afsp.planning.semantic_astar import LaneChangeUnderWay
 from afsp.scenario import Directive
 
 LATERAL = {"F": 0, "FL": 1, "FR": -1}
@@ -28,35 +29,42 @@ def make_grid(blocked: np.ndarray, start_lane: int, goal_lane: int, cell_length:
                     cell_clearance=np.full((rows, lanes), 5.0))
 
 
-def span(move, previous, n):
+def span(move, previous, n, done=0):
     """(rows, rows still in the old lane): a lane change takes n rows and switches lanes after n // 2 of
-    them; right after one in the same direction it continues it, switching at once, over ceil((n+1)/2) rows."""
+    them; right after one in the same direction it continues it, switching at once, over ceil((n+1)/2) rows.
+    A first move that continues a lane change under way with ``done`` of its rows behind the start takes the
+    n - done rows left and switches after the n // 2 - done rows of its first half left (at once if none)."""
     if move == "F":
         return 1, 0
     if move == previous:
         return math.ceil((n + 1) / 2), 0
-    return n, n // 2
+    return n - done, max(n // 2 - done, 0)
 
 
-def row_lanes(start_lane: int, moves, n: int) -> list[int]:
+def first_done(under_way, index, move):
+    """Rows behind the start of move ``index`` when ``under_way`` = (move name, rows done) is under way."""
+    return under_way[1] if under_way and index == 0 and move == under_way[0] else 0
+
+
+def row_lanes(start_lane: int, moves, n: int, under_way=None) -> list[int]:
     """The lane of every row the moves pass."""
     lanes, previous = [start_lane], "F"
-    for move in moves:
+    for index, move in enumerate(moves):
         lane, delta = lanes[-1], LATERAL[move]
-        rows, before = span(move, previous, n)
+        rows, before = span(move, previous, n, first_done(under_way, index, move))
         lanes += [lane if r <= before else lane + delta for r in range(1, rows + 1)]
         previous = move
     return lanes
 
 
-def sequences(grid, n):
+def sequences(grid, n, under_way=None):
     """Every move sequence that ends on the goal row over free cells only."""
     def extend(row, lane, previous, moves):
         if row == grid.rows - 1:
             yield tuple(moves)
             return
         for move, delta in LATERAL.items():
-            rows, before = span(move, previous, n)
+            rows, before = span(move, previous, n, first_done(under_way, len(moves), move))
             end, new = row + rows, lane + delta
             if end >= grid.rows or not 0 <= new < grid.lanes:
                 continue
@@ -68,18 +76,18 @@ def sequences(grid, n):
         yield from extend(0, grid.start[1], "F", [])
 
 
-def score(grid, moves, directives, costs, n, params=PlannerParams(), legacy=False):
+def score(grid, moves, directives, costs, n, params=PlannerParams(), legacy=False, under_way=None):
     """(cost, realized k at the end) of a move sequence, straight from the written rules (``legacy``: the
     original table alone, without target lanes or reverting)."""
     width = grid.lane_width
-    lanes = row_lanes(grid.start[1], moves, n)
+    lanes = row_lanes(grid.start[1], moves, n, under_way)
     route = grid.goal[1]
     standing: list[int] = []  # indices of the directives realized and not reverted
     # Directive q asks for the lane start + (lefts - rights) among the first q+1 directives.
     wanted_lane = np.cumsum([LATERAL[WANTED[d]] for d in directives]) + grid.start[1]
     previous, total, row = "F", 0.0, 0
-    for move in moves:
-        length = span(move, previous, n)[0]
+    for index, move in enumerate(moves):
+        length = span(move, previous, n, first_done(under_way, index, move))[0]
         rows = range(row + 1, row + length + 1)
         geometric = grid.cell_length if move == "F" else math.hypot(length * grid.cell_length, width)
         geometric += params.w_dev * width * sum(abs(lanes[r] - route) for r in rows)
@@ -116,12 +124,12 @@ def move_end_rows(moves, n) -> list[int]:
     return rows
 
 
-def brute_force(grid, directives, costs, n):
+def brute_force(grid, directives, costs, n, under_way=None):
     """[(cost, moves, k)] of every drivable path to the goal cell."""
     out = []
-    for moves in sequences(grid, n):
-        if row_lanes(grid.start[1], moves, n)[-1] == grid.goal[1]:
-            cost, k = score(grid, moves, directives, costs, n)
+    for moves in sequences(grid, n, under_way):
+        if row_lanes(grid.start[1], moves, n, under_way)[-1] == grid.goal[1]:
+            cost, k = score(grid, moves, directives, costs, n, under_way=under_way)
             out.append((cost, moves, k))
     return out
 
@@ -157,6 +165,26 @@ def test_dijkstra_returns_the_brute_force_minimum(problem):
             # The partial path realizes the longest realizable prefix (at least what any path keeps at the end).
             assert result.found and len(result.realized) >= best
             assert f"only {len(result.realized)} of {len(directives)}" in result.reason
+
+
+@given(problems(), st.integers(2, 5), st.sampled_from(["FL", "FR"]), st.floats(0.01, 0.49))
+def test_a_start_part_of_the_way_into_a_lane_change_gives_the_brute_force_minimum(problem, n, move, done):
+    """Re-planning during a lane change: its first move may continue the change over the rows left, which the
+    docs put at round(done·n), at most n // 2, behind the start; the minimum and the path follow that rule."""
+    grid, directives, costs, _ = problem
+    rows_done = min(round(done * n), n // 2)
+    result = plan_path(grid, directives, costs, heuristic="none", params=PlannerParams(transition_rows=n),
+                       under_way=LaneChangeUnderWay(Move[move], done))
+    paths = brute_force(grid, directives, costs, n, (move, rows_done))
+    complete_costs = [c for c, _, k in paths if k == len(directives)]
+    assert result.complete == bool(complete_costs)
+    if complete_costs:
+        assert math.isclose(result.cost, min(complete_costs), rel_tol=1e-9, abs_tol=1e-9)
+    if result.found:
+        names = tuple(m.name for m in result.moves)
+        assert [j for _, j in result.cells] == row_lanes(grid.start[1], names, n, (move, rows_done))
+        continues = bool(names) and names[0] == move and rows_done > 0
+        assert result.under_way == (done if continues else 0.0)
 
 
 @given(problems())

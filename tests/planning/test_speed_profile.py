@@ -8,10 +8,11 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from afsp.planning import build_grid, plan_scenario
+from afsp.planning.grid import Prediction
 from afsp.planning.reference import ReferenceParams
 from afsp.scenario import Scenario
 
@@ -54,13 +55,17 @@ def driven_times(x: np.ndarray, v: np.ndarray, ego_x: float) -> np.ndarray:
 @settings(max_examples=40, deadline=None)
 @given(gap=st.floats(6.0, 120.0), lead_speed=st.floats(0.5, 26.0), faster=st.floats(2.0, 15.0),
        cell_time=st.sampled_from([None, 0.5]))
+# A lead 6 m ahead at the follow speed: its sweep over a 7.5 m row once blocked every row (no plan at all).
+@example(gap=6.0, lead_speed=15.0, faster=2.0, cell_time=0.5)
 def test_following_keeps_at_least_1_5_s_headway_and_never_exceeds_the_style_speed(gap, lead_speed, faster,
                                                                                    cell_time):
     style = min(lead_speed + faster, 40.0)
     assume(style - lead_speed >= 2.0)
     catch_up = gap / (style - lead_speed)  # when the ego at the style speed would reach the car
     goal_x = min(style * catch_up + 200.0, 5000.0)
-    plan = plan_scenario(follow_scene(gap, lead_speed, style, goal_x, cell_time=cell_time))
+    # Without a prediction horizon: the ego meets the car up to a minute ahead here, and the profile is the subject.
+    plan = plan_scenario(follow_scene(gap, lead_speed, style, goal_x, cell_time=cell_time),
+                         prediction=Prediction(horizon=math.inf))
     assert plan.reference is not None and "following vehicle 0" in plan.result.reason
     ref = plan.reference
     x, v = ref.x, ref.speed

@@ -130,10 +130,14 @@ def _lateral_profile(x: np.ndarray, y0: float, changes: Sequence[tuple[float, fl
     return y, dy, ddy
 
 
-def _place_changes(changes: Sequence[tuple[float, float]], length: float, start: float) -> list[tuple[float, float]]:
+def _place_changes(changes: Sequence[tuple[float, float]], length: float, start: float, under_way: float = 0.0
+                   ) -> list[tuple[float, float]]:
     """Where the lane-change steps go, left to right.
 
     - None is centred before ``start + length/2``: the ego cannot change lanes behind itself.
+    - ``under_way`` > 0: the first step is one the ego is already that fraction of the way through (ξ of
+      :func:`lane_change_under_way`); it is centred at ``start + (1/2 - under_way)·length``, where the ego is
+      on it, whatever the grid says (the grid's rows are coarser than where the car is).
     - Two steps in the same direction are at least ``length/2`` apart: the second one's rising curvature then
       cancels the first one's falling curvature, and the pair stays within the single-step bound.
     - A step followed by the opposite one less than ``length`` later is spread to ``length`` about their
@@ -141,10 +145,10 @@ def _place_changes(changes: Sequence[tuple[float, float]], length: float, start:
       its first rows, which no vehicle can drive), the pair is dropped.
     """
     placed: list[tuple[float, float]] = []
-    first = start + 0.5 * length
+    first = start + (0.5 - under_way) * length
     for x, offset in changes:
         if not placed:
-            placed.append((max(x, first), offset))
+            placed.append((first if under_way > 0.0 else max(x, first), offset))
             continue
         before_x, before_offset = placed[-1]
         if before_offset * offset > 0:
@@ -172,8 +176,11 @@ def lane_sequence_reference(
     lanes: Sequence[int],
     speed: float,
     params: ReferenceParams = ReferenceParams(),
+    under_way: float = 0.0,
 ) -> ReferenceTrajectory:
-    """The smooth reference of a path given as one lane index per grid row (row 0 = the start row)."""
+    """The smooth reference of a path given as one lane index per grid row (row 0 = the start row).
+    ``under_way``: the path's first lane change continues one the ego is that fraction ξ of the way through
+    (the planner's ``PlanResult.under_way``); its step then passes through where the ego is on it."""
     if len(lanes) < 2:
         raise ValueError("a reference needs a path of at least two rows")
     kappa_max = curvature_bound(speed, params)
@@ -184,7 +191,7 @@ def lane_sequence_reference(
     y0 = grid.lane_y(lanes[0])
     length = transition_length(grid.lane_width, speed, params)
     for _ in range(60):
-        placed = _place_changes(changes, length, grid.origin_x)
+        placed = _place_changes(changes, length, grid.origin_x, under_way if changes else 0.0)
         # Placement can push the last step forward; the tail runs beyond wherever it ends.
         end = max(x_end, placed[-1][0] + 0.5 * length + params.tail) if placed else x_end
         dense = np.arange(x_start, end + 1e-9, 0.05)
@@ -293,6 +300,40 @@ def follow_profile(reference: ReferenceTrajectory, lead: Lead, ego_x: float, ego
 
 
 def reference_from_cells(grid: LaneGrid, cells: Sequence[tuple[int, int]], speed: float,
-                         params: ReferenceParams = ReferenceParams()) -> ReferenceTrajectory:
+                         params: ReferenceParams = ReferenceParams(), under_way: float = 0.0) -> ReferenceTrajectory:
     """The smooth reference of a grid path given as cells (one per row, as the planner returns them)."""
-    return lane_sequence_reference(grid, [j for _, j in cells], speed, params)
+    return lane_sequence_reference(grid, [j for _, j in cells], speed, params, under_way)
+
+
+def lane_change_under_way(offset: float, heading: float, lane_width: float, speed: float,
+                          params: ReferenceParams = ReferenceParams()) -> float | None:
+    """How far (ξ ∈ (0, ½), a fraction of the step's length) the ego is through a lane change away from its
+    lane's centre, judged from its lateral ``offset`` [m] from that centre and its ``heading`` [rad]; None when
+    it is not changing lanes.
+
+    A car on the step W·S(ξ) is ``offset`` = W·S(ξ) across, so ξ = S⁻¹(|offset|/W), and its heading is
+    atan(W·S'(ξ)/D) towards the new lane (D the step's length at ``speed``). It is taken to be changing lanes
+    when it is at least 5 % of a lane across (smaller offsets are the controller's tracking error) and heads
+    away from its lane's centre at least half as steeply as the step does there (a car that only drifts or
+    swerves round an obstacle heads much flatter at highway speed). Past half a lane the car is in the new
+    lane, and a plan from there starts at that lane's centre."""
+    fraction = abs(offset) / lane_width
+    if not 0.05 <= fraction < 0.5 or heading * offset <= 0.0 or not speed > 0:
+        return None
+    xi = _smoothstep_inverse(fraction)
+    slope = lane_width * float(_smoothstep(np.array([xi]))[1][0]) / transition_length(lane_width, speed, params)
+    if abs(math.tan(heading)) < 0.5 * slope:
+        return None
+    return xi
+
+
+def _smoothstep_inverse(value: float) -> float:
+    """ξ ∈ [0, 1] with S(ξ) = ``value`` (S rises monotonically on [0, 1]), by bisection to 1e-12."""
+    lo, hi = 0.0, 1.0
+    while hi - lo > 1e-12:
+        mid = 0.5 * (lo + hi)
+        if mid**3 * (10.0 - 15.0 * mid + 6.0 * mid**2) < value:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)

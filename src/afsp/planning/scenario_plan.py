@@ -6,10 +6,19 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 from afsp.planning.grid import DEFAULT_PREDICTION, LaneGrid, Prediction, build_grid
-from afsp.planning.reference import Lead, ReferenceParams, ReferenceTrajectory, follow_profile, reference_from_cells
+from afsp.planning.reference import (
+    Lead,
+    ReferenceParams,
+    ReferenceTrajectory,
+    follow_profile,
+    lane_change_under_way,
+    reference_from_cells,
+)
 from afsp.planning.semantic_astar import (
     DEFAULT_COSTS,
     Heuristic,
+    LaneChangeUnderWay,
+    Move,
     PlannerParams,
     PlanResult,
     SemanticCosts,
@@ -81,16 +90,21 @@ def plan_scenario(
     carries a speed profile (:func:`afsp.planning.reference.follow_profile`): never above the style speed, and
     wherever it runs behind the lead in its lane, a bumper gap of at least ``standstill_gap + time_headway·v``
     (1.5 s) to the lead predicted at the time the ego gets there (``reason`` says it follows). Plans that do not
-    follow run at the style speed, capped only where the path curves."""
+    follow run at the style speed, capped only where the path curves.
+
+    A plan made while the ego is part of the way through a lane change (its pose says so: :func:`ego_lane_change`)
+    may continue it over the rows left, and its reference then continues the step from where the ego is on it."""
     directives = tuple(guide) if guide is not None else (scenario.guide or ())
     planned_speed = style_speed = reference_speed(speed, scenario)
     followed: int | None = None
     grid = grid or build_grid(scenario, speed=planned_speed, prediction=prediction)
     vanilla = vanilla or not directives
 
+    under_way = ego_lane_change(scenario, grid, planned_speed, reference_params)
+
     def search(on: LaneGrid, at: float) -> PlanResult:
         return plan_path(on, () if vanilla else directives, theta=None if vanilla else theta, heuristic=heuristic,
-                         params=params, speed=at, reference_params=reference_params)
+                         params=params, speed=at, reference_params=reference_params, under_way=under_way)
 
     result = search(grid, planned_speed)
     lead = lead_vehicle(scenario, planned_speed) if grid.moving and not result.complete else None
@@ -108,13 +122,30 @@ def plan_scenario(
     if result.found:
         # Where only shorter lane changes leave a path, the whole reference slows to the speed they allow.
         driven = min(planned_speed, result.speed) if result.speed is not None else planned_speed
-        reference = reference_from_cells(grid, result.cells, driven, reference_params)
+        reference = reference_from_cells(grid, result.cells, driven, reference_params, result.under_way)
         if followed is not None:
             # The lane changes were drawn for ``driven``; the profile's curvature cap keeps them drivable.
             reference = follow_profile(reference, lead_of(scenario, followed), scenario.ego.x,
                                        0.5 * scenario.ego.length, style_speed, scenario.road.lane_width,
                                        reference_params)
     return ScenarioPlan(grid, result, reference)
+
+
+def ego_lane_change(scenario: Scenario, grid: LaneGrid, speed: float,
+                    reference_params: ReferenceParams = ReferenceParams()) -> LaneChangeUnderWay | None:
+    """The lane change the ego is part of the way through (re-planning while it drives one), judged from its
+    pose against its lane's centre on the grid (:func:`afsp.planning.reference.lane_change_under_way`); None
+    when it is not changing lanes, or heads for a lane the road does not have."""
+    ego = scenario.ego
+    if ego.y is None:
+        return None
+    offset = ego.y - grid.lane_y(grid.start[1])
+    done = lane_change_under_way(offset, ego.heading, grid.lane_width, speed, reference_params)
+    move = Move.FL if offset > 0 else Move.FR
+    lane = grid.start[1] + (1 if move is Move.FL else -1)
+    if done is None or not 0 <= lane < grid.lanes:
+        return None
+    return LaneChangeUnderWay(move, done)
 
 
 def lead_of(scenario: Scenario, index: int) -> Lead:

@@ -212,6 +212,30 @@ Heuristic = Literal["default", "none"]
 
 
 @dataclass(frozen=True)
+class LaneChangeUnderWay:
+    """A lane change the car is part of the way through when the plan starts (re-planning while it drives
+    one): ``move`` (FL or FR) out of the start cell's lane, and ``done``, the fraction ξ ∈ (0, ½) of its
+    step's length already driven (the car has not crossed into the new lane yet). A plan whose first move
+    continues it spans only the rows left, and its reference continues the step from where the car is on it
+    (:func:`afsp.planning.reference.lane_change_under_way`), instead of starting a new one at the lane centre:
+    at highway speed a change takes longer than the time between two plans, so restarting it each plan means
+    it is never completed."""
+
+    move: Move
+    done: float
+
+    def __post_init__(self) -> None:
+        if self.move is Move.F:
+            raise ValueError("LaneChangeUnderWay.move: expected FL or FR, got F")
+        if not 0.0 < self.done < 0.5:
+            raise ValueError(f"LaneChangeUnderWay.done: expected a fraction in (0, 0.5), got {self.done!r}")
+
+    def rows_done(self, transition_rows: int) -> int:
+        """The rows of an n-row lane change behind the start: round(ξ·n), at most n // 2."""
+        return min(round(self.done * transition_rows), transition_rows // 2)
+
+
+@dataclass(frozen=True)
 class Realization:
     """Where a directive was realized: the move's index, the cell it leads to (for a lane change: the end of
     its span, where the car is at the new lane's centre), its world position and the clearance [m] to the
@@ -256,6 +280,9 @@ class PlanResult:
     """The speed [m/s] the path's lane changes are drivable at: the planned speed, or lower when only shorter
     lane changes leave a path (the reference must then run at it). None when ``transition_rows`` was fixed by
     the caller, or when only the one-row moves of the last resort leave a path (``reason`` then says so)."""
+    under_way: float = 0.0
+    """The fraction of its step the path's first move had driven before the start: ``done`` of the lane change
+    under way that it continues (:class:`LaneChangeUnderWay`), else 0 (the reference then starts a new step)."""
 
     @property
     def overacts(self) -> int:
@@ -271,6 +298,7 @@ class PlanResult:
             "categories": [c.value for c in self.categories], "realized": [r.to_json() for r in self.realized],
             "expansions": self.expansions, "time_ms": round(self.time_ms, 4), "heuristic": self.heuristic,
             "speed": None if self.speed is None else round(self.speed, 4),
+            "under_way": round(self.under_way, 4),
             "params": {"theta": theta, **self.params.to_json()},
         }
 
@@ -288,7 +316,7 @@ def _heuristic_table(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic
     return params.w_goal * distance + params.w_rep * potential
 
 
-def move_span(move: Move, previous: Move, transition_rows: int) -> tuple[int, int]:
+def move_span(move: Move, previous: Move, transition_rows: int, rows_done: int = 0) -> tuple[int, int]:
     """(rows the move advances, rows of it reported in the old lane) for ``move`` after ``previous``.
 
     - F: one row.
@@ -298,13 +326,16 @@ def move_span(move: Move, previous: Move, transition_rows: int) -> tuple[int, in
     - A lane change right after one in the same direction continues it (a double lane change): it switches at
       once and spans ceil((n+1)/2) rows. The reference only needs same-direction steps D/2 apart (their sum
       keeps the single-step curvature bound), and this spacing leaves an opposite change after it a full D.
+    - The first move of a plan that continues a lane change under way (:class:`LaneChangeUnderWay`) has
+      ``rows_done`` of its n rows behind the start: it spans the n - rows_done left, and switches after the
+      n // 2 - rows_done of its first half that are left (at once when the car is about to cross).
     With n = 1 all three are the original one-row moves.
     """
     if move is Move.F:
         return 1, 0
     if move is previous:
         return (transition_rows + 2) // 2, 0
-    return transition_rows, transition_rows // 2
+    return transition_rows - rows_done, max(transition_rows // 2 - rows_done, 0)
 
 
 def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> list[list[tuple]]:
@@ -325,29 +356,53 @@ def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> 
         return table
     n = params.transition_rows
     assert n is not None, "resolve PlannerParams before searching"
+    moves_from = _move_builder(grid, params, heuristic)
+    spans = [[move_span(m, p, n) for m in Move] for p in Move]
+    table = [moves_from(i, j, spans[previous]) for i in range(grid.rows) for j in range(grid.lanes)
+             for previous in Move]
+    grid.cache[cache_key] = table
+    return table
+
+
+def _move_builder(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic):
+    """``moves_from(i, j, spans)``: the successor entries of cell (i, j) when move m spans ``spans[m]`` (rows,
+    rows in the old lane), as :func:`_successors` lists them."""
     lanes, gj = grid.lanes, grid.goal[1]
     h = _heuristic_table(grid, params, heuristic).tolist()
     blocked = grid.blocked.tolist()
     deviation = params.w_dev * grid.lane_width
-    spans = {(m, p): move_span(m, p, n) for m in Move for p in Move}
-    table = []
-    for i in range(grid.rows):
-        for j in range(lanes):
-            for previous in Move:
-                successors = []
-                for move in Move:
-                    rows, before = spans[move, previous]
-                    end, j2 = i + rows, j + LANE_DELTA[move]
-                    if end >= grid.rows or not 0 <= j2 < lanes:
-                        continue
-                    if any(blocked[r][j if r - i <= before else j2] for r in range(i + 1, end + 1)):
-                        continue
-                    geometric = grid.cell_length if move is Move.F else math.hypot(rows * grid.cell_length,
-                                                                                    grid.lane_width)
-                    cost = geometric + deviation * (before * abs(j - gj) + (rows - before) * abs(j2 - gj))
-                    successors.append((int(move), end * lanes + j2, cost, h[end][j2], j2))
-                table.append(successors)
-    grid.cache[cache_key] = table
+
+    def moves_from(i: int, j: int, spans: Sequence[tuple[int, int]]) -> list[tuple]:
+        successors = []
+        for move in Move:
+            rows, before = spans[move]
+            end, j2 = i + rows, j + LANE_DELTA[move]
+            if end >= grid.rows or not 0 <= j2 < lanes:
+                continue
+            if any(blocked[r][j if r - i <= before else j2] for r in range(i + 1, end + 1)):
+                continue
+            geometric = grid.cell_length if move is Move.F else math.hypot(rows * grid.cell_length, grid.lane_width)
+            cost = geometric + deviation * (before * abs(j - gj) + (rows - before) * abs(j2 - gj))
+            successors.append((int(move), end * lanes + j2, cost, h[end][j2], j2))
+        return successors
+
+    return moves_from
+
+
+def _with_start_under_way(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic, table: list[list[tuple]],
+                          under_way: LaneChangeUnderWay | None) -> list[list[tuple]]:
+    """``table`` with the start state's moves replaced by those of a start part of the way into ``under_way``:
+    its move then spans only the rows left (:func:`move_span`). No state but the start is on row 0, so only
+    its entry changes. A continued change costs the chord of its remaining rows, like any lane change."""
+    n = params.transition_rows
+    assert n is not None
+    done = under_way.rows_done(n) if under_way is not None else 0
+    if done == 0:
+        return table
+    spans = [move_span(m, Move.F, n, done if m is under_way.move else 0) for m in Move]
+    si, sj = grid.start
+    table = list(table)
+    table[(si * grid.lanes + sj) * 3 + Move.F] = _move_builder(grid, params, heuristic)(si, sj, spans)
     return table
 
 
@@ -399,6 +454,7 @@ def plan_path(
     *,
     speed: float | None = None,
     reference_params: ReferenceParams = ReferenceParams(),
+    under_way: LaneChangeUnderWay | None = None,
 ) -> PlanResult:
     """Search the lane grid for a path to the goal that realizes ``directives`` in order.
 
@@ -409,7 +465,9 @@ def plan_path(
     ``params.transition_rows`` fixes them; when no path fits those, shorter lane changes (down to the vehicle's
     tightest curvature) are tried and the result's ``speed`` says how slow the path must then be driven.
     Never raises on an infeasible request: the result says why, and when the path can realize only the first k'
-    directives it is the best path for those k' (the rest dropped).
+    directives it is the best path for those k' (the rest dropped). ``under_way``: the car starts part of the
+    way through a lane change, which the first move may continue over the rows left (:class:`LaneChangeUnderWay`;
+    the result's ``under_way`` says whether the path does).
     """
     started = time.perf_counter()
     directives = tuple(directives)
@@ -452,8 +510,9 @@ def plan_path(
         """The best path with lane changes over ``span`` rows realizing the first ``realizable`` directives."""
         nonlocal expansions
         at = replace(params, transition_rows=span)
-        moves, cost, more = _search(grid, _successors(grid, at, heuristic), directives[:realizable], theta,
-                                    at.eps, heuristic == "default" and not at.legacy, at.legacy)
+        table = _with_start_under_way(grid, at, heuristic, _successors(grid, at, heuristic), under_way)
+        moves, cost, more = _search(grid, table, directives[:realizable], theta, at.eps,
+                                    heuristic == "default" and not at.legacy, at.legacy)
         expansions += more
         if moves is None:
             return None
@@ -472,7 +531,7 @@ def plan_path(
                 f"{spans[-2]} rows at {slowest:.2f} m/s): planned with one-row lane changes, which the "
                 f"reference smooths over more rows than the grid checked"))))
         return _trace(grid, directives[:realizable], theta, at, at_speed, moves, cost, result,
-                      realizable == total, reason)
+                      realizable == total, reason, under_way)
 
     # Preference, first found wins: every directive with drivable lane changes (the longest span first, i.e.
     # the fastest); then the longest prefix of them with drivable lane changes (realizing a prefix is
@@ -575,7 +634,8 @@ def _search(grid: LaneGrid, successors: list[list[tuple]], directives: tuple[Dir
 _MOVES = tuple(Move)
 
 
-def _trace(grid, directives, theta, params, speed, path_moves, cost, result, complete, reason) -> PlanResult:
+def _trace(grid, directives, theta, params, speed, path_moves, cost, result, complete, reason, under_way=None
+           ) -> PlanResult:
     """Replay a move sequence through Φ to recover the cells (one per row), the categories and the standing
     realizations (a reverted realization is dropped; its directive is realized again later)."""
     i, j = grid.start
@@ -585,8 +645,11 @@ def _trace(grid, directives, theta, params, speed, path_moves, cost, result, com
     outcomes = _semantic_table(directives, theta, params.legacy)[1] if theta is not None else None
     targets = target_lanes(directives, grid.start[1])
     previous, k = Move.F, 0
+    done = under_way.rows_done(params.transition_rows) if under_way is not None else 0
+    continues = done > 0 and bool(path_moves) and path_moves[0] is under_way.move
     for index, move in enumerate(path_moves):
-        (rows, before), j2 = move_span(move, previous, params.transition_rows), j + LANE_DELTA[move]
+        rows_done = done if index == 0 and continues else 0
+        (rows, before), j2 = move_span(move, previous, params.transition_rows, rows_done), j + LANE_DELTA[move]
         cells.extend((i + r, j if r <= before else j2) for r in range(1, rows + 1))
         i, j = i + rows, j2
         if theta is None:
@@ -603,7 +666,8 @@ def _trace(grid, directives, theta, params, speed, path_moves, cost, result, com
         k = k2
         previous = move
     return result(found=True, complete=complete, reason=reason, cells=tuple(cells), moves=tuple(path_moves),
-                  categories=tuple(categories), cost=cost, realized=tuple(realized), params=params, speed=speed)
+                  categories=tuple(categories), cost=cost, realized=tuple(realized), params=params, speed=speed,
+                  under_way=under_way.done if continues else 0.0)
 
 
 def vanilla_astar(grid: LaneGrid, heuristic: Heuristic = "default", params: PlannerParams = PlannerParams(),

@@ -1,0 +1,102 @@
+"""Re-planning while the ego changes lanes: the plan continues the change from where the ego is on it.
+
+Expectations come from the quintic step the docs define, S(ξ) = 10ξ³ − 15ξ⁴ + 6ξ⁵ over D = D₀ at the speed
+(docs/planner.md): a car on the step is W·S(ξ) across with heading atan(W·S'(ξ)/D), computed here by hand.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from afsp.planning import LaneGrid, Move, lane_sequence_reference, plan_scenario
+from afsp.planning.reference import lane_change_under_way
+from afsp.planning.semantic_astar import LaneChangeUnderWay
+from afsp.scenario import load_scenario
+
+
+def step(xi: float) -> tuple[float, float]:
+    """S(ξ), S'(ξ)."""
+    return 10 * xi**3 - 15 * xi**4 + 6 * xi**5, 30 * xi**2 * (1 - xi) ** 2
+
+
+def length(width: float, speed: float) -> float:
+    """D₀ = sqrt((10/√3)·W/κ_max) with κ_max = min(2/v², 0.2)."""
+    return math.sqrt(10 / math.sqrt(3) * width / min(2.0 / speed**2, 0.2))
+
+
+@given(st.floats(0.2, 0.499), st.sampled_from([3.0, 4.0]), st.sampled_from([4.2, 12.0, 25.0]),
+       st.sampled_from([1, -1]))
+def test_a_car_on_the_step_is_found_where_it_is_on_it(xi, width, speed, side):
+    s, ds = step(xi)
+    heading = side * math.atan(width * ds / length(width, speed))
+    done = lane_change_under_way(side * width * s, heading, width, speed)
+    assert done == pytest.approx(xi, abs=1e-6)
+
+
+@pytest.mark.parametrize(("offset", "heading", "why"), [
+    (0.1, 0.05, "5 % of a lane is tracking error"),
+    (0.8, -0.05, "heading back to the lane centre: finishing a change into this lane"),
+    (0.8, 0.0, "parallel to the lane"),
+    (0.8, 0.003, "far flatter than the step there"),
+    (2.1, 0.05, "past half a lane: in the next lane already"),
+])
+def test_a_car_that_is_not_changing_lanes_is_not_taken_for_one(offset, heading, why):
+    assert lane_change_under_way(offset, heading, 4.0, 25.0) is None, why
+
+
+def test_the_under_way_fraction_is_checked():
+    with pytest.raises(ValueError, match="done"):
+        LaneChangeUnderWay(Move.FL, 0.5)
+    with pytest.raises(ValueError, match="FL or FR"):
+        LaneChangeUnderWay(Move.F, 0.2)
+
+
+def highway_grid(rows: int = 40) -> LaneGrid:
+    return LaneGrid(rows=rows, lanes=3, cell_length=12.5, lane_width=4.0, origin_x=100.0, lateral_offset=0.0,
+                    start=(0, 0), goal=(rows - 1, 1), blocked=np.zeros((rows, 3), dtype=bool), obstacles=(),
+                    inflated=(), ego_half_width=1.0, cell_clearance=np.full((rows, 3), 5.0))
+
+
+@pytest.mark.parametrize("xi", [0.15, 0.3, 0.45])
+def test_the_continued_step_passes_through_the_car_with_its_slope(xi):
+    grid = highway_grid()
+    d = length(4.0, 25.0)
+    ref = lane_sequence_reference(grid, [0] * 3 + [1] * 37, 25.0, under_way=xi)
+    s, ds = step(xi)
+    assert np.interp(grid.origin_x, ref.x, ref.y) == pytest.approx(4.0 * s, abs=0.01)
+    assert np.interp(grid.origin_x, ref.x, ref.heading) == pytest.approx(math.atan(4.0 * ds / d), abs=2e-3)
+    # It ends in the new lane (1 - ξ) of a step later, never back at the old lane's centre ahead of the car.
+    assert np.all(ref.y[ref.x >= grid.origin_x] >= 4.0 * s - 0.02)
+    assert ref.y[ref.x >= grid.origin_x + (1.0 - xi) * d + 1.0].min() == pytest.approx(4.0, abs=1e-6)
+
+
+def mid_change(xi: float, heading_scale: float = 1.0):
+    """The 3-lane open road of the traffic scenes with the ego ξ of the way into a change to lane 1 at speed."""
+    scenario = load_scenario("paper-s1")
+    width, speed = scenario.road.lane_width, scenario.target_speed
+    s, ds = step(xi)
+    ego = scenario.ego.model_copy(update={
+        "lane": 0, "y": width * s, "heading": heading_scale * math.atan(width * ds / length(width, speed)),
+        "speed": speed})
+    return scenario.with_changes(ego=ego, obstacles=(), guide=None,
+                                 goal=scenario.goal.model_copy(update={"lane": 1}))
+
+
+def test_a_plan_made_during_the_change_continues_it_from_the_car():
+    scenario = mid_change(0.35)
+    planned = plan_scenario(scenario)
+    ref, ego = planned.reference, scenario.ego
+    assert planned.result.moves[0] is Move.FL and planned.result.under_way == pytest.approx(0.35, abs=1e-6)
+    assert np.interp(ego.x, ref.x, ref.y) == pytest.approx(ego.y, abs=0.01)
+    assert np.interp(ego.x, ref.x, ref.heading) == pytest.approx(ego.heading, abs=0.01)
+
+
+def test_a_car_only_drifting_off_centre_gets_a_plan_from_the_lane_centre():
+    scenario = mid_change(0.35, heading_scale=0.1)
+    planned = plan_scenario(scenario)
+    ref = planned.reference
+    assert planned.result.under_way == 0.0
+    assert np.interp(scenario.ego.x, ref.x, ref.y) == pytest.approx(planned.grid.lane_y(0), abs=1e-6)
