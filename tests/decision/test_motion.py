@@ -62,6 +62,18 @@ def test_a_slow_lead_occupies_the_stretch_where_the_ego_catches_up():
     assert model.free[1][0] == pytest.approx((-math.inf, k * 7.95))
 
 
+def test_a_car_met_beyond_the_prediction_horizon_occupies_nothing():
+    # The slow lead is met from k * 7.95 = 19.6 m on, at 4.2 m/s after 4.7 s: within 8 s, beyond 4 s.
+    for horizon, met in ((8.0, True), (4.0, False)):
+        road = request(SLOW_LEAD).road()
+        model = LaneModel(request(SLOW_LEAD).topology, road, Geometry(prediction_horizon=horizon))
+        assert (model.span(model.objects[0]) is not None) == met
+    # Objects at rest are not predicted: a horizon does not hide them.
+    static = node(60.0, 0.0)
+    model = LaneModel(request(static).topology, request(static).road(), Geometry(prediction_horizon=1.0))
+    assert model.span(model.objects[0]) == pytest.approx((60.0 - 5.75, 60.0 + 5.75))
+
+
 def test_objects_at_rest_keep_the_static_span_and_time_gaps_do_not_apply():
     static = node(20.0, 0.0)
     model = LaneModel(request(static).topology, request(static).road())
@@ -130,13 +142,17 @@ def test_a_lead_at_the_target_speed_or_within_the_follow_margin_is_followed(lead
 
 
 def test_the_follow_margin_is_a_named_option():
-    # 0.7 m/s below the target: met over k * (7.95, 29.25) with k = 4.2 / 0.7 = 6, i.e. 47.7 to 175.5 m.
+    # 0.7 m/s below the target: met over k * (7.95, 29.25) with k = 4.2 / 0.7 = 6, i.e. 47.7 to 175.5 m, from
+    # 11.4 s on: beyond the 8 s prediction horizon, so this looks further ahead.
     lead = node(20.0, 0.0, 3.5 - V)
+    far = RulesConfig(geometry=Geometry(prediction_horizon=math.inf))
     # The change can wait (latest start 41.7 m >= keep_lead 20 m): a KEEP first.
-    assert decide(lead, goal=200.0).plan.directives == (K, R, K, L)
-    assert decide(lead, goal=85.0).plan.directives == (K,)  # no return to the goal lane before 85 m: follow
-    wide = RulesConfig(geometry=Geometry(follow_margin=1.0))
+    assert decide(lead, config=far, goal=200.0).plan.directives == (K, R, K, L)
+    assert decide(lead, config=far, goal=85.0).plan.directives == (K,)  # no return to the goal lane before 85 m
+    wide = RulesConfig(geometry=Geometry(follow_margin=1.0, prediction_horizon=math.inf))
     assert decide(lead, config=wide, goal=200.0).plan.directives == (K,)
+    # Within the default horizon nothing is met yet: keep the lane, a later plan decides.
+    assert decide(lead, goal=200.0).plan.directives == (K,)
 
 
 def test_the_rear_time_gap_is_a_named_option():

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-from test_space_time import EXACT, car, scene
+from test_space_time import EXACT, FULL, car, scene
 
 from afsp.planning import build_grid
 from afsp.planning.grid import Footprint, Prediction, predicted_footprint
@@ -55,9 +55,9 @@ def test_a_disc_grows_by_the_larger_of_its_two_growths():
 
 def test_a_followed_lead_car_is_predicted_without_growth():
     world = scene(car(30.0, 1, 2.0))
-    followed = build_grid(world, followed=0)
+    followed = build_grid(world, followed=0, prediction=FULL)
     assert np.array_equal(followed.blocked, build_grid(world, prediction=EXACT).blocked)
-    assert not np.array_equal(build_grid(world).blocked, followed.blocked)  # control: growth does block more
+    assert not np.array_equal(build_grid(world, prediction=FULL).blocked, followed.blocked)  # growth blocks more
 
 
 def _box_distance(px, py, cx, cy, heading, half_length, half_width):
@@ -70,7 +70,7 @@ def _box_distance(px, py, cx, cy, heading, half_length, half_width):
 def test_a_moving_cars_clearance_is_to_where_it_is_when_the_ego_gets_there(heading):
     # Ego 4 m/s, rows 3 m: row i at t = 0.75 i. The car (4.5 x 1.8, lane 1 at y = 3) at 2 m/s along its
     # heading is at (30 + 1.5 i cos h, 3 + 1.5 i sin h); the clearance is to its true (uninflated) box.
-    grid = build_grid(scene({**car(30.0, 1, 2.0), "heading": heading}))
+    grid = build_grid(scene({**car(30.0, 1, 2.0), "heading": heading}), prediction=FULL)
     for i in range(grid.rows):
         cx, cy = 30.0 + 1.5 * i * math.cos(heading), 3.0 + 1.5 * i * math.sin(heading)
         for j in range(grid.lanes):

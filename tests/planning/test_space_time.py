@@ -15,7 +15,10 @@ from afsp.planning import DEFAULT_COSTS, PlannerParams, build_grid, plan_path, p
 from afsp.planning.grid import Prediction
 from afsp.scenario import Scenario, load_scenario
 
-EXACT = Prediction(0.0, 0.0, 0.0, 0.0)
+EXACT = Prediction(0.0, 0.0, 0.0, 0.0, horizon=math.inf)
+"""No growth, no horizon: the blocking geometry alone (the horizon has tests of its own)."""
+FULL = Prediction(horizon=math.inf)
+"""The default growth, no horizon."""
 
 
 def scene(*obstacles: dict, lanes: int = 3, goal_x: float = 90.0, ego_lane: int = 1, speed: float = 4.0,
@@ -45,11 +48,43 @@ def test_a_moving_car_blocks_the_rows_where_the_ego_meets_it():
 
 def test_the_prediction_grows_with_the_look_ahead():
     exact = build_grid(scene(car(30.0, 1, 2.0)), prediction=EXACT)
-    grown = build_grid(scene(car(30.0, 1, 2.0)))
+    grown = build_grid(scene(car(30.0, 1, 2.0)), prediction=FULL)
     assert grown.blocked.sum() > exact.blocked.sum()
     assert np.all(grown.blocked >= exact.blocked)  # growing never frees a cell
     with pytest.raises(ValueError, match="lateral_growth"):
         Prediction(lateral_growth=math.nan)
+
+
+@pytest.mark.parametrize("horizon", [6.0, 12.0, 20.0])
+def test_the_prediction_stops_at_its_horizon_but_keeps_a_conflict_under_way(horizon):
+    # The car of the first test is met over rows 17..23 (t = 0.75 i: 12.75 s to 17.25 s).
+    grid = build_grid(scene(car(30.0, 1, 2.0)), prediction=Prediction(0.0, 0.0, 0.0, 0.0, horizon))
+    rows = [i for i in range(grid.rows) if grid.blocked[i, 1]]
+    # Met after the horizon: nothing. Under way at it (12 s < 12.75 s: not yet; 20 s: all of it within).
+    assert rows == ([] if horizon < 12.75 else list(range(17, 24)))
+    # A horizon inside the conflict keeps all of it: its first row is within the horizon, the rest follows.
+    inside = build_grid(scene(car(30.0, 1, 2.0)), prediction=Prediction(0.0, 0.0, 0.0, 0.0, 13.0))
+    assert [i for i in range(inside.rows) if inside.blocked[i, 1]] == list(range(17, 24))
+    # Its clearance counts where it is predicted (to the end of the conflict), not beyond.
+    assert np.isinf(inside.cell_clearance[24:, :]).all() and np.isfinite(inside.cell_clearance[:24, :]).all()
+    with pytest.raises(ValueError, match="horizon"):
+        Prediction(horizon=0.0)
+    with pytest.raises(ValueError, match="horizon"):
+        Prediction(horizon=math.nan)
+
+
+def test_a_slower_car_a_minute_ahead_does_not_block_the_goal():
+    # At 25 m/s on 12.5 m cells the goal 1 km ahead is reached after 40 s; a 20 m/s car 200 m ahead is there
+    # by then (200 + 800 m). Predicted to the goal it blocks the goal cell and there is no plan; with the 8 s
+    # horizon (met at 40 s: beyond it) the lane is free.
+    data = {"name": "far", "road": {"length": 1100.0, "lanes": 2, "lane_width": 4.0},
+            "ego": {"lane": 0, "x": 0.0, "speed": 25.0}, "goal": {"lane": 0, "x": 1000.0}, "target_speed": 25.0,
+            "grid": {"cell_time": 0.5}, "obstacles": [car(200.0, 0, 20.0)]}
+    world = Scenario.model_validate(data)
+    far = build_grid(world, prediction=FULL)
+    assert far.blocked[far.goal]
+    planned = plan_scenario(world, vanilla=True)
+    assert planned.result.complete and not planned.grid.blocked.any() and "following" not in planned.result.reason
 
 
 def test_a_car_as_fast_as_the_ego_never_meets_it_and_an_oncoming_one_sooner():
@@ -117,11 +152,12 @@ def moving_scenes(draw):
 
 
 @settings(max_examples=40, deadline=None)
-@given(moving_scenes())
-def test_no_cell_of_a_returned_path_is_occupied_at_its_arrival_time(world):
+@given(moving_scenes(), st.sampled_from([Prediction(), FULL]))
+def test_no_cell_of_a_returned_path_is_occupied_at_its_arrival_time(world, prediction):
     # Independent check: each obstacle's planner box (x 1.1), moved to where it is when the ego reaches the row
-    # and grown by the ego half width, must not contain any point of the row's lane-centre stretch.
-    plan = plan_scenario(world, vanilla=True)
+    # and grown by the ego half width, must not contain any point of the row's lane-centre stretch. With the
+    # default prediction this holds for the rows the ego reaches within the horizon; without one, for all.
+    plan = plan_scenario(world, vanilla=True, prediction=prediction)
     if not plan.result.found:
         return
     grid = plan.grid
@@ -129,6 +165,8 @@ def test_no_cell_of_a_returned_path_is_occupied_at_its_arrival_time(world):
     for i, j in plan.result.cells[1:]:
         cx, cy = grid.cell_center(i, j)
         t = i * dt
+        if t > prediction.horizon:
+            break
         for o in world.obstacles:
             half_length, half_width = o.length * 0.55 + 1.0, o.width * 0.55 + 1.0
             ox = o.x + o.speed * math.cos(o.heading) * t

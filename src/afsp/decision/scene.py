@@ -25,7 +25,8 @@ catches up, a car ahead at least as fast as the ego is never met, and one at the
 already too close. For an object at rest (no speed) k = 1 and the time gaps drop out: the static model above,
 unchanged. A lane change thus checks the front and the rear time gaps in the target lane at the predicted
 time. With ``follow=True`` the ego is assumed to follow every moving object ahead (adopting its speed when it
-is slower, the planner keeping the headway), so those objects are met only if already too close.
+is slower, the planner keeping the headway), so those objects are met only if already too close. A moving object
+met only later than ``Geometry.prediction_horizon`` (8 s, as the planner's grid) occupies nothing.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from dataclasses import dataclass
 
 from afsp.perception.topology import TopologyGraph
 from afsp.scenario.categories import ObjectKind, category_kind
+from afsp.scenario.limits import PREDICTION_HORIZON_S
 from afsp.scenario.model import Directive
 
 TYPICAL_SIZE: dict[str, tuple[float, float]] = {
@@ -107,6 +109,9 @@ class Geometry:
     drivers accept in gap-acceptance studies)."""
     follow_margin: float = 0.5
     """A moving object ahead slower than the ego by less than this [m/s] is followed, not overtaken."""
+    prediction_horizon: float = PREDICTION_HORIZON_S
+    """[s] A moving object whose conflict with the ego begins later than this (the ego driving at its planned
+    speed) occupies nothing: the planner's grid looks as far ahead (``Prediction.horizon``)."""
 
 
 RELAXED_GEOMETRY = Geometry(gap=0.25, lateral_margin=0.0, change_length=3.0, ego_reach=1.0,
@@ -213,7 +218,10 @@ def occupied_span(obj: PerceivedObject, road: RoadContext, geometry: Geometry, f
         return obj.s - half, obj.s + half
     behind = half + geometry.front_time_gap * max(road.drive_speed, 0.0)
     ahead = half + geometry.rear_time_gap * max(obj.speed, 0.0)
-    return encounter(obj, road, behind, ahead, math.inf if follow else geometry.follow_margin)
+    span = encounter(obj, road, behind, ahead, math.inf if follow else geometry.follow_margin)
+    if span is not None and span[0] > geometry.prediction_horizon * max(road.drive_speed, 0.0):
+        return None  # met only beyond the prediction horizon
+    return span
 
 
 def _follower(obj: PerceivedObject, lane: int, road: RoadContext) -> bool:

@@ -23,7 +23,11 @@ cell's drivable line. The prediction is grown, because neither the object's spee
 exactly, by ``Prediction``: along its heading by the distance it covers while the ego crosses one row plus
 ``longitudinal_growth``·t_i (capped at ``max_longitudinal``), across by ``lateral_growth``·t_i (capped at
 ``max_lateral``). Row 0 is where the ego is now: a moving object never blocks it (keeping the distance to a
-lead car close ahead is the controller's headway, not a reason to have no plan). Static obstacles block as
+lead car close ahead is the controller's headway, not a reason to have no plan). The prediction looks
+``Prediction.horizon`` ahead (8 s, :data:`afsp.scenario.limits.PREDICTION_HORIZON_S`): a moving obstacle blocks
+the rows the ego reaches within it, and past it only the rest of a conflict already under way at the horizon
+(the rows it keeps blocking without a break), so a slower car a minute ahead neither blocks the goal nor closes
+a lane the ego could use now; a later plan sees it when it comes within the horizon. Static obstacles block as
 before, so a scene without speeds gives the same grid at every planned speed.
 """
 
@@ -35,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from afsp.scenario.categories import ObjectKind
+from afsp.scenario.limits import PREDICTION_HORIZON_S
 from afsp.scenario.model import Obstacle, Scenario
 
 VEHICLE_INFLATION = 1.1
@@ -123,12 +128,17 @@ class Prediction:
     max_lateral: float = 0.3
     """[m] cap of the lateral growth: the 1.0 m left between a lane-centred car and the next lane's centre is
     not closed by uncertainty alone."""
+    horizon: float = PREDICTION_HORIZON_S
+    """[s] look-ahead of the prediction: a moving obstacle blocks the rows the ego reaches within it, and past
+    it only the rest of a conflict that began within it (module docstring); ``math.inf``: to the goal."""
 
     def __post_init__(self) -> None:
         for name in ("longitudinal_growth", "max_longitudinal", "lateral_growth", "max_lateral"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"Prediction.{name}: expected a finite number >= 0, got {value!r}")
+        if not self.horizon > 0:  # also refuses NaN; math.inf predicts to the goal
+            raise ValueError(f"Prediction.horizon: expected a look-ahead > 0 s (math.inf: none), got {self.horizon!r}")
 
 
 DEFAULT_PREDICTION = Prediction()
@@ -254,21 +264,37 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
     hits: dict[tuple[int, int], list[int]] = {}
     row_x = origin_x + np.arange(rows) * cell_length
 
-    def block(f: Footprint, rows_to_test: range) -> None:
+    def block(f: Footprint, rows_to_test: range) -> bool:
+        hit = False
         for i in rows_to_test:
             cx = float(row_x[i])
             for j in range(lanes):
                 if f.overlaps_segment(cx - 0.5 * cell_length, cx + 0.5 * cell_length, dy + j * lane_width, margin):
-                    blocked[i, j] = True
+                    blocked[i, j] = hit = True
                     hits.setdefault((i, j), []).append(f.index)
+        return hit
 
     moving = [o.speed != 0.0 for o in scenario.obstacles]
+    # The last row at which each moving obstacle is predicted (its clearance counts up to there).
+    predicted_until: dict[int, int] = {}
     for f, moves in zip(inflated, moving, strict=True):
         v = scenario.obstacles[f.index].speed
         if moves:
-            exact = Prediction(0.0, 0.0, 0.0, 0.0) if f.index == followed else prediction
+            exact = Prediction(0.0, 0.0, 0.0, 0.0, prediction.horizon) if f.index == followed else prediction
+            sweep = cell_time
+            if f.index == followed and v != 0.0:
+                # The ego follows it at the planned speed: over a row it sweeps only what it gains or loses on
+                # the ego (nothing at its own speed), or a lead a few metres ahead would block every row.
+                heading = scenario.obstacles[f.index].heading
+                sweep = cell_time * abs(v * math.cos(heading) - planned) / abs(v)
+            last, hit = 0, False
             for i in range(1, rows):
-                block(predicted_footprint(f, v, i * cell_time, cell_time, exact), range(i, i + 1))
+                if i * cell_time > prediction.horizon and not hit:
+                    break  # past the horizon only a conflict under way is kept, to its end
+                hit = block(predicted_footprint(f, v, i * cell_time, sweep, exact), range(i, i + 1))
+                if hit or i * cell_time <= prediction.horizon:
+                    last = i
+            predicted_until[f.index] = last
             continue
         # Only the rows whose cells reach the obstacle's x-extent can overlap it.
         lo, hi = f.x_extent(margin)
@@ -287,7 +313,9 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
             at = Footprint(f.index, f.category, 0.0, 0.0, f.heading, f.half_length, f.half_width, f.radius)
             px = xs - (f.x + v * math.cos(f.heading) * times)
             py = ys - (f.y + v * math.sin(f.heading) * times)
-            clearance = np.minimum(clearance, at.distance_field(px, py))
+            distance = at.distance_field(px, py)
+            distance[predicted_until[f.index] + 1:] = np.inf
+            clearance = np.minimum(clearance, distance)
         else:
             clearance = np.minimum(clearance, f.distance_field(xs, ys))
     return LaneGrid(rows=rows, lanes=lanes, cell_length=cell_length, lane_width=lane_width, origin_x=origin_x,

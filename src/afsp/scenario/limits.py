@@ -28,6 +28,11 @@ MAX_SPEED_MPS = 60.0
 """Any speed [m/s] (216 km/h); obstacle speeds lie in [-MAX_SPEED_MPS, MAX_SPEED_MPS]."""
 MAX_SIZE_M = 50.0
 """Length, width or radius of a vehicle or an obstacle [m]."""
+PREDICTION_HORIZON_S = 8.0
+"""How far ahead [s] the planner's grid and the decision layer predict moving objects at constant velocity (the
+8 s forecasts of nuPlan and the Waymo Open Motion Dataset). A conflict that begins later is left to a later
+plan: the slow layer re-plans every second or so while anything moves, and a car predicted a minute ahead at
+constant speed says nothing about where it will be."""
 MAX_HEADING_RAD = 2.0 * math.pi
 """Headings [rad] lie in [-2π, 2π]."""
 MAX_MAP_SHIFT_M = 50.0
