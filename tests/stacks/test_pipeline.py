@@ -115,3 +115,26 @@ def test_the_reference_runs_at_the_style_speed_else_the_target_speed():
 
     styled = SlowPipeline(decide=slow_style).run(SCENE, request=DecisionRequest.from_scenario(SCENE))
     assert styled.speed == 2.5 and max(styled.reference.speed) == pytest.approx(2.5)
+
+
+def test_theta_is_refined_at_the_speed_the_plan_is_driven():
+    # The refiner's trials must plan what is driven: at a style speed of 2.5 m/s its scene says 2.5 m/s (the grid,
+    # the lane-change spans and the arrival times depend on it); at the target speed it gets the scene as it is.
+    rules = make_decision_maker("rules")
+    seen = []
+
+    class Outcome:
+        theta, accepted, trials, stop_reason = DEFAULT_COSTS, True, [1], "accepted"
+
+    def refine(scene, directives):
+        seen.append(scene)
+        return Outcome()
+
+    def slow_style(request):
+        answer = rules.decide(request)
+        return answer.model_copy(update={"plan": answer.plan.model_copy(update={"reference_speed": 2.5})})
+
+    SlowPipeline(decide=slow_style, theta=RefinedTheta(refine)).run(SCENE, request=DecisionRequest.from_scenario(SCENE))
+    SlowPipeline(theta=RefinedTheta(refine)).run(SCENE, guide=GUIDE)
+    assert seen[0].target_speed == 2.5 and seen[0].obstacles == SCENE.obstacles
+    assert seen[1] is SCENE

@@ -214,9 +214,12 @@ class SlowPipeline:
             # The maker's own latency covers replayed model calls, which took no wall time here.
             sink.end("decision", compute, reported_s=answer.latency_s)
         sink.begin("planning")
-        theta = None if self.vanilla else self._theta(scene, directives, result, sink)
-        result.theta = theta
         result.speed = reference_speed(result.decision.speed if result.decision else None, scene)
+        # θ is refined for the plan that is driven: the refiner's trials plan at the style's speed too (the grid's
+        # cells, lane-change spans and arrival times all depend on it).
+        at_speed = scene if result.speed == scene.target_speed else scene.with_changes(target_speed=result.speed)
+        theta = None if self.vanilla else self._theta(at_speed, directives, result, sink)
+        result.theta = theta
         started = time.perf_counter()
         plan = plan_scenario(scene, directives, theta or DEFAULT_COSTS, vanilla=not directives,
                              speed=result.speed, params=self.planner)
