@@ -25,8 +25,8 @@ catches up, a car ahead at least as fast as the ego is never met, and one at the
 already too close. For an object at rest (no speed) k = 1 and the time gaps drop out: the static model above,
 unchanged. A lane change thus checks the front and the rear time gaps in the target lane at the predicted
 time. With ``follow=True`` the ego is assumed to follow every moving object ahead (adopting its speed when it
-is slower, the planner keeping the headway), so those objects are met only if already too close. A moving object
-met only later than ``Geometry.prediction_horizon`` (8 s, as the planner's grid) occupies nothing.
+is slower, the planner keeping the headway), so those objects are met only if already too close. With a finite
+``Geometry.prediction_horizon`` a moving object met only later occupies nothing (default: no horizon).
 """
 
 from __future__ import annotations
@@ -36,7 +36,6 @@ from dataclasses import dataclass
 
 from afsp.perception.topology import TopologyGraph
 from afsp.scenario.categories import ObjectKind, category_kind
-from afsp.scenario.limits import PREDICTION_HORIZON_S
 from afsp.scenario.model import Directive
 
 TYPICAL_SIZE: dict[str, tuple[float, float]] = {
@@ -109,9 +108,11 @@ class Geometry:
     drivers accept in gap-acceptance studies)."""
     follow_margin: float = 0.5
     """A moving object ahead slower than the ego by less than this [m/s] is followed, not overtaken."""
-    prediction_horizon: float = PREDICTION_HORIZON_S
+    prediction_horizon: float = math.inf
     """[s] A moving object whose conflict with the ego begins later than this (the ego driving at its planned
-    speed) occupies nothing: the planner's grid looks as far ahead (``Prediction.horizon``)."""
+    speed) occupies nothing. Default: none, the lane model looks to the goal (the planner's grid stops at
+    ``PREDICTION_HORIZON_S``); 8 s made the rules decider drive conservatively more often on highway-v0
+    (docs/decision.md)."""
 
 
 RELAXED_GEOMETRY = Geometry(gap=0.25, lateral_margin=0.0, change_length=3.0, ego_reach=1.0,
