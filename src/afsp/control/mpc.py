@@ -939,12 +939,9 @@ class LTVMPC:
             out[k + 1] = cur
         return out
 
-    def _update_qp(self, st: np.ndarray, zbar: np.ndarray, ubar: np.ndarray, href: np.ndarray,
-                   obs: np.ndarray, sides: np.ndarray, road: tuple[float, float] | None,
-                   u_prev: Control | None) -> None:
-        cfg, prm = self.config, self.params
-        h, m, dt, lr = self._h, self._m, cfg.dt, prm.lr
-        # --- dynamics linearisation (explicit Euler)
+    def _linearise(self, zbar: np.ndarray, ubar: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Explicit-Euler Jacobians (H, 4, 4), (H, 4, 2) of the bicycle at the nominal and the affine term (H, 4)."""
+        h, dt, lr = self._h, self.config.dt, self.params.lr
         psi, v = zbar[:h, 2], zbar[:h, 3]
         a, d = ubar[:, 0], ubar[:, 1]
         tan_d = np.tan(d)
@@ -962,6 +959,65 @@ class LTVMPC:
         ju[:, 2, 1], ju[:, 3, 0] = v * cb / lr * dbeta, 1.0
         # z_{k+1} - (I + dt Jz) z_k - dt Ju u_k = zbar_k + dt f - (I + dt Jz) zbar_k - dt Ju ubar_k
         c = dt * (f - np.einsum("kij,kj->ki", jz, zbar[:h]) - np.einsum("kij,kj->ki", ju, ubar))
+        return jz, ju, c
+
+    def _obstacle_rows(self, zbar: np.ndarray, obs: np.ndarray, sides: np.ndarray) -> tuple:
+        """The obstacle rows per step and obstacle (H, n): ``nx x + ny y + nt psi + s >= rhs`` (module docstring)."""
+        cfg, h = self.config, self._h
+        dt = cfg.dt
+        n_obs = obs.shape[0]
+        tk = dt * np.arange(1, h + 1)
+        ox = obs[None, :, 0] + obs[None, :, 3] * tk[:, None]  # (H, n)
+        oy = obs[None, :, 1] + obs[None, :, 4] * tk[:, None]
+        pz = zbar[1:]  # (H, 4)
+        ca, sa = np.cos(pz[:, 2]), np.sin(pz[:, 2])
+        dx_disc = pz[:, None, 0] + self._disc_offsets[None, :] * ca[:, None]  # (H, J)
+        dy_disc = pz[:, None, 1] + self._disc_offsets[None, :] * sa[:, None]
+        rx = dx_disc[:, None, :] - ox[:, :, None]  # (H, n, J)
+        ry = dy_disc[:, None, :] - oy[:, :, None]
+        dist = np.hypot(rx, ry)
+        j = np.argmin(dist, axis=2)  # nearest ego disc per (step, obstacle)
+        sel = np.take_along_axis
+        rxs = sel(rx, j[..., None], 2)[..., 0]
+        rys = sel(ry, j[..., None], 2)[..., 0]
+        dn = sel(dist, j[..., None], 2)[..., 0]
+        off = self._disc_offsets[j]
+        degenerate = dn < 1e-6
+        if np.any(degenerate):  # disc centred on the obstacle: push back along the heading
+            rxs = np.where(degenerate, -ca[:, None], rxs)
+            rys = np.where(degenerate, -sa[:, None], rys)
+            dn = np.where(degenerate, 1.0, dn)
+        follow = (sides == FOLLOW)[None, :] & (rxs < 0.0)
+        if np.any(follow):  # behind a followed obstacle: the normal points straight back
+            rys = np.where(follow, 0.0, rys)
+            dn = np.where(follow, np.abs(rxs), dn)
+        committed = np.abs(sides) == 1
+        if np.any(committed):
+            # tangent to the inflated disc on the committed side: the lateral offset is floored at the
+            # clearance, so behind the obstacle the normal leans to that side and beside it is lateral
+            clear = obs[:, 2] + self._disc_radius + cfg.safety_distance
+            sgn = np.where(committed, sides, 0)
+            floored = sgn * np.maximum(sgn * rys, cfg.pass_lean * clear)
+            rys = np.where(committed[None, :], floored, rys)
+            dn = np.hypot(rxs, rys)
+        nx, ny = rxs / dn, rys / dn
+        standoff = np.zeros((h, n_obs))
+        waiting = self._sides.waiting
+        if cfg.wait_standoff > 0 and waiting.shape[0] == n_obs and np.any(waiting):
+            standoff = np.where(follow & waiting[None, :], cfg.wait_standoff, 0.0)
+        # disc centre c = p + off * e(psi) ~ cbar + (p - pbar) + off * t(psibar) * (psi - psibar)
+        nt = off * (-nx * sa[:, None] + ny * ca[:, None])
+        ne = off * (nx * ca[:, None] + ny * sa[:, None])
+        rhs = (obs[None, :, 2] + self._disc_radius + cfg.safety_distance + standoff + nx * ox + ny * oy - ne
+               + nt * pz[:, None, 2])
+        return nx, ny, nt, rhs
+
+    def _update_qp(self, st: np.ndarray, zbar: np.ndarray, ubar: np.ndarray, href: np.ndarray,
+                   obs: np.ndarray, sides: np.ndarray, road: tuple[float, float] | None,
+                   u_prev: Control | None) -> None:
+        cfg, prm = self.config, self.params
+        h, m, dt = self._h, self._m, cfg.dt
+        jz, ju, c = self._linearise(zbar, ubar)
 
         av = self._a_const.copy()
         g = self._pa.groups
@@ -983,50 +1039,7 @@ class LTVMPC:
         # --- obstacles
         if m > 0 and obs.shape[0] > 0:
             n_obs = obs.shape[0]
-            tk = dt * np.arange(1, h + 1)
-            ox = obs[None, :, 0] + obs[None, :, 3] * tk[:, None]  # (H, n)
-            oy = obs[None, :, 1] + obs[None, :, 4] * tk[:, None]
-            pz = zbar[1:]  # (H, 4)
-            ca, sa = np.cos(pz[:, 2]), np.sin(pz[:, 2])
-            dx_disc = pz[:, None, 0] + self._disc_offsets[None, :] * ca[:, None]  # (H, J)
-            dy_disc = pz[:, None, 1] + self._disc_offsets[None, :] * sa[:, None]
-            rx = dx_disc[:, None, :] - ox[:, :, None]  # (H, n, J)
-            ry = dy_disc[:, None, :] - oy[:, :, None]
-            dist = np.hypot(rx, ry)
-            j = np.argmin(dist, axis=2)  # nearest ego disc per (step, obstacle)
-            sel = np.take_along_axis
-            rxs = sel(rx, j[..., None], 2)[..., 0]
-            rys = sel(ry, j[..., None], 2)[..., 0]
-            dn = sel(dist, j[..., None], 2)[..., 0]
-            off = self._disc_offsets[j]
-            degenerate = dn < 1e-6
-            if np.any(degenerate):  # disc centred on the obstacle: push back along the heading
-                rxs = np.where(degenerate, -ca[:, None], rxs)
-                rys = np.where(degenerate, -sa[:, None], rys)
-                dn = np.where(degenerate, 1.0, dn)
-            follow = (sides == FOLLOW)[None, :] & (rxs < 0.0)
-            if np.any(follow):  # behind a followed obstacle: the normal points straight back
-                rys = np.where(follow, 0.0, rys)
-                dn = np.where(follow, np.abs(rxs), dn)
-            committed = np.abs(sides) == 1
-            if np.any(committed):
-                # tangent to the inflated disc on the committed side: the lateral offset is floored at the
-                # clearance, so behind the obstacle the normal leans to that side and beside it is lateral
-                clear = obs[:, 2] + self._disc_radius + cfg.safety_distance
-                sgn = np.where(committed, sides, 0)
-                floored = sgn * np.maximum(sgn * rys, cfg.pass_lean * clear)
-                rys = np.where(committed[None, :], floored, rys)
-                dn = np.hypot(rxs, rys)
-            nx, ny = rxs / dn, rys / dn
-            standoff = np.zeros((h, n_obs))
-            waiting = self._sides.waiting
-            if cfg.wait_standoff > 0 and waiting.shape[0] == n_obs and np.any(waiting):
-                standoff = np.where(follow & waiting[None, :], cfg.wait_standoff, 0.0)
-            # disc centre c = p + off * e(psi) ~ cbar + (p - pbar) + off * t(psibar) * (psi - psibar)
-            nt = off * (-nx * sa[:, None] + ny * ca[:, None])
-            ne = off * (nx * ca[:, None] + ny * sa[:, None])
-            rhs = (obs[None, :, 2] + self._disc_radius + cfg.safety_distance + standoff + nx * ox + ny * oy - ne
-                   + nt * pz[:, None, 2])
+            nx, ny, nt, rhs = self._obstacle_rows(zbar, obs, sides)
             cx = np.zeros((h, m))
             cy = np.zeros((h, m))
             cpsi = np.zeros((h, m))
