@@ -486,6 +486,12 @@ class _Pattern:
 # ----------------------------------------------------------------------------------------------- the MPC
 
 
+def _trial_order(preferred: int) -> tuple[int, int]:
+    """The order of the two side trials: the side chosen before first (the one a slack bound can rule the
+    other out against), else left then right."""
+    return (preferred, -preferred) if preferred else (1, -1)
+
+
 class LTVMPC:
     """Linear time-varying MPC around the kinematic bicycle (see the module docstring for the formulation).
 
@@ -552,6 +558,14 @@ class LTVMPC:
                                   eps_rel=cfg.eps_rel, max_iter=cfg.max_iter)
 
         self._osqp_time_limit = cfg.time_limit
+        self._duals: tuple | None = (np.zeros(self._ncon), self._solver._solver.get_settings().rho) \
+            if self._osqp else None
+        """(duals, rho) that OSQP's last solve left (at first: its setup's): its warm start for the next one
+        unless replaced."""
+        self._next_duals: tuple | None = None
+        """(duals, rho) the next solve starts from instead (a side trial's that was kept)."""
+        self.skipped_trials = 0
+        """Side trials not solved because the slack bound shows that they cannot win (:meth:`_cannot_win`)."""
         self._plan_inputs: np.ndarray | None = None
         self._plan_age = 0
         self._last_command: Control | None = None
@@ -779,28 +793,38 @@ class LTVMPC:
                 # No side from the reference: solve for each and keep the cheaper plan (then remembered).
                 trials = []
                 preferred = int(np.sign(self._sides.preferred[undecided].sum()))
-                # Left first, then right: the order decides OSQP's warm start (the duals the first trial leaves),
-                # so another order changes static runs at the solver's tolerance, enough to flip marginal
-                # scenes (measured: a generated suite scene went from a collision to a stall).
-                for side in (1, -1):
-                    trial_sides = np.where(undecided, side, sides)
-                    outcome = self._passes(state, st, href, obs, trial_sides, road_now, u_prev, passes, deadline)
-                    trials.append((outcome, side, trial_sides))
-                usable = [t for t in trials if t[0][1] in _ACCEPTED and t[0][3] is not None]
                 margin = self.config.side_switch_margin
-
-                def cost(trial) -> float:  # the side chosen before keeps a head start (hysteresis)
-                    objective = trial[0][4]
-                    return objective - margin * abs(objective) if trial[1] == preferred else objective
-
-                (status, status_val, iters, x, _), side, sides = min(usable or trials, key=cost)
+                # Every trial starts from the duals and rho OSQP holds now (those of the plan the last step kept),
+                # so no trial depends on the order or on another trial's multipliers (a hopeless side leaves
+                # multipliers of 1e5 that made the next QP take thousands of iterations); the side chosen before
+                # goes first, so that a trial the bound below rules out is never solved.
+                start = self._next_duals if self._next_duals is not None else self._duals
+                for side in _trial_order(preferred):
+                    trial_sides = np.where(undecided, side, sides)
+                    best = min((t[3] for t in trials if t[0][1] in _ACCEPTED and t[0][3] is not None),
+                               default=math.inf)
+                    if passes == 1 and side != preferred and math.isfinite(best) \
+                            and self._cannot_win(state, href, obs, trial_sides, undecided, u_prev, best):
+                        self.skipped_trials += 1
+                        continue
+                    outcome = self._passes(state, st, href, obs, trial_sides, road_now, u_prev, passes, deadline,
+                                           duals=start if trials else None)
+                    objective = outcome[4]
+                    trials.append((outcome, side, trial_sides,
+                                   objective - margin * abs(objective) if side == preferred else objective,
+                                   self._duals))
+                usable = [t for t in trials if t[0][1] in _ACCEPTED and t[0][3] is not None]
+                # the cost with the head start of the side chosen before (hysteresis)
+                (status, status_val, iters, x, _), side, sides, _, chosen = min(usable or trials, key=lambda t: t[3])
                 if usable and all(self._slack(t[0][3], undecided) > self.config.side_reopen_slack for t in usable):
                     # Neither side can be passed within the horizon: stay behind (and decide again later).
                     sides = np.where(undecided, FOLLOW, sides)
                     status, status_val, iters, x, _ = self._passes(state, st, href, obs, sides, road_now, u_prev,
-                                                                   passes, deadline)
-                elif usable:
-                    self._sides.remember(obs, ids, undecided, side, self.solves)
+                                                                   passes, deadline, duals=start)
+                else:
+                    if usable:
+                        self._sides.remember(obs, ids, undecided, side, self.solves)
+                    self._next_duals = chosen  # the next step starts from the kept plan's duals
                 self.last_sides = sides
             else:
                 status, status_val, iters, x, _ = self._passes(state, st, href, obs, sides, road_now, u_prev, passes,
@@ -870,6 +894,84 @@ class LTVMPC:
         if (given & over).any():
             self._sides.refuse(ids, given & over, self.last_sides)
 
+    def _restore_duals(self, duals: tuple) -> None:
+        """Make ``duals`` = (y, rho) OSQP's warm start: its multipliers and its step size (rho adapts during a
+        solve and stays in the workspace)."""
+        y, rho = duals
+        if y is not None:
+            self._solver.warm_start(x=np.zeros(self._nvar), y=y)
+        if rho != self._solver._solver.get_settings().rho:
+            self._solver.update_settings(rho=rho)
+
+    def _cannot_win(self, state: VehicleState, href: np.ndarray, obs: np.ndarray, sides: np.ndarray,
+                    undecided: np.ndarray, u_prev: Control | None, best: float) -> bool:
+        """Whether the side trial ``sides`` provably loses: the slack its QP needs at least
+        (:meth:`_slack_lower_bound`) exceeds ``side_reopen_slack`` and prices it above ``best`` (the cost of a
+        usable trial already solved), so that solving it would change no decision. The cost is a sum of
+        squares plus the slack terms, so it is at least the slacks' price; ``best`` and the objectives leave
+        out the cost's constant (:meth:`_cost_constant`), which is taken off the price."""
+        cfg = self.config
+        slack = self._slack_lower_bound(state, href, obs, sides, u_prev)[:, undecided]
+        need = float(slack.max(initial=0.0))
+        price = float(np.sum(cfg.slack_weight * slack + cfg.slack_quadratic * slack**2))
+        lower = price - self._cost_constant(href, u_prev)
+        return need > cfg.side_reopen_slack and lower > best + 1e-3 * max(1.0, abs(best))
+
+    def _slack_lower_bound(self, state: VehicleState, href: np.ndarray, obs: np.ndarray, sides: np.ndarray,
+                           u_prev: Control | None) -> np.ndarray:
+        """(H, n): a lower bound on each obstacle row's slack in every feasible point of the QP that
+        :meth:`_passes` (one pass) poses for ``sides``.
+
+        The QP's states are the nominal plus a linear map of the input deviations (the Euler linearisation), so
+        the largest value of a row's left side over every input sequence within the per-step input ranges (the
+        bounds, each step's range widened from the first step's by one rate step per prediction step: a superset
+        of what the rate limits allow) is a sum of absolute values; what the row's bound asks beyond it must
+        come from its slack."""
+        cfg, prm, h = self.config, self.params, self._h
+        ubar = self._nominal_inputs(href)
+        zbar = self._rollout(state, ubar)
+        jz, ju, _ = self._linearise(zbar, ubar)
+        nx, ny, nt, rhs = self._obstacle_rows(zbar, obs, sides)
+        lo = np.array([prm.accel_min, -prm.steer_max])
+        hi = np.array([prm.accel_max, prm.steer_max])
+        if u_prev is not None:
+            tc = cfg.control_period
+            lo0 = np.maximum(lo, [u_prev.accel - prm.jerk_max * tc, u_prev.steer - prm.steer_rate_max * tc])
+            hi0 = np.minimum(hi, [u_prev.accel + prm.jerk_max * tc, u_prev.steer + prm.steer_rate_max * tc])
+        else:
+            lo0, hi0 = lo, hi
+        widen = np.arange(h)[:, None] * cfg.dt * np.array([prm.jerk_max, prm.steer_rate_max])
+        u_lo, u_hi = np.maximum(lo, lo0 - widen), np.minimum(hi, hi0 + widen)
+        e_mid, e_rad = (0.5 * (u_lo + u_hi) - ubar).ravel(), (0.5 * (u_hi - u_lo)).ravel()
+        # sens[k] maps the input deviations (2H) to the state deviation at step k + 1
+        sens = np.zeros((h, _NX, _NU * h))
+        acc = np.zeros((_NX, _NU * h))
+        for k in range(h):
+            acc = acc + cfg.dt * (jz[k] @ acc)
+            acc[:, _NU * k : _NU * (k + 1)] += cfg.dt * ju[k]
+            sens[k] = acc
+        w = np.stack([nx, ny, nt], axis=2)  # (H, n, 3) on (x, y, psi)
+        g = np.einsum("kni,kij->knj", w, sens[:, :3, :])
+        top = np.einsum("kni,ki->kn", w, zbar[1:, :3]) + g @ e_mid + np.abs(g) @ e_rad
+        return np.maximum(rhs - top, 0.0)
+
+    def _cost_constant(self, href: np.ndarray, u_prev: Control | None) -> float:
+        """The cost's part that the QP's objective 0.5 x'Px + q'x leaves out (the reference's own squares)."""
+        cfg, prm, wk = self.config, self.params, self._wk
+        pr = href[1:]
+        c_r, s_r = np.cos(pr[:, 2]), np.sin(pr[:, 2])
+        w_lat, w_lon = cfg.w_s * wk, cfg.w_s * cfg.longitudinal_factor * wk
+        qxx = w_lon * c_r**2 + w_lat * s_r**2
+        qxy = (w_lon - w_lat) * c_r * s_r
+        qyy = w_lon * s_r**2 + w_lat * c_r**2
+        out = float(np.sum(qxx * pr[:, 0] ** 2 + 2 * qxy * pr[:, 0] * pr[:, 1] + qyy * pr[:, 1] ** 2))
+        out += float(np.sum(wk * (cfg.w_psi * pr[:, 2] ** 2 + cfg.w_u * pr[:, 4] ** 2)))
+        steer_ff = np.array([steer_for_curvature(float(kp), prm) for kp in href[: self._h, 3]])
+        out += cfg.w_steer * float(np.sum(steer_ff**2))
+        if u_prev is not None:
+            out += cfg.w_accel_rate * u_prev.accel**2 + cfg.w_steer_rate * u_prev.steer**2
+        return out
+
     def _slack(self, x: np.ndarray, which: np.ndarray) -> float:
         """The largest obstacle slack [m] a solution needs for the obstacles ``which``."""
         slack = x[self._is : self._ir].reshape(self._h, self._m)[:, : len(which)]
@@ -877,15 +979,21 @@ class LTVMPC:
 
     def _passes(self, state: VehicleState, st: np.ndarray, href: np.ndarray, obs: np.ndarray, sides: np.ndarray,
                 road: tuple[float, float] | None, u_prev: Control | None, passes: int,
-                deadline: float = math.inf) -> tuple:
+                deadline: float = math.inf, duals: tuple | None = None) -> tuple:
         """Linearise and solve ``passes`` times, OSQP's time limit being what is left until ``deadline``
         (``time.perf_counter`` seconds): (status, status value, iterations, solution or None, objective;
-        infinite when not solved)."""
+        infinite when not solved). ``duals`` (``_duals`` of an earlier solve) is OSQP's warm start instead of
+        what its last solve left."""
         ubar = self._nominal_inputs(href)
         status, status_val, iters, x, objective = "", None, 0, None, math.inf
+        duals = duals if duals is not None else self._next_duals
+        self._next_duals = None
         for _ in range(passes):
             zbar = self._rollout(state, ubar)
             self._update_qp(st, zbar, ubar, href, obs, sides, road, u_prev)
+            if duals is not None and self._osqp and duals is not self._duals:
+                self._restore_duals(duals)
+            duals = None
             budget = max(min(self.config.time_limit, deadline - time.perf_counter()), 1e-6)
             # a settings update costs ~0.1 ms: only when the budget is really shorter
             if self._osqp and abs(budget - self._osqp_time_limit) > 1e-3:
@@ -894,6 +1002,8 @@ class LTVMPC:
             with solver_output_to_stderr():
                 res = self._solver.solve(raise_error=False)
             status, status_val, iters = res.info.status, res.info.status_val, res.info.iter
+            if self._osqp:
+                self._duals = (None if res.y is None else res.y.copy(), self._solver._solver.get_settings().rho)
             x = None if res.x is None else res.x + self._xbar
             if status_val not in _ACCEPTED or x is None or not np.all(np.isfinite(x)):
                 return status, status_val, iters, x, math.inf
