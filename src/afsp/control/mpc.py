@@ -898,6 +898,7 @@ class LTVMPC:
         """Make ``duals`` = (y, rho) OSQP's warm start: its multipliers and its step size (rho adapts during a
         solve and stays in the workspace)."""
         y, rho = duals
+        # the wrapper's ``settings`` is a copy made at setup; the workspace's live rho is the binding's
         if y is not None:
             self._solver.warm_start(x=np.zeros(self._nvar), y=y)
         if rho != self._solver._solver.get_settings().rho:
