@@ -182,14 +182,24 @@ def test_side_is_chosen_by_room_and_kept_by_memory():
 
 def test_obstacles_off_the_path_or_moving_keep_the_ordinary_normal():
     mpc = LTVMPC(PARAMS, MPCConfig(side_rule=RULE))
-    # a stopped car in the lane beyond the next, well clear of the ego's corridor (a car in the very next lane
-    # is 3 m away, less than r_o + r_e + d0 = 3.09 m, so it does count: the ego keeps its distance from it)
+    # a stopped car in the lane beyond the next, well clear of the ego's corridor (a stopped car in the very next
+    # lane is 3 m away, less than r_o + r_e + d0 = 3.09 m, so it does count: the ego keeps its distance from it)
     side_lane = stopped_car(20.0, LANE_Y - 4.0)
     assert _side_after(mpc, LANE_Y, side_lane) == {0}
     behind = stopped_car(-10.0, LANE_Y)  # already passed
     assert _side_after(LTVMPC(PARAMS, MPCConfig(side_rule=RULE)), LANE_Y, behind) == {0}
     moving = circles_for_box(20.0, LANE_Y, 0.0, 4.5, 1.8, inflate=1.1, speed=2.0)
     assert _side_after(LTVMPC(PARAMS, MPCConfig(side_rule=RULE)), LANE_Y, moving) == {FOLLOW}
+
+
+@pytest.mark.parametrize("rule", ["commit", "reference"])
+def test_a_moving_car_is_followed_only_when_it_is_on_a_collision_course(rule):
+    # r_o + r_e = 2.59 m here: a car in the next lane 3 m away (2.8 m with the ego 0.2 m off its lane centre
+    # towards it) passes beside the ego and keeps its ordinary constraint row; within 2.59 m it is followed.
+    beside = circles_for_box(20.0, LANE_Y - 3.0, 0.0, 4.5, 1.8, inflate=1.1, speed=2.0)
+    assert _side_after(LTVMPC(PARAMS, MPCConfig(side_rule=rule)), LANE_Y - 0.2, beside) == {0}
+    close = circles_for_box(20.0, LANE_Y - 2.3, 0.0, 4.5, 1.8, inflate=1.1, speed=2.0)
+    assert _side_after(LTVMPC(PARAMS, MPCConfig(side_rule=rule)), LANE_Y, close) == {FOLLOW}
 
 
 # ---- the default rule (reference) --------------------------------------------------------------------------------

@@ -49,8 +49,9 @@ the ego go:
   ``ObstacleCircle.obstacle_id`` when given, otherwise by the position predicted at constant velocity
   (within ``side_match_distance``); they are forgotten once the obstacle is behind the ego or has not
   been seen for ``side_memory_solves`` solves.
-- *follow* (``last_sides`` = :data:`FOLLOW`): moving obstacles (speed > ``pass_speed_max``) in the
-  corridor, and a cluster with no passable side: behind it, ``n`` points straight back along x, so the ego
+- *follow* (``last_sides`` = :data:`FOLLOW`): moving obstacles (speed > ``pass_speed_max``) on a collision
+  course (their discs and the ego's overlap somewhere in the corridor), and a cluster with no passable side:
+  behind it, ``n`` points straight back along x, so the ego
   follows or stops rather than drifting into a gap that is not there.
 
 Road. ``solve(..., road=(y_min, y_max))`` (or ``MPCConfig.road``) gives the edges of a road along +x. Each

@@ -133,7 +133,12 @@ class PassingSides:
         cor_lo, cor_hi = np.minimum(state.y, ref_y), np.maximum(state.y, ref_y)
         in_corridor = ahead & (oy + rad + clear_e > cor_lo) & (oy - rad - clear_e < cor_hi)
         blocking = in_corridor & slow
-        sides[in_corridor & ~slow] = FOLLOW  # moving traffic in the way is followed, not swerved around
+        # Moving traffic in the way is followed, not swerved around. In the way means on a collision course: the
+        # discs would overlap. A car in the next lane that only comes within the safety distance when the ego is
+        # a little off its lane centre is kept clear by its ordinary constraint row; following it made the QP
+        # buy metres of slack behind a car that is not ahead in the ego's lane.
+        on_course = ahead & (oy + rad + self.disc_radius > cor_lo) & (oy - rad - self.disc_radius < cor_hi)
+        sides[on_course & ~slow] = FOLLOW
         # obstacles at a similar x that the ego cannot pass between form one cluster
         near_x = np.abs(ox[:, None] - ox[None, :]) < rad[:, None] + rad[None, :] + prm.length
         near_x &= ahead[:, None] & ahead[None, :]
