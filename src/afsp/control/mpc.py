@@ -6,7 +6,8 @@ Each call of :meth:`LTVMPC.solve`:
    it by ``v_ref * dt`` per step;
 2. builds a nominal trajectory: the previous plan's inputs shifted by the time elapsed since it was made
    (or, on a cold start, zero acceleration and the steering that matches the reference curvature), rolled
-   out from the current state through :func:`~afsp.control.vehicle.bicycle_step`;
+   out from the current state through :func:`~afsp.control.vehicle.bicycle_step`; a previous plan whose rollout
+   heads more than 90 degrees off the reference is dropped and the step starts cold;
 3. chooses a passing side for the obstacles in the ego's way (below);
 4. linearises the bicycle around that nominal trajectory (explicit Euler, step ``dt``), the obstacle
    clearance constraints around the nominal positions of the ego's footprint discs and the road-edge
@@ -98,6 +99,9 @@ _NX = 4
 _NU = 2
 _CORNERS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
 """Body corners as (front +1 / rear -1, left +1 / right -1), in the order of the road-edge row groups."""
+_TURN_OFF_PATH = math.pi / 2
+"""[rad] A previous plan whose rollout heads further than this from the reference's heading is dropped (its step
+starts cold, see ``LTVMPC.solve``): on a road such a plan is never one to linearise around or fall back on."""
 
 QP_SOLVERS = ("osqp", "piqp")
 _ACCEPTED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
@@ -218,6 +222,14 @@ class MPCConfig:
     (default: the reference's side, else the cheaper of two solves; the paper's baselines), ``commit`` (the
     look-ahead rule with free room and clusters, a planner inside the controller) or ``local`` (plain local
     avoidance)."""
+    reachable_reference: bool = False
+    """Keep the horizon's reference points within the ego's reach (``horizon_reference(..., decel=...)`` with
+    ``-VehicleParams.accel_min``): a point never lies behind where braking at full deceleration from the ego's
+    speed gets it. Off by default (the static 4.2 m/s scenes keep their recorded behaviour); on in ``afsp
+    traffic`` (:func:`afsp.experiments.traffic.highway_mpc_config`), where a reference 10-17 m/s slower than
+    the ego (a follow speed, the headway cap) left its points up to 18 m behind the car and the lateral
+    error, measured across the reference's heading at those points, asked for a target one or two lanes
+    beside a lane-change path (docs/mpc.md, "High speed")."""
 
     def __post_init__(self) -> None:
         if self.horizon < 2:
@@ -407,10 +419,13 @@ def _interp_one(x: float, xp: list[float], fp: list[float]) -> float:
 
 
 def horizon_reference(state: VehicleState, reference: Reference, horizon: int, dt: float,
-                      speed_cap: float = math.inf) -> np.ndarray:
+                      speed_cap: float = math.inf, decel: float = math.inf) -> np.ndarray:
     """Sample ``horizon + 1`` reference points: the ego's projection on the path, then ``v_ref * dt`` steps.
 
     ``speed_cap`` [m/s] bounds the reference speed (and so the steps) everywhere, e.g. behind a lead car.
+    ``decel`` [m/s^2] (finite: ``MPCConfig.reachable_reference``) floors each point's arc length at the ego's
+    braking envelope, the distance it covers from its speed braking at ``decel`` until it stops; the speed
+    column is left as the reference says.
 
     Past the path's end the last point is extended along its heading. Headings are unwrapped and shifted by a
     multiple of 2 pi so that the first one lies within pi of the ego's heading.
@@ -429,6 +444,12 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
     for k in range(horizon):
         v_here = min(_interp_one(s_k[k], s_list, v_list), speed_cap)
         s_k.append(s_k[k] + max(v_here, 0.0) * dt)
+    if decel < math.inf:
+        v0 = max(state.v, 0.0)
+        t_stop = v0 / decel
+        for k in range(1, horizon + 1):
+            t = min(k * dt, t_stop)
+            s_k[k] = max(s_k[k], s + v0 * t - 0.5 * decel * t * t)
     s_k = np.array(s_k)
     out = np.empty((horizon + 1, 5))
     for col, values in ((0, ref[:, 0]), (1, ref[:, 1]), (2, psi_nodes), (3, ref[:, 3]), (4, ref[:, 4])):
@@ -762,13 +783,19 @@ class LTVMPC:
         if not np.all(np.isfinite(st)) or not np.all(np.isfinite(ref)):
             return self._fallback(state, u_prev, "non-finite state or reference", t_start, 0.0)
         try:
-            href = horizon_reference(state, reference, self._h, self.config.dt)
+            decel = -self.params.accel_min if self.config.reachable_reference else math.inf
+            href = horizon_reference(state, reference, self._h, self.config.dt, decel=decel)
             obs, ids = self._select_obstacles(state, obstacles)
             sides = self._sides.choose(state, obs, ids, href, road_now, self.solves)
             self.last_sides, self.last_obstacles = sides, obs
             self.last_speed_cap = self._headway_cap(state, obs, sides)
             if self.last_speed_cap < math.inf:
-                href = horizon_reference(state, reference, self._h, self.config.dt, self.last_speed_cap)
+                href = horizon_reference(state, reference, self._h, self.config.dt, self.last_speed_cap, decel)
+            if self._plan_inputs is not None and self._turns_off_path(state, href):
+                # Linearised around a plan that turns the car across the road, the model is wrong where the
+                # plan goes (at 25 m/s: the curl of docs/mpc.md, "High speed"); start from the reference
+                # again, and never fall back on that plan.
+                self._plan_inputs = None
             passes = 1 if self._plan_inputs is not None else self.config.cold_start_iterations
             t_qp = time.perf_counter()
             # One real-time budget for the whole step: with two side trials (and a follow re-solve) each OSQP call
@@ -843,6 +870,12 @@ class LTVMPC:
         )
 
     # -- internals
+    def _turns_off_path(self, state: VehicleState, href: np.ndarray) -> bool:
+        """Whether the previous plan, shifted and rolled out from ``state``, heads more than
+        ``_TURN_OFF_PATH`` away from the horizon reference's heading at any step."""
+        zbar = self._rollout(state, self._nominal_inputs(href))
+        return bool(np.max(np.abs(zbar[:, 2] - href[:, 2])) > _TURN_OFF_PATH)
+
     def _headway_cap(self, state: VehicleState, obs: np.ndarray, sides: np.ndarray) -> float:
         """The speed [m/s] the time-headway law allows behind the nearest followed moving obstacle ahead (inf:
         none). The gap is the obstacle disc's rear to the ego's front bumper, along x."""

@@ -46,8 +46,10 @@ MAX_EPISODES = 200
 
 def highway_mpc_config(base: MPCConfig = MPCConfig()) -> MPCConfig:
     """The MPC for highway traffic: 8 cars' worth of obstacle slots (3 discs each) instead of 10 discs, since at
-    25 m/s the nearest 10 discs may leave out a car within the 75 m horizon; everything else as given."""
-    return replace(base, max_obstacles=max(base.max_obstacles, 24))
+    25 m/s the nearest 10 discs may leave out a car within the 75 m horizon, and reference points within the
+    ego's reach (``MPCConfig.reachable_reference``: a reference 10-17 m/s slower than the ego turned it across
+    the road, docs/mpc.md "High speed"); everything else as given."""
+    return replace(base, max_obstacles=max(base.max_obstacles, 24), reachable_reference=True)
 
 
 @dataclass(frozen=True)
