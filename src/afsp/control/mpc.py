@@ -227,7 +227,7 @@ class MPCConfig:
     ``-VehicleParams.accel_min``): a point never lies behind where braking at full deceleration from the ego's
     speed gets it. Off by default (the static 4.2 m/s scenes keep their recorded behaviour); on in ``afsp
     traffic`` (:func:`afsp.experiments.traffic.highway_mpc_config`), where a reference 10-17 m/s slower than
-    the ego (a follow speed, the headway cap) left its points up to 18 m behind the car and the lateral
+    the ego (a follow speed, the headway cap) left its points up to 19 m behind the car and the lateral
     error, measured across the reference's heading at those points, asked for a target one or two lanes
     beside a lane-change path (docs/mpc.md, "High speed")."""
 
