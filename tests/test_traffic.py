@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import imageio.v3 as iio
+import numpy as np
 import pytest
 
 from afsp.experiments.traffic import TTC_CAP, TrafficConfig, episode_metrics, summarise
@@ -124,3 +125,36 @@ def test_one_episode_has_no_t_interval():
                     "min_ttc": 2.0}])
     assert s["mean_speed"]["ci95"] == [None, None]  # one value has no spread to estimate
     assert s["collision_rate"]["mean"] == 1.0 and s["collision_rate"]["ci95"][1] == 1.0
+
+
+@pytest.mark.parametrize("stack", ["idm-mobil", "mpc"])
+def test_only_a_stack_the_mpc_drives_has_the_mpc_drawn_on_its_frames(stack, monkeypatch, tmp_path):
+    # idm-mobil's ego is highway-env's IDMVehicle: the MPC still runs but its command is ignored, so neither its
+    # reference nor its prediction may be drawn (they were, in red and blue, on every frame).
+    from afsp.experiments.traffic import run_episode
+    from afsp.experiments.video import PREDICTION_RGB, write_gif
+    from afsp.sim.highway_env_world import HighwayEnvWorld, parse_env_config
+
+    drawn = []
+    render = HighwayEnvWorld.render
+
+    def spy(self, overlays=()):
+        drawn.append([tuple(o.color) for o in overlays])
+        return render(self, overlays)
+
+    monkeypatch.setattr(HighwayEnvWorld, "render", spy)
+    config = TrafficConfig(env=parse_env_config(TINY), stacks=(stack,), episodes=1, seed=3)
+    _, trace = run_episode(stack, 3, config, record_frames=True)
+    assert len(drawn) == len(trace.frames) >= 5
+    if stack == "idm-mobil":
+        assert trace.ego_driver == "idm-mobil" and all(colors == [] for colors in drawn)
+    else:
+        assert trace.ego_driver == "external" and all(PREDICTION_RGB in colors for colors in drawn)
+    # and the GIF's legend names the MPC's lines only where they are drawn
+    frame = np.zeros((60, 400, 3), dtype=np.uint8)
+    for overlays in (True, False):
+        gif = iio.imread(write_gif([frame], tmp_path / f"{overlays}.gif", title="t", overlays=overlays),
+                         index=None)
+        header = gif[0, :48].reshape(-1, 3).astype(int)
+        red = np.all(np.abs(header - np.array(PREDICTION_RGB)) <= 8, axis=1).sum()
+        assert (red > 0) == overlays

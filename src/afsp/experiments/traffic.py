@@ -182,7 +182,7 @@ def run_traffic(config: TrafficConfig, out: Path | None = None, gif: bool = True
 
                 path = out / f"{name.replace(':', '_')}.gif"
                 times = [0.2 * i for i in range(len(trace.frames))]
-                write_gif(trace.frames, path, fps=10.0, times=times,
+                write_gif(trace.frames, path, fps=10.0, times=times, overlays=trace.ego_driver == "external",
                           title=f"{stack_label(name)} on {config.env_id}, seed {seed}")
                 gifs[name] = str(path)
             if jsonl is not None:

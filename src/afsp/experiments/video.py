@@ -19,14 +19,16 @@ HEADER_PX = 48
 
 def write_gif(frames: Sequence[np.ndarray], path: Path, fps: float = 5.0, title: str | None = None,
               times: Sequence[float] | None = None, notes: Sequence[str | None] | None = None,
-              categories: Sequence[str] = ()) -> Path:
+              categories: Sequence[str] = (), overlays: bool = True) -> Path:
     """Write RGB frames as a looping GIF. With ``title`` every frame gets a header: the title, ``times[k]``
-    [s], ``notes[k]`` and a legend of the overlays, the ego, vehicles and the prop ``categories`` shown."""
+    [s], ``notes[k]`` and a legend of the overlays (unless ``overlays`` is False: frames of a run the MPC did not
+    drive), the ego, vehicles and the prop ``categories`` shown."""
     if not frames:
         raise ValueError("write_gif: no frames to write (run with frame recording on)")
     if title is not None:
         frames = [_with_header(frame, title, None if times is None else times[k],
-                               None if notes is None else notes[k], categories) for k, frame in enumerate(frames)]
+                               None if notes is None else notes[k], categories, overlays)
+                  for k, frame in enumerate(frames)]
     path.parent.mkdir(parents=True, exist_ok=True)
     iio.imwrite(path, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
     return path
@@ -57,7 +59,7 @@ def _font(size: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
 
 
 def _with_header(frame: np.ndarray, title: str, t: float | None, note: str | None,
-                 categories: Sequence[str]) -> np.ndarray:
+                 categories: Sequence[str], overlays: bool = True) -> np.ndarray:
     height, width = frame.shape[:2]
     canvas = Image.new("RGB", (width, height + HEADER_PX), (255, 255, 255))
     canvas.paste(Image.fromarray(frame), (0, HEADER_PX))
@@ -67,14 +69,14 @@ def _with_header(frame: np.ndarray, title: str, t: float | None, note: str | Non
     draw.text((8, 4), title + stamp, fill=(0, 0, 0), font=big)
     if note:
         draw.text((8, 26), note, fill=(120, 0, 0), font=small)
-    _legend(draw, width, small, categories)
+    _legend(draw, width, small, categories, overlays)
     return np.asarray(canvas, dtype=np.uint8)
 
 
-def _legend(draw: ImageDraw.ImageDraw, width: int, font, categories: Sequence[str]) -> None:
-    """Right-aligned, two rows: the overlays on top, the objects below."""
-    rows = [[("line", REFERENCE_RGB, "reference s*"), ("line", PREDICTION_RGB, "MPC prediction (3 s)")],
-            [("box", EGO_RGB, "ego"), ("box", VEHICLE_RGB, "vehicle")]]
+def _legend(draw: ImageDraw.ImageDraw, width: int, font, categories: Sequence[str], overlays: bool = True) -> None:
+    """Right-aligned, two rows: the overlays on top (when drawn), the objects below."""
+    lines = [("line", REFERENCE_RGB, "reference s*"), ("line", PREDICTION_RGB, "MPC prediction (3 s)")]
+    rows = [lines if overlays else [], [("box", EGO_RGB, "ego"), ("box", VEHICLE_RGB, "vehicle")]]
     seen = []
     for category in categories:
         style = prop_style(category)

@@ -140,6 +140,9 @@ class RunTrace:
     """The periodic re-planning the run used [s] (:meth:`TriggerConfig.effective_period`; None: none)."""
     objects: list[tuple[ObjectState, ...]] = field(default_factory=list)
     """(N,) the simulator's ground truth of every object at each step (aligned with ``t`` and ``states``)."""
+    ego_driver: str = "external"
+    """Who drove the ego: ``external`` (the MPC's command) or the simulator's own driver the stack asked for
+    (``Stack.ego_driver``, e.g. ``idm-mobil``); then the frames carry no reference or MPC prediction."""
 
 
 def jittered(scenario: Scenario, rng: np.random.Generator, noise: NoiseModel) -> Scenario:
@@ -273,6 +276,7 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
                          0.5 * world.ego.width, world.goal.x)
     switch = ZSwitch(runtime.switching, CONTROL_PERIOD)
     mpc = LTVMPC(params, _mpc_config(config))
+    ego_driver = getattr(stack, "ego_driver", "external")
     solve_kwargs = {"road": (world.road.y_min, world.road.y_max)} if config.road_edges else {}
     goal_x = world.goal.x
     rows_t, rows_state, rows_control, rows_mpc, rows_step, rows_z, rows_age = [], [], [], [], [], [], []
@@ -328,8 +332,9 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
             rows_control.append((control.accel, control.steer))
             rows_z.append(z)
             if config.record_frames:
+                # A stack whose ego the simulator drives ignores this command: draw none of the MPC's lines.
                 overlays = [Overlay(np.column_stack([reference.x, reference.y]), (40, 110, 255), 2),
-                            Overlay(solution.predicted[:, :2], (230, 40, 40), 3)]
+                            Overlay(solution.predicted[:, :2], (230, 40, 40), 3)] if ego_driver == "external" else []
                 if step % config.frame_every == 0:
                     frames.append(sim.render(overlays))
             previous = control
@@ -366,7 +371,7 @@ def run_closed_loop(scenario: Scenario, config: RunConfig = RunConfig(), simulat
         frames=frames, wall_s=time.perf_counter() - started, ref_age=np.array(rows_age), slow=report,
         local_fallbacks=local_fallbacks, stack=stack.name, fixed_theta=getattr(stack, "theta", None),
         stack_stats=stack.stats() if stack.slow and hasattr(stack, "stats") else {}, objects=rows_objects,
-        replan_period_s=period if stack.slow else None)
+        replan_period_s=period if stack.slow else None, ego_driver=ego_driver)
 
 
 SIM_CLOCK_SOLVE_LIMIT_S = 5.0
