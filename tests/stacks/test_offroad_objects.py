@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -66,3 +68,12 @@ def test_a_scenario_obstacle_that_left_the_road_is_dropped():
 def test_any_observed_object_gives_a_valid_scene(x, y, length, width, heading):
     scene = view(car(5, x, y, length, width, heading))
     assert all(0.0 <= o.x <= 100.0 and -1.5 <= o.y_world(3.0) <= 7.5 for o in scene.obstacles)
+
+
+@pytest.mark.parametrize("turns", [-2, -1, 1, 2])
+def test_an_ego_that_turned_full_circles_is_planned_from_its_heading_on_the_road(turns):
+    # highway-env's heading is unwrapped; the scenario's ego heading must lie within +-2 pi (seed 7 of afsp
+    # traffic: every re-plan after the ego's two turns was refused).
+    heading = 0.1 + 2 * math.pi * turns
+    seen = planner_view(WORLD, Observation(1.0, 10, VehicleState(4.0, 3.0, heading, 4.0), ()), 1.0)
+    assert seen.ego.heading == pytest.approx(0.1)

@@ -114,6 +114,9 @@ def planner_view(world: Scenario, observation: Observation, threshold: float) ->
         elif placed is not None:
             obstacles.append(placed)
     ego = observation.ego
-    moved = world.ego.model_copy(update={"x": ego.x, "y": ego.y, "heading": ego.psi, "speed": max(ego.v, 0.0),
+    # A simulator's heading may be unwrapped (highway-env's is: an ego that turned twice reads 12.5 rad), a
+    # scenario's lies within +-2 pi: every re-plan of such a run was refused.
+    heading = math.remainder(ego.psi, 2 * math.pi)
+    moved = world.ego.model_copy(update={"x": ego.x, "y": ego.y, "heading": heading, "speed": max(ego.v, 0.0),
                                          "lane": current_lane(world, ego.y)})
     return world.with_changes(ego=moved, obstacles=tuple(o.model_dump() for o in obstacles if o is not None))
