@@ -81,7 +81,7 @@ def steepest(rows) -> float:
 @pytest.mark.slow
 @pytest.mark.parametrize("config", DRIVEN.values(), ids=DRIVEN.keys())
 def test_seed7_the_ego_follows_its_references_instead_of_turning_off_the_road(config):
-    # Before: heading up to 7 rad, y up to 14.9 m (over the left edge), 71 fallbacks.
+    # Before: heading up to 6.7 rad, over the left road edge, dozens of fallbacks.
     rows, solutions = seed7(config)
     path_heading = max(steepest(r["rows"]) for r in SEED7["references"])
     assert np.max(np.abs(rows[:, 2])) < path_heading + 0.1
@@ -99,43 +99,51 @@ def test_seed7_with_reachable_reference_points_no_plan_turns_a_quarter_circle():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("reference_speed", [8.0, 11.0, 14.7])
-def test_a_slow_lane_change_reference_at_25_m_s_is_driven_without_weaving(reference_speed):
-    # An 85 m lane change (the planner's length at 25 m/s) whose speed is a follow speed or the headway cap.
-    # Before (reachable_reference off): heading up to 0.37 rad, predictions turning 1.5 rad at 8 m/s.
+@pytest.mark.parametrize(("speed", "reference_speed"), [(25.0, 8.0), (25.0, 11.0), (25.0, 14.7), (10.0, 25.0),
+                                                         (5.0, 25.0)])
+def test_a_lane_change_reference_far_off_the_ego_speed_is_driven_without_weaving(speed, reference_speed):
+    # An 85 m lane change (the planner's length at 25 m/s) whose speed is a follow speed or the headway cap, or
+    # that the ego joins from a slow start. Before (reachable_reference off): headings up to 0.37 rad at 25 ->
+    # 8 m/s, 3 s predictions turning by 1.5-2.0 rad.
     reference = lane_change_reference(0.0, 4.0, 10.0, 85.0, reference_speed, x_max=600.0)
-    rows, solutions = drive(DRIVEN["afsp traffic (highway_mpc_config)"], [(0, reference)], [], seconds=8.0)
+    rows, solutions = drive(DRIVEN["afsp traffic (highway_mpc_config)"], [(0, reference)], [], seconds=8.0,
+                            speed=speed)
     path_heading = float(np.max(np.abs(reference.heading)))
     assert np.max(np.abs(rows[:, 2])) < path_heading + 0.03
     assert max(np.ptp(np.unwrap(s.predicted[:, 2])) for s in solutions) < 2 * path_heading
     assert rows[-1, 1] == pytest.approx(4.0, abs=0.1)
-    assert rows[-1, 3] < reference_speed + 1.0
+    assert rows[-1, 3] == pytest.approx(reference_speed, abs=1.0)
 
 
-def braking_envelope(v0: float, decel: float, t: float, substeps: int = 2000) -> float:
-    """Distance covered in ``t`` seconds braking at ``decel`` from ``v0`` until stopped (fine time integration)."""
+def envelope(v0: float, accel: float, t: float, substeps: int = 2000) -> float:
+    """Distance covered in ``t`` seconds from ``v0`` at a constant ``accel`` (negative: braking, until stopped),
+    by a fine time integration."""
     dt, s, v = t / substeps, 0.0, v0
     for _ in range(substeps):
-        v_next = max(v - decel * dt, 0.0)
-        s += 0.5 * (v + v_next) * dt if v_next > 0 else 0.5 * v * (v / decel)
-        v = v_next
+        v_next = v + accel * dt
+        if v_next < 0.0:
+            s, v = s + 0.5 * v * v / -accel, 0.0
+            continue
+        s, v = s + 0.5 * (v + v_next) * dt, v_next
     return s
 
 
 @settings(max_examples=40, deadline=None)
 @given(v_ego=st.floats(0.0, 35.0), v_ref=st.floats(0.0, 35.0), decel=st.floats(1.0, 8.0),
-       x_ego=st.floats(-5.0, 40.0))
-def test_reachable_reference_points_never_fall_behind_the_braking_envelope(v_ego, v_ref, decel, x_ego):
+       accel=st.floats(1.0, 5.0), x_ego=st.floats(-5.0, 40.0))
+def test_reachable_reference_points_lie_between_the_braking_and_the_acceleration_envelope(v_ego, v_ref, decel,
+                                                                                          accel, x_ego):
     reference = Reference.from_columns(np.arange(-10.0, 300.0, 0.5), 1.0, 0.0, 0.0, v_ref)
     state = VehicleState(x_ego, 1.3, 0.0, v_ego)
     plain = horizon_reference(state, reference, 15, 0.2)
-    reach = horizon_reference(state, reference, 15, 0.2, decel=decel)
-    floor = np.array([x_ego + braking_envelope(v_ego, decel, 0.2 * k) for k in range(16)])
-    assert np.all(reach[:, 0] >= floor - 1e-6)
-    # only points behind the envelope move, and only up to it
-    np.testing.assert_allclose(reach[:, 0], np.maximum(plain[:, 0], floor), atol=1e-6)
+    reach = horizon_reference(state, reference, 15, 0.2, decel=decel, accel=accel)
+    low = np.array([x_ego + envelope(v_ego, -decel, 0.2 * k) for k in range(16)])
+    high = np.array([x_ego + envelope(v_ego, accel, 0.2 * k) for k in range(16)])
+    assert np.all(reach[:, 0] >= low - 1e-6) and np.all(reach[:, 0] <= high + 1e-6)
+    # only points out of reach move, and only onto the envelope
+    np.testing.assert_allclose(reach[:, 0], np.clip(plain[:, 0], low, high), atol=1e-6)
     np.testing.assert_array_equal(reach[:, 1:], plain[:, 1:])  # straight path: y, heading, curvature, speed kept
-    if v_ref >= v_ego:
+    if -0.5 * decel * 0.2 <= v_ref - v_ego <= 0.5 * accel * 0.2:  # within half a step's speed change: all reachable
         np.testing.assert_array_equal(reach, plain)
 
 

@@ -223,13 +223,14 @@ class MPCConfig:
     look-ahead rule with free room and clusters, a planner inside the controller) or ``local`` (plain local
     avoidance)."""
     reachable_reference: bool = False
-    """Keep the horizon's reference points within the ego's reach (``horizon_reference(..., decel=...)`` with
-    ``-VehicleParams.accel_min``): a point never lies behind where braking at full deceleration from the ego's
-    speed gets it. Off by default (the static 4.2 m/s scenes keep their recorded behaviour); on in ``afsp
-    traffic`` (:func:`afsp.experiments.traffic.highway_mpc_config`), where a reference 10-17 m/s slower than
-    the ego (a follow speed, the headway cap) left its points up to 19 m behind the car and the lateral
-    error, measured across the reference's heading at those points, asked for a target one or two lanes
-    beside a lane-change path (docs/mpc.md, "High speed")."""
+    """Keep the horizon's reference points within the ego's reach (``horizon_reference(..., decel=..., accel=...)``
+    with ``-VehicleParams.accel_min`` and ``accel_max``): a point never lies behind where full braking from the
+    ego's speed gets it, nor ahead of where full acceleration does. Off by default (the static 4.2 m/s scenes
+    keep their recorded behaviour); on in ``afsp traffic`` (:func:`afsp.experiments.traffic.highway_mpc_config`),
+    where a reference 10-17 m/s slower than the ego (a follow speed, the headway cap) left its points up to 19 m
+    behind the car and the lateral error, measured across the reference's heading at those points, asked for a
+    target one or two lanes beside a lane-change path; points far ahead of a slow ego made plans weave
+    (docs/mpc.md, "High speed")."""
 
     def __post_init__(self) -> None:
         if self.horizon < 2:
@@ -419,13 +420,13 @@ def _interp_one(x: float, xp: list[float], fp: list[float]) -> float:
 
 
 def horizon_reference(state: VehicleState, reference: Reference, horizon: int, dt: float,
-                      speed_cap: float = math.inf, decel: float = math.inf) -> np.ndarray:
+                      speed_cap: float = math.inf, decel: float = math.inf, accel: float = math.inf) -> np.ndarray:
     """Sample ``horizon + 1`` reference points: the ego's projection on the path, then ``v_ref * dt`` steps.
 
     ``speed_cap`` [m/s] bounds the reference speed (and so the steps) everywhere, e.g. behind a lead car.
-    ``decel`` [m/s^2] (finite: ``MPCConfig.reachable_reference``) floors each point's arc length at the ego's
-    braking envelope, the distance it covers from its speed braking at ``decel`` until it stops; the speed
-    column is left as the reference says.
+    ``decel`` and ``accel`` [m/s^2] (finite: ``MPCConfig.reachable_reference``) bound each point's arc length by
+    the ego's envelope: at least the distance it covers from its speed braking at ``decel`` until it stops, at
+    most the distance accelerating at ``accel``; the speed column is left as the reference says.
 
     Past the path's end the last point is extended along its heading. Headings are unwrapped and shifted by a
     multiple of 2 pi so that the first one lies within pi of the ego's heading.
@@ -450,6 +451,11 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
         for k in range(1, horizon + 1):
             t = min(k * dt, t_stop)
             s_k[k] = max(s_k[k], s + v0 * t - 0.5 * decel * t * t)
+    if accel < math.inf:
+        v0 = max(state.v, 0.0)
+        for k in range(1, horizon + 1):
+            t = k * dt
+            s_k[k] = min(s_k[k], s + v0 * t + 0.5 * accel * t * t)
     s_k = np.array(s_k)
     out = np.empty((horizon + 1, 5))
     for col, values in ((0, ref[:, 0]), (1, ref[:, 1]), (2, psi_nodes), (3, ref[:, 3]), (4, ref[:, 4])):
@@ -784,13 +790,14 @@ class LTVMPC:
             return self._fallback(state, u_prev, "non-finite state or reference", t_start, 0.0)
         try:
             decel = -self.params.accel_min if self.config.reachable_reference else math.inf
-            href = horizon_reference(state, reference, self._h, self.config.dt, decel=decel)
+            accel = self.params.accel_max if self.config.reachable_reference else math.inf
+            href = horizon_reference(state, reference, self._h, self.config.dt, decel=decel, accel=accel)
             obs, ids = self._select_obstacles(state, obstacles)
             sides = self._sides.choose(state, obs, ids, href, road_now, self.solves)
             self.last_sides, self.last_obstacles = sides, obs
             self.last_speed_cap = self._headway_cap(state, obs, sides)
             if self.last_speed_cap < math.inf:
-                href = horizon_reference(state, reference, self._h, self.config.dt, self.last_speed_cap, decel)
+                href = horizon_reference(state, reference, self._h, self.config.dt, self.last_speed_cap, decel, accel)
             if self._plan_inputs is not None and self._turns_off_path(state, href):
                 # Linearised around a plan that turns the car across the road, the model is wrong where the
                 # plan goes (at 25 m/s: the curl of docs/mpc.md, "High speed"); start from the reference
