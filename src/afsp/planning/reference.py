@@ -314,9 +314,10 @@ def lane_change_under_way(offset: float, heading: float, lane_width: float, spee
     A car on the step W·S(ξ) is ``offset`` = W·S(ξ) across, so ξ = S⁻¹(|offset|/W), and its heading is
     atan(W·S'(ξ)/D) towards the new lane (D the step's length at ``speed``). It is taken to be changing lanes
     when it is at least 5 % of a lane across (smaller offsets are the controller's tracking error) and heads
-    away from its lane's centre at least half as steeply as the step does there (a car that only drifts or
-    swerves round an obstacle heads much flatter at highway speed). Past half a lane the car is in the new
-    lane, and a plan from there starts at that lane's centre."""
+    away from its lane's centre at least half as steeply as the step does there (a car that only drifts off
+    centre heads flatter). A steeper swerve (the controller dodging a car) passes too: the search may then
+    continue it as a lane change or take the car back. Past half a lane the car is in the new lane, and a plan
+    from there starts at that lane's centre."""
     fraction = abs(offset) / lane_width
     if not 0.05 <= fraction < 0.5 or heading * offset <= 0.0 or not speed > 0:
         return None
@@ -332,7 +333,7 @@ def _smoothstep_inverse(value: float) -> float:
     lo, hi = 0.0, 1.0
     while hi - lo > 1e-12:
         mid = 0.5 * (lo + hi)
-        if mid**3 * (10.0 - 15.0 * mid + 6.0 * mid**2) < value:
+        if _smoothstep(np.array(mid))[0] < value:
             lo = mid
         else:
             hi = mid

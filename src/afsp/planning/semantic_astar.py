@@ -366,7 +366,12 @@ def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> 
 
 def _move_builder(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic):
     """``moves_from(i, j, spans)``: the successor entries of cell (i, j) when move m spans ``spans[m]`` (rows,
-    rows in the old lane), as :func:`_successors` lists them."""
+    rows in the old lane), as :func:`_successors` lists them. Kept in the grid's cache, like the table: a start
+    under way rebuilds the start's entry for every span and prefix the search tries."""
+    cache_key = ("moves_from", heuristic, params)
+    cached = grid.cache.get(cache_key)
+    if cached is not None:
+        return cached
     lanes, gj = grid.lanes, grid.goal[1]
     h = _heuristic_table(grid, params, heuristic).tolist()
     blocked = grid.blocked.tolist()
@@ -386,6 +391,7 @@ def _move_builder(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic):
             successors.append((int(move), end * lanes + j2, cost, h[end][j2], j2))
         return successors
 
+    grid.cache[cache_key] = moves_from
     return moves_from
 
 
