@@ -141,6 +141,49 @@ def test_a_lead_at_the_target_speed_or_within_the_follow_margin_is_followed(lead
     assert result.verification.status.value == "verified"
 
 
+# ---- behind the ego's own lead, closer than the headway ----
+# h_behind with the headway: 2.25 + 2.5 + 1 + 1.5 s * 4.2 = 12.05 m; without it 5.75 m.
+
+@pytest.mark.parametrize("lead_speed", [V, 3.9, 5.0])
+def test_a_followed_lead_closer_than_the_headway_is_followed_with_the_full_margins(lead_speed):
+    # 9 m ahead: inside the 12.05 m headway, clear of the 5.75 m gap. The ego drops back to the headway; that is
+    # following, not a reason for reduced margins and the conservative style.
+    result = decide(node(9.0, 0.0, lead_speed - V))
+    assert result.plan.directives == (K,) and result.plan.style is Style.NORMAL
+    assert "reduced margins" not in result.plan.reasoning
+    assert result.verification.status.value == "verified"
+
+
+def test_a_slow_lead_closer_than_the_headway_is_overtaken_at_once():
+    # 10 m ahead at 2.5 m/s: k = 4.2 / 1.7; it is reached at k * (10 - 5.75) = 10.5 m, past the 6 m a change
+    # needs, so the ego lane stays free for one change: RIGHT now (no KEEP first), then back.
+    lead = node(10.0, 0.0, 2.5 - V)
+    model = LaneModel(request(lead).topology, request(lead).road())
+    k = 4.2 / 1.7
+    assert model.span(model.objects[0], lane=1) == pytest.approx((6.0, k * (10.0 + 8.25)), abs=1e-9)
+    result = decide(lead)
+    assert result.plan.directives == (R, K, L) and result.plan.style is Style.NORMAL
+    assert result.verification.status.value == "verified"
+
+
+def test_a_slow_lead_reached_within_one_change_length_is_followed():
+    # 7 m ahead: reached at k * (7 - 5.75) = 3.1 m, before a 6 m change ends: no overtake; the ego follows it
+    # (in the follow model it is reached only if closer than 5.75 m).
+    lead = node(7.0, 0.0, 2.5 - V)
+    model = LaneModel(request(lead).topology, request(lead).road())
+    span = model.span(model.objects[0], lane=1)
+    assert span[0] == pytest.approx(4.2 / 1.7 * 1.25)
+    plan = decide(lead).plan
+    assert plan.directives == (K,) and "follow the vehicle ahead" in plan.reasoning
+    assert "reduced margins" not in plan.reasoning
+
+
+def test_a_slow_lead_outside_the_headway_keeps_its_full_span_in_the_own_lane():
+    # 20 m ahead: the headway begins at k * 7.95 = 19.6 m > 6 m, nothing changes (the overtake test above).
+    model = LaneModel(request(SLOW_LEAD).topology, request(SLOW_LEAD).road())
+    assert model.span(model.objects[0], lane=1) == model.span(model.objects[0])
+
+
 def test_the_follow_margin_is_a_named_option():
     # 0.7 m/s below the target: met over k * (7.95, 29.25) with k = 4.2 / 0.7 = 6, i.e. 47.7 to 175.5 m, from
     # 11.4 s on (the lane model looks to the goal by default; an 8 s horizon would not see it yet).

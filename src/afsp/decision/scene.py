@@ -24,7 +24,17 @@ car ahead is met farther on and over a longer stretch, a faster car from behind 
 catches up, a car ahead at least as fast as the ego is never met, and one at the ego's speed only if it is
 already too close. For an object at rest (no speed) k = 1 and the time gaps drop out: the static model above,
 unchanged. A lane change thus checks the front and the rear time gaps in the target lane at the predicted
-time. With ``follow=True`` the ego is assumed to follow every moving object ahead (adopting its speed when it
+time.
+
+**Behind the ego's own lead** the front time gap is a headway the ego keeps by slowing down (the planner's speed
+profile, the MPC's headway law), not a place it cannot be: counted as occupancy, a lead closer than 1.5 s left the
+ego no start state, so neither an overtake nor a follow plan existed with the full margins and every decision
+fell back to the reduced ones and the conservative style (traced on highway-v0, docs/decision.md). So in the ego's
+own lane a lead that is *followed* (at the ego's speed, within ``follow_margin`` of it, or in the follow model)
+occupies only where the ego would reach it without the headway, and a slower lead to be overtaken occupies its
+full span except that the first ``change_length`` metres stay free when the ego is already inside the headway
+(it may still leave the lane now), unless the ego would reach the lead sooner. In the other lanes, where the ego
+would cut in behind a car, the headway counts in full. With ``follow=True`` the ego is assumed to follow every moving object ahead (adopting its speed when it
 is slower, the planner keeping the headway), so those objects are met only if already too close. With a finite
 ``Geometry.prediction_horizon`` a moving object met only later occupies nothing (default: no horizon).
 """
@@ -210,19 +220,41 @@ def encounter(obj: PerceivedObject, road: RoadContext, behind: float, ahead: flo
     return (min(a, b), max(a, b))
 
 
-def occupied_span(obj: PerceivedObject, road: RoadContext, geometry: Geometry, follow: bool = False
-                  ) -> Interval | None:
-    """Ego positions [m] at which the object blocks its lane, with the gaps (module docstring); None: never."""
+def occupied_span(obj: PerceivedObject, road: RoadContext, geometry: Geometry, follow: bool = False,
+                  lane: int | None = None) -> Interval | None:
+    """Ego positions [m] at which the object blocks ``lane`` (None: any lane it occupies), with the gaps (module
+    docstring); None: never."""
     reach = 0.5 * road.ego_length if geometry.ego_reach is None else geometry.ego_reach
     half = 0.5 * obj.length + reach + geometry.gap
     if obj.speed is None:
         return obj.s - half, obj.s + half
     behind = half + geometry.front_time_gap * max(road.drive_speed, 0.0)
     ahead = half + geometry.rear_time_gap * max(obj.speed, 0.0)
-    span = encounter(obj, road, behind, ahead, math.inf if follow else geometry.follow_margin)
+    margin = math.inf if follow else geometry.follow_margin
+    span = encounter(obj, road, behind, ahead, margin)
+    if _own_lead(obj, lane, road):
+        span = _own_lead_span(obj, road, geometry, span, encounter(obj, road, half, ahead, margin), follow)
     if span is not None and span[0] > geometry.prediction_horizon * max(road.drive_speed, 0.0):
         return None  # met only beyond the prediction horizon
     return span
+
+
+def _own_lead(obj: PerceivedObject, lane: int | None, road: RoadContext) -> bool:
+    """A moving object ahead in the ego's own lane."""
+    return obj.moving and obj.s > 0.0 and lane == road.ego_lane
+
+
+def _own_lead_span(obj: PerceivedObject, road: RoadContext, geometry: Geometry, span: Interval | None,
+                   reached: Interval | None, follow: bool) -> Interval | None:
+    """The span of a lead in the ego's own lane when the ego is already closer than the front time gap
+    (module docstring, "Behind the ego's own lead"). ``span`` counts the headway, ``reached`` only the gaps."""
+    if follow or obj.ground_speed >= road.drive_speed - geometry.follow_margin:
+        return reached  # followed: the ego restores the headway by slowing down
+    if span is None or reached is None:
+        return span
+    # A slower lead to be overtaken: the ego may still leave its lane now, within one change length, unless it
+    # would reach the lead before that.
+    return max(span[0], min(reached[0], geometry.change_length)), span[1]
 
 
 def _follower(obj: PerceivedObject, lane: int, road: RoadContext) -> bool:
@@ -237,7 +269,7 @@ def free_intervals(objects: list[PerceivedObject], road: RoadContext, geometry: 
     result: dict[int, list[Interval]] = {}
     for lane in range(road.lanes):
         spans = sorted(span for o in objects if lane in o.lanes and not _follower(o, lane, road)
-                       and (span := occupied_span(o, road, geometry, follow)) is not None)
+                       and (span := occupied_span(o, road, geometry, follow, lane)) is not None)
         free: list[Interval] = []
         cursor = -math.inf
         for a, b in spans:
@@ -288,8 +320,8 @@ class LaneModel:
         """Whether any perceived object moves."""
         return any(o.moving for o in self.objects)
 
-    def span(self, obj: PerceivedObject) -> Interval | None:
-        return occupied_span(obj, self.road, self.geometry, self.follow)
+    def span(self, obj: PerceivedObject, lane: int | None = None) -> Interval | None:
+        return occupied_span(obj, self.road, self.geometry, self.follow, lane)
 
     def lead(self) -> PerceivedObject | None:
         """The nearest object ahead in the ego lane (up to the goal), at rest or moving."""
@@ -363,5 +395,5 @@ class LaneModel:
     def blocking_object(self, lane: int, s: float) -> PerceivedObject | None:
         """The nearest object occupying ``lane`` whose occupied span ends after ``s``."""
         candidates = [o for o in self.objects if lane in o.lanes
-                      and (span := self.span(o)) is not None and span[1] > s]
+                      and (span := self.span(o, lane)) is not None and span[1] > s]
         return min(candidates, key=lambda o: o.s, default=None)
