@@ -74,6 +74,17 @@ def test_a_car_met_beyond_the_prediction_horizon_occupies_nothing():
     assert model.span(model.objects[0]) == pytest.approx((60.0 - 5.75, 60.0 + 5.75))
 
 
+def test_a_car_met_beyond_the_prediction_horizon_is_not_passed_either():
+    # With 4 s (16.8 m of ego travel) the slow lead, reached from k * 14.25 = 35 m on, occupies nothing: keep the
+    # lane. It is level with the ego only from k * (20 - 2.25) = 43.9 m on, beyond the horizon too, so the plan's
+    # lateral clearance is not the -1.9 m of driving through it (which would make the style conservative).
+    short = RulesConfig(geometry=Geometry(prediction_horizon=4.0))
+    plan = decide(SLOW_LEAD, config=short).plan
+    assert plan.directives == (K,) and plan.style is Style.NORMAL
+    model = LaneModel(request(SLOW_LEAD).topology, request(SLOW_LEAD).road(), short.geometry)
+    assert model.lateral_clearance(1, 0.0, 85.0) == math.inf
+
+
 def test_objects_at_rest_keep_the_static_span_and_time_gaps_do_not_apply():
     static = node(20.0, 0.0)
     model = LaneModel(request(static).topology, request(static).road())

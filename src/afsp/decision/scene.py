@@ -234,8 +234,13 @@ def occupied_span(obj: PerceivedObject, road: RoadContext, geometry: Geometry, f
     span = encounter(obj, road, behind, ahead, margin)
     if _own_lead(obj, lane, road):
         span = _own_lead_span(obj, road, geometry, span, encounter(obj, road, half, ahead, margin), follow)
+    return _within_horizon(span, road, geometry)
+
+
+def _within_horizon(span: Interval | None, road: RoadContext, geometry: Geometry) -> Interval | None:
+    """``span`` of a moving object, or None when the ego meets it only beyond the prediction horizon."""
     if span is not None and span[0] > geometry.prediction_horizon * max(road.drive_speed, 0.0):
-        return None  # met only beyond the prediction horizon
+        return None
     return span
 
 
@@ -390,7 +395,12 @@ class LaneModel:
         half = 0.5 * obj.length
         if obj.speed is None:
             return obj.s - half, obj.s + half
-        return encounter(obj, self.road, half, half, math.inf if self.follow else self.geometry.follow_margin)
+        # An object met only beyond the prediction horizon occupies nothing, so it is not passed either: counted
+        # here, a slower car in the ego's own lane 9 s ahead gave a KEEP plan a clearance of -1.9 m and the
+        # conservative style (highway-v0 default, seed 1).
+        return _within_horizon(encounter(obj, self.road, half, half,
+                                         math.inf if self.follow else self.geometry.follow_margin),
+                               self.road, self.geometry)
 
     def blocking_object(self, lane: int, s: float) -> PerceivedObject | None:
         """The nearest object occupying ``lane`` whose occupied span ends after ``s``."""
