@@ -197,17 +197,16 @@ def test_a_slow_lead_outside_the_headway_keeps_its_full_span_in_the_own_lane():
 
 def test_the_follow_margin_is_a_named_option():
     # 0.7 m/s below the target: met over k * (7.95, 29.25) with k = 4.2 / 0.7 = 6, i.e. 47.7 to 175.5 m, from
-    # 11.4 s on (the lane model looks to the goal by default; an 8 s horizon would not see it yet).
+    # 11.4 s on: beyond the default 8 s horizon, so these checks look to the goal.
     lead = node(20.0, 0.0, 3.5 - V)
-    far = RulesConfig()
+    far = RulesConfig(geometry=Geometry(prediction_horizon=math.inf))
     # The change can wait (latest start 41.7 m >= keep_lead 20 m): a KEEP first.
     assert decide(lead, config=far, goal=200.0).plan.directives == (K, R, K, L)
     assert decide(lead, config=far, goal=85.0).plan.directives == (K,)  # no return to the goal lane before 85 m
-    wide = RulesConfig(geometry=Geometry(follow_margin=1.0))
+    wide = RulesConfig(geometry=Geometry(follow_margin=1.0, prediction_horizon=math.inf))
     assert decide(lead, config=wide, goal=200.0).plan.directives == (K,)
-    # With an 8 s horizon nothing is met yet: keep the lane, a later plan decides.
-    short = RulesConfig(geometry=Geometry(prediction_horizon=8.0))
-    assert decide(lead, config=short, goal=200.0).plan.directives == (K,)
+    # With the default 8 s horizon nothing is met yet: keep the lane, a later plan decides.
+    assert decide(lead, goal=200.0).plan.directives == (K,)
 
 
 def test_the_rear_time_gap_is_a_named_option():

@@ -35,8 +35,8 @@ occupies only where the ego would reach it without the headway, and a slower lea
 full span except that the first ``change_length`` metres stay free when the ego is already inside the headway
 (it may still leave the lane now), unless the ego would reach the lead sooner. In the other lanes, where the ego
 would cut in behind a car, the headway counts in full. With ``follow=True`` the ego is assumed to follow every moving object ahead (adopting its speed when it
-is slower, the planner keeping the headway), so those objects are met only if already too close. With a finite
-``Geometry.prediction_horizon`` a moving object met only later occupies nothing (default: no horizon).
+is slower, the planner keeping the headway), so those objects are met only if already too close. With
+``Geometry.prediction_horizon`` (8 s, the planner grid's) a moving object met only later occupies nothing.
 """
 
 from __future__ import annotations
@@ -45,6 +45,7 @@ import math
 from dataclasses import dataclass
 
 from afsp.perception.topology import TopologyGraph
+from afsp.scenario.limits import PREDICTION_HORIZON_S
 from afsp.scenario.categories import ObjectKind, category_kind
 from afsp.scenario.model import Directive
 
@@ -118,11 +119,11 @@ class Geometry:
     drivers accept in gap-acceptance studies)."""
     follow_margin: float = 0.5
     """A moving object ahead slower than the ego by less than this [m/s] is followed, not overtaken."""
-    prediction_horizon: float = math.inf
+    prediction_horizon: float = PREDICTION_HORIZON_S
     """[s] A moving object whose conflict with the ego begins later than this (the ego driving at its planned
-    speed) occupies nothing. Default: none, the lane model looks to the goal (the planner's grid stops at
-    ``PREDICTION_HORIZON_S``); 8 s made the rules decider drive conservatively more often on highway-v0
-    (docs/decision.md)."""
+    speed) occupies nothing and is not passed: the planner grid's horizon (8 s), so that both layers predict the
+    same traffic. ``math.inf`` looks to the goal (before 2026-12-21: the default; on highway-v0 every slower car
+    within reach of a goal 1.8 km ahead then closed its lane, docs/decision.md)."""
 
 
 RELAXED_GEOMETRY = Geometry(gap=0.25, lateral_margin=0.0, change_length=3.0, ego_reach=1.0,
