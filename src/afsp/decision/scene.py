@@ -34,9 +34,10 @@ own lane a lead that is *followed* (at the ego's speed, within ``follow_margin``
 occupies only where the ego would reach it without the headway, and a slower lead to be overtaken occupies its
 full span except that the first ``change_length`` metres stay free when the ego is already inside the headway
 (it may still leave the lane now), unless the ego would reach the lead sooner. In the other lanes, where the ego
-would cut in behind a car, the headway counts in full. With ``follow=True`` the ego is assumed to follow every moving object ahead (adopting its speed when it
-is slower, the planner keeping the headway), so those objects are met only if already too close. With
-``Geometry.prediction_horizon`` (8 s, the planner grid's) a moving object met only later occupies nothing.
+would cut in behind a car, the headway counts in full. With ``follow=True`` the ego is assumed to follow every
+moving object ahead (adopting its speed when it is slower, the planner keeping the headway), so those objects
+are met only if already too close. With ``Geometry.prediction_horizon`` (8 s, the planner grid's) a moving
+object met only later occupies nothing.
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ import math
 from dataclasses import dataclass
 
 from afsp.perception.topology import TopologyGraph
-from afsp.scenario.limits import PREDICTION_HORIZON_S
 from afsp.scenario.categories import ObjectKind, category_kind
+from afsp.scenario.limits import PREDICTION_HORIZON_S
 from afsp.scenario.model import Directive
 
 TYPICAL_SIZE: dict[str, tuple[float, float]] = {
