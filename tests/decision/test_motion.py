@@ -195,6 +195,39 @@ def test_a_slow_lead_outside_the_headway_keeps_its_full_span_in_the_own_lane():
     assert model.span(model.objects[0], lane=1) == model.span(model.objects[0])
 
 
+# ---- a goal beyond the prediction horizon ----
+# Ego in lane 0, goal lane 1 (to its left); a car beside it in lane 1 at the ego's speed closes lane 1 for good.
+
+def goal_left(*nodes: TopologyNode, goal: float) -> DecisionRequest:
+    return DecisionRequest(topology=TopologyGraph(nodes=nodes), ego_lane=0, lanes=2, lane_width=3.0,
+                           goal_lane=1, goal_distance=goal, target_speed=V, ego_speed=V)
+
+
+BESIDE = node(2.0, 3.0, 0.0)
+
+
+def test_a_goal_lane_closed_now_is_left_to_a_later_plan_when_the_goal_is_beyond_the_horizon():
+    # 200 m at 4.2 m/s is 48 s, beyond the 8 s horizon: keep lane 0 with the full margins, return later.
+    result = RulesDecisionMaker().decide(goal_left(BESIDE, goal=200.0))
+    assert result.plan.directives == (K,) and result.plan.style is Style.NORMAL
+    assert "return in a later plan" in result.plan.reasoning
+    assert result.verification.status.value == "verified"
+
+
+def test_within_the_horizon_the_goal_lane_is_still_required():
+    # 30 m is 7.1 s: the goal lane must be reached, and it cannot be: keep the lane and slow down.
+    result = RulesDecisionMaker().decide(goal_left(BESIDE, goal=30.0))
+    assert result.plan.style is Style.CONSERVATIVE and "No lane-level path" in result.plan.reasoning
+
+
+def test_a_path_into_the_goal_lane_still_goes_first_when_there_is_one():
+    # Lane 1 has a car 40 m ahead at the ego's speed (never met): the change to the goal lane is taken.
+    plan = RulesDecisionMaker().decide(goal_left(node(40.0, 3.0, 0.0), goal=200.0)).plan
+    assert plan.directives[-1] is L and "later plan" not in plan.reasoning
+    # The same road at rest (no motion, no horizon) is the static model: it reaches the goal lane as well.
+    assert RulesDecisionMaker().decide(goal_left(node(40.0, 3.0), goal=200.0)).plan.directives[-1] is L
+
+
 def test_the_follow_margin_is_a_named_option():
     # 0.7 m/s below the target: met over k * (7.95, 29.25) with k = 4.2 / 0.7 = 6, i.e. 47.7 to 175.5 m, from
     # 11.4 s on: beyond the default 8 s horizon, so these checks look to the goal.

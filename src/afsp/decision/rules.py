@@ -8,7 +8,9 @@ It carries out the reasoning the prompt asks of a language model, explicitly:
    *low*: the rest;
 3. search the lane-level paths from the ego to the goal lane through the free intervals of the lanes (at most
    ``max_changes`` lane changes), preferring the fewest changes, then the side with more lateral clearance
-   (the smallest gap to objects alongside on the way), then the left side (overtaking convention);
+   (the smallest gap to objects alongside on the way), then the left side (overtaking convention); with moving
+   traffic and the goal beyond the prediction horizon a path may also end in another lane (ranked after every
+   path that reaches the goal lane): a later plan returns;
 4. turn the chosen path into directives — one LEFT/RIGHT per change, a KEEP where the ego stays in a lane
    for a while between changes (or before a first change that can wait), [KEEP] when no change is needed —
    and plan the return to the goal lane;
@@ -68,6 +70,9 @@ class LanePath:
     changes: tuple[Change, ...]
     clearance: float
     directives: tuple[Directive, ...]
+    in_goal_lane: bool = True
+    """Whether it ends in the goal lane (one that does not is a path only when the goal lies beyond the
+    prediction horizon, :attr:`~afsp.decision.scene.LaneModel.goal_beyond_horizon`)."""
 
 
 def risk_level(obj: PerceivedObject, ego_lane: int, config: RulesConfig, goal_distance: float) -> str:
@@ -124,9 +129,11 @@ def lane_paths(model: LaneModel, config: RulesConfig) -> list[LanePath]:
             return
         if model.at_goal(state):
             directives = _encode(model, changes, config)
+            in_goal_lane = state.lane == model.road.goal_lane
             if len(directives) <= MAX_DIRECTIVES:
-                found.append(LanePath(changes, _clearance(model, changes), directives))
-            return
+                found.append(LanePath(changes, _clearance(model, changes), directives, in_goal_lane))
+            if in_goal_lane:
+                return
         if len(changes) >= config.max_changes:
             return
         for directive in (Directive.LEFT, Directive.RIGHT):
@@ -141,8 +148,8 @@ def lane_paths(model: LaneModel, config: RulesConfig) -> list[LanePath]:
 
 def _rank(path: LanePath) -> tuple:
     first = path.changes[0].directive if path.changes else Directive.KEEP
-    return (len(path.changes), -round(path.clearance, 1), 0 if first is Directive.LEFT else 1,
-            [c.start for c in path.changes])
+    return (not path.in_goal_lane, len(path.changes), -round(path.clearance, 1),
+            0 if first is Directive.LEFT else 1, [c.start for c in path.changes])
 
 
 def best_path(paths: list[LanePath]) -> LanePath | None:
@@ -271,6 +278,12 @@ def _follow_note(model: LaneModel) -> str:
 def _explain(model: LaneModel, paths: list[LanePath], chosen: LanePath) -> str:
     road = model.road
     blocker = model.blocking_object(road.ego_lane, 0.0)
+    if not chosen.in_goal_lane:
+        lane = chosen.changes[-1].to_lane if chosen.changes else road.ego_lane
+        return (f"Goal lane {road.goal_lane} cannot be reached with the gaps now, and the goal at "
+                f"{road.goal_distance:.1f} m lies beyond the {model.geometry.prediction_horizon:g} s the traffic is "
+                f"predicted: drive in lane {lane} and return in a later plan. "
+                f"Plan: {', '.join(d.value.upper() for d in chosen.directives)}.")
     if not chosen.changes:
         if blocker is None or blocker.s > road.goal_distance:
             return f"Ego lane {road.ego_lane} is free up to the goal at {road.goal_distance:.1f} m: keep it."

@@ -362,10 +362,20 @@ class LaneModel:
     def interval(self, state: LaneState) -> Interval:
         return self.free[state.lane][state.interval]
 
+    @property
+    def goal_beyond_horizon(self) -> bool:
+        """Moving traffic and a goal farther than the ego drives within the prediction horizon: nothing is
+        predicted there, so a lane-level path may end in any lane, and a later plan returns to the goal lane.
+        Requiring the return now made every decision on highway-v0 (a goal 1.8 km ahead) that could not cross
+        back through the traffic at once fall to the reduced margins and the conservative style."""
+        return self.moving and self.road.goal_distance > self.geometry.prediction_horizon * max(
+            self.road.drive_speed, 0.0)
+
     def at_goal(self, state: LaneState) -> bool:
         a, b = self.interval(state)
         goal = self.road.goal_distance
-        return state.lane == self.road.goal_lane and state.position <= goal and a <= goal <= b
+        in_lane = state.lane == self.road.goal_lane or self.goal_beyond_horizon
+        return in_lane and state.position <= goal and a <= goal <= b
 
     def changes(self, state: LaneState, directive: Directive) -> list[tuple[LaneState, Change]]:
         """Every free interval of the adjacent lane the directive can move into, earliest start first."""
