@@ -118,6 +118,20 @@ def test_render_draws_overlays():
     assert red.sum() > 20 and not math.isclose(float(np.abs(drawn.astype(int) - plain).sum()), 0.0)
 
 
+def test_render_draws_the_traffic_in_the_legends_colours():
+    from afsp.sim.view import EGO_RGB, VEHICLE_RGB
+
+    w = HighwayEnvWorld(config=EnvConfig(lanes_count=3, vehicles_count=8, duration=2.0), render=True)
+    w.reset(w.build(0), 0)
+    frame = w.render()
+    w.close()
+    pixels = frame.reshape(-1, 3)
+    def count(rgb):
+        return int(np.all(pixels == np.array(rgb, dtype=np.uint8), axis=1).sum())
+    assert count(VEHICLE_RGB) > 50 and count(EGO_RGB) > 20
+    assert count((100, 200, 255)) == 0  # highway-env's own vehicle blue
+
+
 @pytest.mark.parametrize("kwargs", [{"env_id": "merge-v0"}, {"ego_driver": "human"}, {"target_speed": -1.0}])
 def test_bad_world_options(kwargs):
     with pytest.raises(ValueError):

@@ -48,7 +48,7 @@ from afsp.scenario.model import Scenario  # noqa: E402
 from afsp.scenario.state import Control, ObjectState, VehicleState  # noqa: E402
 from afsp.sim.bicycle import check_control, no_reverse_accel, saturate  # noqa: E402
 from afsp.sim.protocol import CONTROL_PERIOD, Overlay, SimState  # noqa: E402
-from afsp.sim.view import EGO_RGB  # noqa: E402
+from afsp.sim.view import EGO_RGB, VEHICLE_RGB  # noqa: E402
 
 logger = logging.getLogger(__name__)
 
@@ -274,7 +274,10 @@ class HighwayEnvWorld:
             raise RuntimeError("render: build the world with render=True and reset it first")
         import pygame
 
-        self._ego.color = EGO_RGB
+        # The GIF's legend names the ego's and the other vehicles' colours (afsp.experiments.video); highway-env
+        # would draw the traffic in its own blue.
+        for vehicle in self._env.unwrapped.road.vehicles:
+            vehicle.color = EGO_RGB if vehicle is self._ego else VEHICLE_RGB
         self._env.render()
         surface = self._env.unwrapped.viewer.sim_surface
         for overlay in overlays:
