@@ -64,14 +64,15 @@ def test_a_hopeless_side_no_longer_takes_thousands_of_iterations():
 
 def test_an_infeasible_hard_problem_is_solved_not_dropped():
     # Too close to stop behind and no side to pass on: the hard QP is infeasible, the soft one has an optimum
-    # that OSQP reaches in a few hundred iterations per QP (the old penalty: > 2000 for each side trial).
+    # that OSQP reaches in a few hundred iterations per QP (the old penalty: 1,000 with the default rho adaptation,
+    # 3,000 with OSQP's own, MPCConfig.adaptive_rho_tolerance).
     sol, mpc, trials = solve_once(MPCConfig(time_limit=5.0, **EXACT), *BLOCKED)
     assert not sol.used_fallback and sol.status == "solved"
     assert 0.1 < mpc.last_slack < np.inf
     assert trials[-1][0] == (2, 2, 2), "with no passable side it follows (stays behind)"
     assert max(t[2] for t in trials) <= 600
     _, _, old = solve_once(MPCConfig(time_limit=5.0), *BLOCKED)
-    assert min(t[2] for t in old[:2]) > 2000
+    assert min(t[2] for t in old[:2]) > 3 * max(t[2] for t in trials)
 
 
 def test_side_trials_share_one_real_time_budget(monkeypatch):

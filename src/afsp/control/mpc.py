@@ -166,6 +166,20 @@ class MPCConfig:
     """OSQP iteration limit."""
     check_termination: int = 10
     """OSQP checks convergence every this many iterations (its default, 25, wastes easy steps' time)."""
+    adaptive_rho_tolerance: float = 1.2
+    """OSQP updates its step size rho (at most every ``adaptive_rho_interval`` iterations, a refactorisation each)
+    when its own estimate of the right rho differs from the current one by more than this factor; OSQP's default is
+    5. Each step starts from the rho the last solve left. On the slow steps (squeezes: an obstacle row and a
+    road-edge row active with slack) the estimate was 2-4 times the inherited rho, so it was never applied:
+    1,000-2,000 iterations where the QP's best fixed rho needs 200-600. Those QPs are stiff because of the
+    quadratic slack penalty (``slack_quadratic``: a curvature of 1,000 against path weights below 1; on the same
+    QPs OSQP needs 140 iterations at 5, 460 at 500, 2,250 at 5,000), which no diagonal scaling removes (OSQP's
+    Ruiz scaling undoes one), so rho has to follow the active slacks (docs/mpc.md, "Solve time")."""
+    adaptive_rho_interval: int = 150
+    """Iterations between OSQP's rho updates (OSQP's default 50). With the small tolerance above, updates every 50
+    iterations kept changing rho on a cold start at 25 m/s (71 updates, residuals growing, no convergence in
+    4,000 iterations, where 150 between updates converges); every update also refactorises, and with 50 the
+    easy steps' update at iteration 50 was most of their work."""
     time_limit: float = 0.05
     """Wall-time budget of one solve (data update + OSQP) [s]; over it the fallback is used."""
     cold_start_iterations: int = 2
@@ -242,6 +256,9 @@ class MPCConfig:
             raise ValueError(
                 "MPCConfig.max_obstacles/ego_circles: expected max_obstacles >= 0 and ego_circles >= 1"
             )
+        if not self.adaptive_rho_tolerance >= 1.0 or self.adaptive_rho_interval < 1:
+            raise ValueError("MPCConfig.adaptive_rho_tolerance/adaptive_rho_interval: expected a factor >= 1 and "
+                             "a positive iteration count")
         if self.time_limit <= 0 or self.max_iter < 1:
             raise ValueError("MPCConfig.time_limit/max_iter: expected positive values")
         if self.cold_start_iterations < 1:
@@ -573,7 +590,8 @@ class LTVMPC:
             self._solver.setup(
                 self._P0, np.zeros(self._nvar), self._A0, self._l0, self._u0,
                 eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter, time_limit=cfg.time_limit,
-                check_termination=cfg.check_termination,
+                check_termination=cfg.check_termination, adaptive_rho_tolerance=cfg.adaptive_rho_tolerance,
+                adaptive_rho_interval=cfg.adaptive_rho_interval,
                 warm_starting=True, polishing=False, verbose=False,
             )
         else:
