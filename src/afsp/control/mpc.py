@@ -64,9 +64,12 @@ bounds are infinite.
 Failure policy: OSQP statuses ``solved`` and ``solved inaccurate`` (the latter only with a finite
 solution; counted in ``inaccurate``) are accepted; anything else, an exception, a non-finite input or a
 wall time over ``time_limit`` (one budget per step: side trials and a follow re-solve share it, each OSQP call
-getting what the earlier ones left) triggers the fallback: the last accepted plan shifted by the time elapsed
-since it was made, and once that plan is used up, or when there is none, a jerk-limited stop at
-``VehicleParams.comfort_decel`` with the steering straightened. Inputs are always projected onto the hard
+getting what the earlier ones left) triggers the fallback, and so does an accepted plan that uses more obstacle
+slack than ``MPCConfig.plan_slack_limit`` within its first ``plan_slack_time`` (the guard: it drives into an
+obstacle's safety distance; counted in ``guard_rejections``). The fallback is the last accepted plan shifted by the
+time elapsed since it was made, while its next ``plan_slack_time`` keeps the guard's bound; once that plan is used
+up or breaks the bound, or when there is none, a jerk-limited stop at ``VehicleParams.comfort_decel`` with the
+steering straightened. Inputs are always projected onto the hard
 bounds and rate limits before they are returned.
 """
 
@@ -151,6 +154,18 @@ class MPCConfig:
     of the safety distance (a few cm in a squeeze). On a side that needs metres of slack (the wrong side of a
     stopped car, tried by the ``reference`` side rule) it gives multipliers of 1e5-1e6, the cause of OSQP's
     runs of thousands of iterations there."""
+    plan_slack_limit: float = 0.5
+    """Guard on every accepted plan [m]: the largest obstacle slack it may use within its first
+    ``plan_slack_time`` seconds. Slack eats into the safety distance; beyond ``safety_distance`` (0.5 m by default)
+    the plan's ego discs overlap an obstacle's disc: it drives into the car in its own model. The quadratic slack
+    penalty lets the QP's optimum do that (paper-s2 seed 3: 1-2.4 m of slack for 30+ steps, a collision however
+    accurately it is solved), so such a plan is a fault: it is refused, counted in ``fallbacks`` and
+    ``guard_rejections`` with its reason, and the fallback (the last accepted plan shifted, if it keeps the same
+    bound, else braking) is used. A squeeze past a car needs a few cm (``slack_quadratic``); ``math.inf`` turns
+    the guard off."""
+    plan_slack_time: float = 1.0
+    """The part of a plan the guard checks [s]: its steps within this time (5 of 0.2 s). Later steps are
+    replanned ten times before they are reached, and the linearisation is least accurate there."""
     max_obstacles: int = 10
     """Number of obstacle constraint slots per step; extra obstacles beyond it are dropped, farthest first."""
     ego_circles: int = 5
@@ -259,6 +274,9 @@ class MPCConfig:
         if not self.adaptive_rho_tolerance >= 1.0 or self.adaptive_rho_interval < 1:
             raise ValueError("MPCConfig.adaptive_rho_tolerance/adaptive_rho_interval: expected a factor >= 1 and "
                              "a positive iteration count")
+        if not self.plan_slack_limit >= 0 or not self.plan_slack_time > 0:
+            raise ValueError("MPCConfig.plan_slack_limit/plan_slack_time: expected a slack >= 0 m (inf: no guard) "
+                             "and a positive time [s]")
         if self.time_limit <= 0 or self.max_iter < 1:
             raise ValueError("MPCConfig.time_limit/max_iter: expected positive values")
         if self.cold_start_iterations < 1:
@@ -619,6 +637,11 @@ class LTVMPC:
         self.failures = 0
         self.inaccurate = 0
         self.fallbacks = 0
+        self.guard_rejections = 0
+        """Accepted plans refused by the slack guard (``MPCConfig.plan_slack_limit``); each is also a fallback."""
+        self._guard_steps = max(1, int(math.floor(cfg.plan_slack_time / cfg.dt + 1e-9)))
+        self._plan_slack: np.ndarray | None = None
+        """(H,) the largest obstacle slack [m] per step of the last accepted plan (the fallback's shift checks it)."""
         self._warned_obstacles = False
         self._sides = PassingSides(cfg, self.params, self._disc_radius, self._h)
         self.last_sides: np.ndarray = np.zeros(0, dtype=int)
@@ -778,11 +801,12 @@ class LTVMPC:
     def stats(self) -> dict[str, int]:
         """Counters since construction."""
         return {"solves": self.solves, "failures": self.failures, "inaccurate": self.inaccurate,
-                "fallbacks": self.fallbacks}
+                "fallbacks": self.fallbacks, "guard_rejections": self.guard_rejections}
 
     def reset(self) -> None:
         """Forget the previous plan and command (e.g. at the start of a new episode)."""
         self._plan_inputs = None
+        self._plan_slack = None
         self._plan_age = 0
         self._last_command = None
         self._sides.reset()
@@ -907,7 +931,19 @@ class LTVMPC:
             self.inaccurate += 1
             reason = "accepted solved inaccurate"
 
-        self.last_slack = float(np.max(x[self._is : self._ir], initial=0.0))
+        plan_slack = x[self._is : self._ir].reshape(self._h, self._m).max(axis=1, initial=0.0)
+        early = float(plan_slack[: self._guard_steps].max())
+        if early > self.config.plan_slack_limit:
+            # A converged plan can still be a fault: the quadratic slack penalty prices metres of slack into a
+            # stopped car below a swerve or a stop (paper-s2 seed 3), and following it is a collision.
+            self.guard_rejections += 1
+            reason = (f"plan slack {early:.2f} m within {self.config.plan_slack_time:g} s "
+                      f"(limit {self.config.plan_slack_limit:g} m)")
+            logger.info("MPC plan refused (%s), using fallback", reason,
+                        extra={"reason": reason, "guard_rejections": self.guard_rejections})
+            return self._fallback(state, u_prev, reason, t_start, solve_ms, status)
+        self.last_slack = float(plan_slack.max())
+        self._plan_slack = plan_slack
         inputs = self._project_inputs(x[self._iu : self._is].reshape(self._h, _NU), u_prev)
         self._plan_inputs = inputs
         self._plan_age = 0
@@ -1318,11 +1354,16 @@ class LTVMPC:
             if elapsed < h * dt - 1e-9:
                 idx = ((elapsed + np.arange(h) * dt) / dt + 1e-9).astype(int)
                 valid = idx < h
-                shifted = self._plan_inputs[np.minimum(idx, h - 1)].copy()
-                if not valid.all():  # the plan ran out: brake for the rest of the horizon
-                    shifted[~valid] = [-prm.comfort_decel, 0.0]
-                inputs = self._project_inputs(shifted, u_prev)
-                kind = "fallback-plan"
+                near = idx[: self._guard_steps]
+                near = near[near < h]
+                # the shifted plan is only a safe reference while its next seconds keep the guard's bound
+                if self._plan_slack is None or not near.size \
+                        or float(self._plan_slack[near].max()) <= cfg.plan_slack_limit:
+                    shifted = self._plan_inputs[np.minimum(idx, h - 1)].copy()
+                    if not valid.all():  # the plan ran out: brake for the rest of the horizon
+                        shifted[~valid] = [-prm.comfort_decel, 0.0]
+                    inputs = self._project_inputs(shifted, u_prev)
+                    kind = "fallback-plan"
         v_now = state.v if math.isfinite(state.v) else 0.0
         if inputs is None:
             inputs = self._brake_inputs(v_now, u_prev)
