@@ -1,9 +1,13 @@
 """Behaviour of the three built-in stacks, frozen before the stacks refactor (issue 13).
 
 ``tests/fixtures/stack_regression.json`` holds the run records of paper-s1/s2/s3 × mpc/astar/afsp × seeds 0
-and 1 on the kinematic and highway simulators, recorded by ``scripts/record_stack_regression.py`` on the commit
-named in the file, before the refactor. It is never regenerated from the code under test: a difference here is
-a change of behaviour, to be explained, not re-recorded.
+and 1 on the kinematic and highway simulators, first recorded by ``scripts/record_stack_regression.py`` at 423aeea,
+before the refactor. A difference here is a change of behaviour, to be explained, not re-recorded. It was
+regenerated once, on branch mpc-osqp at c6832f1, in a commit of its own: OSQP's rho adaptation changed every run at
+the solver's tolerance (FTime by -0.3..+0.1 s in 16 runs, min clearance by -0.011..+0.034 m, no success,
+collision, stall or fallback field), which a tolerance here would have hidden along with real changes. At
+59fd32d (the MPC's plan guard) it was re-recorded and came out identical: only its ``commit`` and ``note``
+changed. The file's ``note`` says the same.
 """
 
 import json
