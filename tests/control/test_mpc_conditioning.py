@@ -3,6 +3,8 @@ step shared by the side trials, and the optional interior-point solver (docs/mpc
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -15,6 +17,9 @@ from afsp.scenario.state import VehicleState
 PARAMS = VehicleParams()
 EXACT = {"slack_weight": 50.0, "slack_quadratic": 5.0, "road_slack_weight": 50.0, "road_slack_quadratic": 5.0}
 """The exact slack penalty of docs/mpc.md; the default is a small linear and a heavy quadratic term."""
+UNGUARDED = {"plan_slack_limit": math.inf}
+"""The blocked scene's optimum needs more than the safety distance of slack within a second, so the plan guard
+refuses it (tests/control/test_mpc_guard.py); these tests are about the QP and its solvers, so they see it."""
 
 
 def solve_once(config: MPCConfig, state: VehicleState, car: tuple[float, float], road, lane_y: float):
@@ -66,12 +71,12 @@ def test_an_infeasible_hard_problem_is_solved_not_dropped():
     # Too close to stop behind and no side to pass on: the hard QP is infeasible, the soft one has an optimum
     # that OSQP reaches in a few hundred iterations per QP (the old penalty: 1,000 with the default rho adaptation,
     # 3,000 with OSQP's own, MPCConfig.adaptive_rho_tolerance).
-    sol, mpc, trials = solve_once(MPCConfig(time_limit=5.0, **EXACT), *BLOCKED)
+    sol, mpc, trials = solve_once(MPCConfig(time_limit=5.0, **EXACT, **UNGUARDED), *BLOCKED)
     assert not sol.used_fallback and sol.status == "solved"
     assert 0.1 < mpc.last_slack < np.inf
     assert trials[-1][0] == (2, 2, 2), "with no passable side it follows (stays behind)"
     assert max(t[2] for t in trials) <= 600
-    _, _, old = solve_once(MPCConfig(time_limit=5.0), *BLOCKED)
+    _, _, old = solve_once(MPCConfig(time_limit=5.0, **UNGUARDED), *BLOCKED)
     assert min(t[2] for t in old[:2]) > 3 * max(t[2] for t in trials)
 
 
@@ -115,8 +120,8 @@ def test_piqp_finds_the_same_plan_in_few_iterations():
     np.testing.assert_allclose(sol.inputs, ref_sol.inputs, atol=0.05)
     assert mpc.last_slack < 1e-3
     # the infeasible-as-hard problem has one soft optimum, which both solvers find
-    _, osqp_blocked, _ = solve_once(MPCConfig(time_limit=5.0, **EXACT), *BLOCKED)
-    blocked, blocked_mpc, _ = solve_once(MPCConfig(time_limit=5.0, qp_solver="piqp", **EXACT), *BLOCKED)
+    _, osqp_blocked, _ = solve_once(MPCConfig(time_limit=5.0, **EXACT, **UNGUARDED), *BLOCKED)
+    blocked, blocked_mpc, _ = solve_once(MPCConfig(time_limit=5.0, qp_solver="piqp", **EXACT, **UNGUARDED), *BLOCKED)
     assert not blocked.used_fallback
     assert blocked_mpc.last_slack == pytest.approx(osqp_blocked.last_slack, abs=0.02)
 

@@ -55,11 +55,11 @@ def test_a_long_bus_is_covered_by_three_discs_along_its_heading_with_its_id():
 
 def test_stats_count_the_solves():
     mpc = LTVMPC(config=MPCConfig(time_limit=5.0))
-    assert mpc.stats() == {"solves": 0, "failures": 0, "inaccurate": 0, "fallbacks": 0}
+    assert mpc.stats() == {"solves": 0, "failures": 0, "inaccurate": 0, "fallbacks": 0, "guard_rejections": 0}
     state = VehicleState(0.0, 0.0, 0.0, 4.0)
     mpc.solve(state, lane_keeping_reference(state, 0.0, 4.0))
     stats = mpc.stats()
-    assert set(stats) == {"solves", "failures", "inaccurate", "fallbacks"} and stats["solves"] == 1
+    assert set(stats) == {"solves", "failures", "inaccurate", "fallbacks", "guard_rejections"} and stats["solves"] == 1
 
 
 @pytest.mark.parametrize(("field", "value", "names"), [

@@ -443,7 +443,8 @@ def test_an_obstacle_on_a_disc_centre_pushes_the_ego_back_along_its_heading():
     # Standing still (the nominal stays put): the obstacle sits exactly on the centre of the disc 1 m ahead of
     # the ego's centre at every step, where no direction from it exists; the documented normal is then the
     # ego's heading reversed.
-    cfg = MPCConfig(horizon=6, side_rule="local", **TIGHT)
+    # the guard would refuse this plan (an obstacle inside a disc); the QP's solution is what is checked here
+    cfg = MPCConfig(horizon=6, side_rule="local", plan_slack_limit=math.inf, **TIGHT)
     state = VehicleState(0.0, 0.0, 0.3, 0.0)
     offsets, _ = PARAMS.footprint_circles(cfg.ego_circles)
     on_disc = ObstacleCircle(offsets[3] * math.cos(0.3), offsets[3] * math.sin(0.3), 0.3)
