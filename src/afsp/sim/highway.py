@@ -38,6 +38,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import logging  # noqa: E402
+import struct  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
 from typing import Any  # noqa: E402
@@ -108,6 +109,68 @@ class _Placed:
     index: int
     spec: Obstacle
     body: RoadObject
+    seen: tuple[bytes, ObjectState] | None = None
+    """The body's state when ``objects()`` last reported it, and that report."""
+
+
+_FLOATS = struct.Struct("<6d?").pack
+
+
+def _motion_key(vehicle: Vehicle) -> bytes:
+    """Everything highway-env's ``Vehicle.step`` reads, bitwise (a float's sign of zero included)."""
+    action = vehicle.action
+    return vehicle.position.tobytes() + _FLOATS(vehicle.heading, vehicle.speed, action["steering"],
+                                                action["acceleration"], vehicle.LENGTH, 0.0, vehicle.crashed)
+
+
+def _shape_key(body: RoadObject) -> bytes:
+    """Everything highway-env's ``RoadObject._is_colliding`` reads of one body, bitwise."""
+    return body.position.tobytes() + _FLOATS(body.heading, body.speed, body.LENGTH, body.WIDTH, body.diagonal,
+                                             0.0, False)
+
+
+class _SettlingRoad(Road):
+    """highway-env's ``Road.step`` without the work whose outcome is already known; the outcome is the same.
+
+    - A plain ``Vehicle`` whose last step left it bitwise as it was (standing still with no acceleration: every
+      parked car of a static scene, and the ego while it waits with the same command) is not stepped again while
+      nothing it reads has changed: ``Vehicle.step`` is a function of those fields, so it would map them to
+      themselves again. (Other vehicle classes keep state of their own, e.g. ``IDMVehicle``'s timer, and are
+      always stepped.)
+    - A pair that ``_is_colliding`` found neither intersecting nor about to is not checked again until one of
+      the two bodies moves (a parked car and a cone beside it, every step of a run); ``handle_collisions`` does
+      nothing for such a pair.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._settled: dict[int, bytes] = {}
+        self._apart: dict[tuple[int, int], tuple[bytes, bytes]] = {}
+
+    def step(self, dt: float) -> None:
+        for vehicle in self.vehicles:
+            if type(vehicle) is not Vehicle or vehicle.impact is not None:
+                vehicle.step(dt)
+                continue
+            before = _motion_key(vehicle)
+            if self._settled.get(id(vehicle)) == before:
+                continue
+            vehicle.step(dt)
+            if _motion_key(vehicle) == before:
+                self._settled[id(vehicle)] = before
+        shapes = {id(body): _shape_key(body) for body in (*self.vehicles, *self.objects)}
+        for i, vehicle in enumerate(self.vehicles):
+            for other in (*self.vehicles[i + 1:], *self.objects):
+                pair = (id(vehicle), id(other))
+                state = (shapes[pair[0]], shapes[pair[1]])
+                if self._apart.get(pair) == state:
+                    continue
+                intersecting, will_intersect, _ = vehicle._is_colliding(other, dt)
+                if intersecting or will_intersect:
+                    self._apart.pop(pair, None)
+                    vehicle.handle_collisions(other, dt)
+                else:
+                    self._apart[pair] = state
 
 
 def _sized(body: RoadObject, length: float, width: float) -> RoadObject:
@@ -140,8 +203,8 @@ class HighwaySimulator:
         seeds the road's random generator."""
         scenario = spawn_traffic(scenario, seed)  # a no-op when the closed loop has spawned it already
         self._scenario = scenario
-        self._road = Road(network=self._network(scenario), np_random=np.random.RandomState(seed),
-                          record_history=False)
+        self._road = _SettlingRoad(network=self._network(scenario), np_random=np.random.RandomState(seed),
+                                   record_history=False)
         width = scenario.road.lane_width
         self._placed = []
         for index, spec in enumerate(scenario.obstacles):
@@ -224,11 +287,14 @@ class HighwaySimulator:
         out = []
         for placed in self._placed:
             body, spec = placed.body, placed.spec
-            (xy,) = _mirror_points(body.position[None, :])
-            out.append(ObjectState(object_id=placed.index, category=spec.category,
-                                   x=float(xy[0]), y=float(xy[1]), heading=_mirror_angle(body.heading),
-                                   speed=float(body.speed),
-                                   length=float(body.LENGTH), width=float(body.WIDTH), radius=spec.radius))
+            key = _shape_key(body)
+            if placed.seen is None or placed.seen[0] != key:  # a body that has not moved is reported as it was
+                (xy,) = _mirror_points(body.position[None, :])
+                placed.seen = (key, ObjectState(object_id=placed.index, category=spec.category,
+                                                x=float(xy[0]), y=float(xy[1]), heading=_mirror_angle(body.heading),
+                                                speed=float(body.speed), length=float(body.LENGTH),
+                                                width=float(body.WIDTH), radius=spec.radius))
+            out.append(placed.seen[1])
         return out
 
     @property

@@ -1,0 +1,114 @@
+"""The highway backend skips highway-env work whose outcome is known (parked bodies, pairs far apart), and the
+world it simulates stays bitwise the one highway-env's own ``Road.step`` simulates."""
+
+from __future__ import annotations
+
+import struct
+from collections import Counter
+
+import pytest
+from highway_env.road.road import Road
+from highway_env.vehicle.kinematics import Vehicle
+from highway_env.vehicle.objects import RoadObject
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+import afsp.sim.highway as highway
+from afsp.scenario import Control
+from afsp.sim import HighwaySimulator
+
+PARKED = [
+    {"category": "vehicle", "x": 30.0, "lane": 0, "length": 4.5, "width": 1.8},
+    {"category": "vehicle", "x": 45.0, "lane": 2, "length": 4.5, "width": 1.8},
+    {"category": "vehicle", "x": 60.0, "lane": 0, "length": 4.5, "width": 1.8},
+    {"category": "traffic_cone", "x": 38.0, "y": 6.0, "radius": 0.3},
+    {"category": "traffic_cone", "x": 70.0, "y": 0.0, "radius": 0.3},
+]
+
+
+def test_parked_cars_are_stepped_once_and_pairs_of_parked_bodies_checked_once(monkeypatch, make_scenario) -> None:
+    steps: Counter[int] = Counter()
+    checks: Counter[tuple[int, int]] = Counter()
+    vehicle_step, is_colliding = Vehicle.step, RoadObject._is_colliding
+
+    def counted_step(self, dt):
+        steps[id(self)] += 1
+        return vehicle_step(self, dt)
+
+    def counted_check(self, other, dt):
+        checks[id(self), id(other)] += 1
+        return is_colliding(self, other, dt)
+
+    monkeypatch.setattr(Vehicle, "step", counted_step)
+    monkeypatch.setattr(RoadObject, "_is_colliding", counted_check)
+    sim = HighwaySimulator()
+    sim.reset(make_scenario(PARKED), seed=0)
+    for _ in range(20):  # 40 sub-steps at 20 Hz
+        state = sim.step(Control(0.0, 0.0))
+    assert state.ego.x > 8.0 and not state.collided
+    ego = id(sim.ego_vehicle)
+    parked = [id(placed.body) for placed in sim._placed]
+    assert steps[ego] == 40  # the moving ego is stepped every sub-step
+    # A parked car is stepped until a step leaves it bitwise as it was: once or twice (the first step may turn a
+    # heading of -0.0 into 0.0); the cones are never stepped, by highway-env either.
+    assert [steps[body] in (1, 2) for body in parked] == [True] * 3 + [False] * 2
+    assert all(checks[ego, body] == 40 for body in parked)
+    others = {pair: n for pair, n in checks.items() if ego not in pair}
+    assert len(others) == 9  # 3 car-car and 6 car-cone pairs, each checked until both bodies stay put
+    assert max(others.values()) <= 3
+
+
+def _bits(value: float) -> bytes:
+    return struct.pack("<d", value)
+
+
+def _world(sim: HighwaySimulator, state) -> tuple:
+    """Everything the run sees of one step, bitwise."""
+    ego = state.ego
+    objects = tuple((o.object_id, *map(_bits, (o.x, o.y, o.heading, o.speed, o.length, o.width)))
+                    for o in sim.objects())
+    return (tuple(map(_bits, (ego.x, ego.y, ego.psi, ego.v))), state.collided, objects)
+
+
+obstacle = st.fixed_dictionaries({
+    "x": st.floats(8.0, 40.0), "y": st.floats(-0.5, 6.5),
+    "kind": st.sampled_from(["parked", "moving", "idm", "cone"]),
+    "speed": st.floats(0.5, 6.0),
+})
+
+
+def _spec(o: dict) -> dict:
+    if o["kind"] == "cone":
+        return {"category": "traffic_cone", "x": o["x"], "y": o["y"], "radius": 0.3}
+    spec = {"category": "vehicle", "x": o["x"], "y": o["y"], "length": 4.5, "width": 1.8}
+    if o["kind"] == "moving":
+        spec["speed"] = o["speed"]
+    if o["kind"] == "idm":
+        spec.update(speed=o["speed"], behavior="idm")
+    return spec
+
+
+# Each command held for 1-12 steps: long enough for the ego to stop (4.2 m/s at -5 m/s^2: 9 steps) and wait.
+segment = st.tuples(st.sampled_from([-5.0, -1.0, 0.0, 0.0, 2.0]), st.sampled_from([0.0, 0.0, 0.2, -0.3]),
+                    st.integers(1, 12))
+STOP_AND_GO = [(-5.0, 0.0, 10), (0.0, 0.0, 5), (0.0, 0.2, 3), (2.0, 0.0, 20)]
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(obstacles=st.lists(obstacle, min_size=1, max_size=6), segments=st.lists(segment, min_size=1, max_size=8))
+@example(obstacles=[{"x": 20.0, "y": 3.0, "kind": "parked", "speed": 1.0}], segments=STOP_AND_GO)
+@example(obstacles=[{"x": 12.0, "y": 3.0, "kind": "parked", "speed": 1.0},
+                    {"x": 14.0, "y": 4.0, "kind": "parked", "speed": 1.0}], segments=[(2.0, 0.0, 40)])
+def test_the_world_is_bitwise_highway_envs_own(make_scenario, obstacles, segments) -> None:
+    # Overlapping bodies, crashes and their pushes, an ego that stops, waits and drives on, moving and IDM
+    # vehicles: highway-env's own Road.step (every body stepped, every pair checked) against the backend's.
+    scenario = make_scenario([_spec(o) for o in obstacles])
+    controls = [(a, s) for a, s, n in segments for _ in range(n)]
+    fast, plain = HighwaySimulator(), HighwaySimulator()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(highway, "_SettlingRoad", Road)
+        reference = [_world(plain, plain.reset(scenario, seed=3))]
+        reference += [_world(plain, plain.step(Control(a, s))) for a, s in controls]
+    ours = [_world(fast, fast.reset(scenario, seed=3))]
+    ours += [_world(fast, fast.step(Control(a, s))) for a, s in controls]
+    assert ours == reference
