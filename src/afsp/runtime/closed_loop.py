@@ -169,8 +169,10 @@ def perceived_obstacles(objects: Sequence[ObjectState], scenario: Scenario, bias
     it, which no 3 m lane offers.)
     """
     circles: list[ObstacleCircle] = []
-    for index, obj in enumerate(objects):
-        dx, dy = bias[index % len(bias)] + rng.normal(0.0, jitter, size=2) if jitter > 0 else bias[index % len(bias)]
+    offsets = bias[np.arange(len(objects)) % len(bias)]
+    if jitter > 0:  # one draw for all objects: the same numbers, in the same order, as one draw per object
+        offsets = offsets + rng.normal(0.0, jitter, size=(len(objects), 2))
+    for obj, (dx, dy) in zip(objects, offsets, strict=True):
         x, y = obj.x + dx, obj.y + dy
         if obj.radius is None:
             scale = VEHICLE_INFLATION if obj.kind is ObjectKind.VEHICLE else 1.0

@@ -38,17 +38,26 @@ def _dead(task: RunTask, attempts: int, errors: list[str], engine: str) -> dict[
     return _finish(row, attempts, errors, engine)
 
 
+def warm_imports() -> None:
+    """Import what every run needs (the closed loop, the simulators; highway-env alone is about 1 CPU-s, most of
+    it pandas and matplotlib, which its package imports)."""
+    import afsp.runtime.closed_loop  # noqa: F401
+    import afsp.sim.highway  # noqa: F401
+
+
 def run_local(tasks: Sequence[RunTask], workers: int | None = None, retries: int = DEFAULT_RETRIES,
               worker: Callable[[RunTask], dict] = run_task) -> Iterator[dict[str, Any]]:
     """Rows of ``tasks`` from a process pool of ``workers`` (default: one per CPU; 1 runs in this process).
 
-    A broken pool (a worker died) fails every unfinished future, so each of them is charged an attempt and the
-    rest go to a fresh pool."""
+    The pool's workers are forked after :func:`warm_imports`, so they inherit the imports instead of each paying
+    for them in its first run. A broken pool (a worker died) fails every unfinished future, so each of them is
+    charged an attempt and the rest go to a fresh pool."""
     workers = workers or os.cpu_count() or 1
     if workers == 1:
         for task in tasks:
             yield _finish(worker(task), 1, [], "local")
         return
+    warm_imports()
     todo = list(tasks)
     attempts: dict[int, int] = {}
     errors: dict[int, list[str]] = {}
@@ -88,12 +97,10 @@ MAX_WARM_WORKERS = 256
 
 
 def _warm_worker() -> int:
-    """Import what every run needs (the closed loop, the simulators), once per Ray worker."""
+    """:func:`warm_imports`, once per Ray worker."""
     import time
 
-    import afsp.runtime.closed_loop  # noqa: F401
-    import afsp.sim.highway  # noqa: F401
-
+    warm_imports()
     time.sleep(0.2)  # held briefly, so that the warm-up tasks spread over the workers instead of queueing on one
     return os.getpid()
 
