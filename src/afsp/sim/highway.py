@@ -21,12 +21,14 @@ that braking stops rather than reverses (``afsp.sim.bicycle``), and written into
 
 Stepping. One ``step`` is ``CONTROL_PERIOD`` (0.1 s) of ``simulation_frequency`` Hz sub-steps of ``Road.act`` (the
 behaviour vehicles decide; plain vehicles and the ego keep their action) then ``Road.step``, as highway-env's own
-environments do. The road's random generator is seeded with the run seed; highway-env's IDM and MOBIL draw nothing
-from it, so runs stay reproducible. A collision is whatever makes highway-env set ``crashed`` on the ego in
-``RoadObject.handle_collisions``: an overlap of the footprints, or an overlap predicted within one sub-step at
-constant velocity (then highway-env pushes the bodies apart and marks both crashed at the next sub-step). At 4.2 m/s
-and 20 Hz that look-ahead is 0.21 m. A crashed ego follows highway-env's override (wheels straight, braking) and
-``collided`` stays True until the next reset.
+environments do; the road (``_SettlingRoad``) leaves out the work whose outcome is known, a parked car's step and
+the collision check of two bodies that stay apart, and the world it simulates is bitwise highway-env's own
+(``tests/sim/test_highway_settling.py``). The road's random generator is seeded with the run seed; highway-env's
+IDM and MOBIL draw nothing from it, so runs stay reproducible. A collision is whatever makes highway-env set
+``crashed`` on the ego in ``RoadObject.handle_collisions``: an overlap of the footprints, or an overlap predicted
+within one sub-step at constant velocity (then highway-env pushes the bodies apart and marks both crashed at the next
+sub-step). At 4.2 m/s and 20 Hz that look-ahead is 0.21 m. A crashed ego follows highway-env's override (wheels
+straight, braking) and ``collided`` stays True until the next reset.
 """
 
 from __future__ import annotations
