@@ -6,6 +6,7 @@ from __future__ import annotations
 import struct
 from collections import Counter
 
+import numpy as np
 import pytest
 from highway_env.road.road import Road
 from highway_env.vehicle.kinematics import Vehicle
@@ -29,18 +30,25 @@ PARKED = [
 def test_parked_cars_are_stepped_once_and_pairs_of_parked_bodies_checked_once(monkeypatch, make_scenario) -> None:
     steps: Counter[int] = Counter()
     checks: Counter[tuple[int, int]] = Counter()
-    vehicle_step, is_colliding = Vehicle.step, RoadObject._is_colliding
+    vehicle_step = Vehicle.step
 
     def counted_step(self, dt):
         steps[id(self)] += 1
         return vehicle_step(self, dt)
 
-    def counted_check(self, other, dt):
-        checks[id(self), id(other)] += 1
-        return is_colliding(self, other, dt)
+    def counted(check):
+        def wrapper(body, other, dt):
+            checks[id(body), id(other)] += 1
+            return check(body, other, dt)
+        return wrapper
 
     monkeypatch.setattr(Vehicle, "step", counted_step)
-    monkeypatch.setattr(RoadObject, "_is_colliding", counted_check)
+    # Every pair a sub-step looks at goes through the backend's pre-check first, or (highway-env's own road)
+    # through _is_colliding.
+    if hasattr(highway, "_far_apart"):
+        monkeypatch.setattr(highway, "_far_apart", counted(highway._far_apart))
+    else:
+        monkeypatch.setattr(RoadObject, "_is_colliding", counted(RoadObject._is_colliding))
     sim = HighwaySimulator()
     sim.reset(make_scenario(PARKED), seed=0)
     for _ in range(20):  # 40 sub-steps at 20 Hz
@@ -112,3 +120,17 @@ def test_the_world_is_bitwise_highway_envs_own(make_scenario, obstacles, segment
     ours = [_world(fast, fast.reset(scenario, seed=3))]
     ours += [_world(fast, fast.step(Control(a, s))) for a, s in controls]
     assert ours == reference
+
+
+@settings(max_examples=200, deadline=None)
+@given(xy=st.lists(st.floats(-50.0, 50.0), min_size=4, max_size=4), size=st.lists(st.floats(0.2, 6.0), min_size=4,
+       max_size=4), heading=st.floats(-3.2, 3.2), speed=st.floats(0.0, 40.0))
+def test_the_pre_check_answers_as_highway_envs(xy, size, heading, speed) -> None:
+    body = highway._sized(Vehicle(None, xy[:2], heading, speed), size[0], size[1])
+    other = highway._sized(Vehicle(None, xy[2:], 0.0, 0.0), size[2], size[3])
+    dt = 0.05
+    expected = bool(np.linalg.norm(other.position - body.position) > (body.diagonal + other.diagonal) / 2 + speed * dt)
+    assert highway._far_apart(body, other, dt) == expected
+    if expected:  # then highway-env finds the pair apart too
+        intersecting, will_intersect, _ = body._is_colliding(other, dt)
+        assert not intersecting and not will_intersect

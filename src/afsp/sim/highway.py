@@ -40,6 +40,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import logging  # noqa: E402
+import math  # noqa: E402
 import struct  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
@@ -131,6 +132,14 @@ def _shape_key(body: RoadObject) -> bytes:
                                              0.0, False)
 
 
+def _far_apart(body: RoadObject, other: RoadObject, dt: float) -> bool:
+    """``RoadObject._is_colliding``'s spherical pre-check with the same arithmetic (``np.linalg.norm`` of a vector
+    is the square root of its dot product with itself), without the cost of the call: True when it answers
+    "neither intersecting nor about to"."""
+    offset = other.position - body.position
+    return math.sqrt(offset.dot(offset)) > (body.diagonal + other.diagonal) / 2 + body.speed * dt
+
+
 class _SettlingRoad(Road):
     """highway-env's ``Road.step`` without the work whose outcome is already known; the outcome is the same.
 
@@ -166,6 +175,9 @@ class _SettlingRoad(Road):
                 pair = (id(vehicle), id(other))
                 state = (shapes[pair[0]], shapes[pair[1]])
                 if self._apart.get(pair) == state:
+                    continue
+                if _far_apart(vehicle, other, dt):
+                    self._apart[pair] = state
                     continue
                 intersecting, will_intersect, _ = vehicle._is_colliding(other, dt)
                 if intersecting or will_intersect:
