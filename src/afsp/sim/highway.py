@@ -159,6 +159,9 @@ class _SettlingRoad(Road):
         self._apart: dict[tuple[int, int], tuple[bytes, bytes]] = {}
 
     def step(self, dt: float) -> None:
+        if self.record_history:  # a recorded step appends to the history: not a function of the state alone
+            super().step(dt)
+            return
         for vehicle in self.vehicles:
             if type(vehicle) is not Vehicle or vehicle.impact is not None:
                 vehicle.step(dt)
