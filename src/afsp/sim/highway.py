@@ -21,12 +21,14 @@ that braking stops rather than reverses (``afsp.sim.bicycle``), and written into
 
 Stepping. One ``step`` is ``CONTROL_PERIOD`` (0.1 s) of ``simulation_frequency`` Hz sub-steps of ``Road.act`` (the
 behaviour vehicles decide; plain vehicles and the ego keep their action) then ``Road.step``, as highway-env's own
-environments do. The road's random generator is seeded with the run seed; highway-env's IDM and MOBIL draw nothing
-from it, so runs stay reproducible. A collision is whatever makes highway-env set ``crashed`` on the ego in
-``RoadObject.handle_collisions``: an overlap of the footprints, or an overlap predicted within one sub-step at
-constant velocity (then highway-env pushes the bodies apart and marks both crashed at the next sub-step). At 4.2 m/s
-and 20 Hz that look-ahead is 0.21 m. A crashed ego follows highway-env's override (wheels straight, braking) and
-``collided`` stays True until the next reset.
+environments do; the road (``_SettlingRoad``) leaves out the work whose outcome is known, a parked car's step and
+the collision check of two bodies that stay apart, and the world it simulates is bitwise highway-env's own
+(``tests/sim/test_highway_settling.py``). The road's random generator is seeded with the run seed; highway-env's
+IDM and MOBIL draw nothing from it, so runs stay reproducible. A collision is whatever makes highway-env set
+``crashed`` on the ego in ``RoadObject.handle_collisions``: an overlap of the footprints, or an overlap predicted
+within one sub-step at constant velocity (then highway-env pushes the bodies apart and marks both crashed at the next
+sub-step). At 4.2 m/s and 20 Hz that look-ahead is 0.21 m. A crashed ego follows highway-env's override (wheels
+straight, braking) and ``collided`` stays True until the next reset.
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import logging  # noqa: E402
+import math  # noqa: E402
+import struct  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
 from typing import Any  # noqa: E402
@@ -108,6 +112,82 @@ class _Placed:
     index: int
     spec: Obstacle
     body: RoadObject
+    seen: tuple[bytes, ObjectState] | None = None
+    """The body's state when ``objects()`` last reported it, and that report."""
+
+
+_FLOATS = struct.Struct("<6d?").pack
+
+
+def _motion_key(vehicle: Vehicle) -> bytes:
+    """Everything highway-env's ``Vehicle.step`` reads, bitwise (a float's sign of zero included)."""
+    action = vehicle.action
+    return vehicle.position.tobytes() + _FLOATS(vehicle.heading, vehicle.speed, action["steering"],
+                                                action["acceleration"], vehicle.LENGTH, 0.0, vehicle.crashed)
+
+
+def _shape_key(body: RoadObject) -> bytes:
+    """Everything highway-env's ``RoadObject._is_colliding`` reads of one body, bitwise."""
+    return body.position.tobytes() + _FLOATS(body.heading, body.speed, body.LENGTH, body.WIDTH, body.diagonal,
+                                             0.0, False)
+
+
+def _far_apart(body: RoadObject, other: RoadObject, dt: float) -> bool:
+    """``RoadObject._is_colliding``'s spherical pre-check with the same arithmetic (``np.linalg.norm`` of a vector
+    is the square root of its dot product with itself), without the cost of the call: True when it answers
+    "neither intersecting nor about to"."""
+    offset = other.position - body.position
+    return math.sqrt(offset.dot(offset)) > (body.diagonal + other.diagonal) / 2 + body.speed * dt
+
+
+class _SettlingRoad(Road):
+    """highway-env's ``Road.step`` without the work whose outcome is already known; the outcome is the same.
+
+    - A plain ``Vehicle`` whose last step left it bitwise as it was (standing still with no acceleration: every
+      parked car of a static scene, and the ego while it waits with the same command) is not stepped again while
+      nothing it reads has changed: ``Vehicle.step`` is a function of those fields, so it would map them to
+      themselves again. (Other vehicle classes keep state of their own, e.g. ``IDMVehicle``'s timer, and are
+      always stepped.)
+    - A pair that ``_is_colliding`` found neither intersecting nor about to is not checked again until one of
+      the two bodies moves (a parked car and a cone beside it, every step of a run); ``handle_collisions`` does
+      nothing for such a pair.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._settled: dict[int, bytes] = {}
+        self._apart: dict[tuple[int, int], tuple[bytes, bytes]] = {}
+
+    def step(self, dt: float) -> None:
+        if self.record_history:  # a recorded step appends to the history: not a function of the state alone
+            super().step(dt)
+            return
+        for vehicle in self.vehicles:
+            if type(vehicle) is not Vehicle or vehicle.impact is not None:
+                vehicle.step(dt)
+                continue
+            before = _motion_key(vehicle)
+            if self._settled.get(id(vehicle)) == before:
+                continue
+            vehicle.step(dt)
+            if _motion_key(vehicle) == before:
+                self._settled[id(vehicle)] = before
+        shapes = {id(body): _shape_key(body) for body in (*self.vehicles, *self.objects)}
+        for i, vehicle in enumerate(self.vehicles):
+            for other in (*self.vehicles[i + 1:], *self.objects):
+                pair = (id(vehicle), id(other))
+                state = (shapes[pair[0]], shapes[pair[1]])
+                if self._apart.get(pair) == state:
+                    continue
+                if _far_apart(vehicle, other, dt):
+                    self._apart[pair] = state
+                    continue
+                intersecting, will_intersect, _ = vehicle._is_colliding(other, dt)
+                if intersecting or will_intersect:
+                    self._apart.pop(pair, None)
+                    vehicle.handle_collisions(other, dt)
+                else:
+                    self._apart[pair] = state
 
 
 def _sized(body: RoadObject, length: float, width: float) -> RoadObject:
@@ -140,8 +220,8 @@ class HighwaySimulator:
         seeds the road's random generator."""
         scenario = spawn_traffic(scenario, seed)  # a no-op when the closed loop has spawned it already
         self._scenario = scenario
-        self._road = Road(network=self._network(scenario), np_random=np.random.RandomState(seed),
-                          record_history=False)
+        self._road = _SettlingRoad(network=self._network(scenario), np_random=np.random.RandomState(seed),
+                                   record_history=False)
         width = scenario.road.lane_width
         self._placed = []
         for index, spec in enumerate(scenario.obstacles):
@@ -224,11 +304,14 @@ class HighwaySimulator:
         out = []
         for placed in self._placed:
             body, spec = placed.body, placed.spec
-            (xy,) = _mirror_points(body.position[None, :])
-            out.append(ObjectState(object_id=placed.index, category=spec.category,
-                                   x=float(xy[0]), y=float(xy[1]), heading=_mirror_angle(body.heading),
-                                   speed=float(body.speed),
-                                   length=float(body.LENGTH), width=float(body.WIDTH), radius=spec.radius))
+            key = _shape_key(body)
+            if placed.seen is None or placed.seen[0] != key:  # a body that has not moved is reported as it was
+                (xy,) = _mirror_points(body.position[None, :])
+                placed.seen = (key, ObjectState(object_id=placed.index, category=spec.category,
+                                                x=float(xy[0]), y=float(xy[1]), heading=_mirror_angle(body.heading),
+                                                speed=float(body.speed), length=float(body.LENGTH),
+                                                width=float(body.WIDTH), radius=spec.radius))
+            out.append(placed.seen[1])
         return out
 
     @property
