@@ -91,3 +91,21 @@ def test_the_fallback_replays_the_last_plan_only_while_its_next_second_keeps_the
 def test_bad_guard_settings_are_refused_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         MPCConfig(**{field: value})
+
+
+def moving_wall(x: float, vx: float) -> list[ObstacleCircle]:
+    return [ObstacleCircle(x, y, 1.0, vx, 0.0) for y in (-3.0, -1.5, 0.0, 1.5, 3.0)]
+
+
+def test_only_obstacles_at_rest_count_for_the_guard():
+    # The same wall moving at 2 m/s: the plan still needs metres of slack in its first second, but braking is no
+    # safer from a moving car than the QP's least-slack plan, so it is the command (refusing it drove AFSP into a
+    # car on highway-v0).
+    mpc = controller()
+    sol = mpc.solve(START, REF, moving_wall(8.0, 2.0), None, road=ROAD)
+    assert not sol.used_fallback and mpc.guard_rejections == 0
+    assert mpc.last_slack > mpc.config.plan_slack_limit
+    # Creeping slower than 0.1 m/s is at rest: refused as the parked wall is.
+    creeping = controller()
+    assert creeping.solve(START, REF, moving_wall(8.0, 0.05), None, road=ROAD).used_fallback
+    assert creeping.guard_rejections == 1

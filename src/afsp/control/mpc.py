@@ -111,6 +111,10 @@ QP_SOLVERS = ("osqp", "piqp")
 _ACCEPTED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
 
 
+_AT_REST_SPEED = 0.1
+"""[m/s] An obstacle slower than this is at rest for the plan guard (``MPCConfig.plan_slack_limit``)."""
+
+
 @dataclass(frozen=True, slots=True)
 class MPCConfig:
     """Tuning of :class:`LTVMPC`. Weights are per horizon step; errors in SI units (m, rad, m/s)."""
@@ -162,7 +166,8 @@ class MPCConfig:
     accurately it is solved), so such a plan is a fault: it is refused, counted in ``fallbacks`` and
     ``guard_rejections`` with its reason, and the fallback (the last accepted plan shifted, if it keeps the same
     bound, else braking) is used. A squeeze past a car needs a few cm (``slack_quadratic``); ``math.inf`` turns
-    the guard off."""
+    the guard off. Only the slack against obstacles at rest (slower than 0.1 m/s) counts: braking is a safe
+    fallback from them, not from a moving car (on highway-v0 refusing the plan that evaded one was a collision)."""
     plan_slack_time: float = 1.0
     """The part of a plan the guard checks [s]: its steps within this time (5 of 0.2 s). Later steps are
     replanned ten times before they are reached, and the linearisation is least accurate there."""
@@ -931,8 +936,10 @@ class LTVMPC:
             self.inaccurate += 1
             reason = "accepted solved inaccurate"
 
-        plan_slack = x[self._is : self._ir].reshape(self._h, self._m).max(axis=1, initial=0.0)
-        early = float(plan_slack[: self._guard_steps].max())
+        slack = x[self._is : self._ir].reshape(self._h, self._m)
+        plan_slack = slack.max(axis=1, initial=0.0)
+        guarded = self._guarded_slack(slack, obs)
+        early = float(guarded[: self._guard_steps].max())
         if early > self.config.plan_slack_limit:
             # A converged plan can still be a fault: the quadratic slack penalty prices metres of slack into a
             # stopped car below a swerve or a stop (paper-s2 seed 3), and following it is a collision.
@@ -943,7 +950,7 @@ class LTVMPC:
                         extra={"reason": reason, "guard_rejections": self.guard_rejections})
             return self._fallback(state, u_prev, reason, t_start, solve_ms, status)
         self.last_slack = float(plan_slack.max())
-        self._plan_slack = plan_slack
+        self._plan_slack = guarded
         inputs = self._project_inputs(x[self._iu : self._is].reshape(self._h, _NU), u_prev)
         self._plan_inputs = inputs
         self._plan_age = 0
@@ -1067,6 +1074,17 @@ class LTVMPC:
         if u_prev is not None:
             out += cfg.w_accel_rate * u_prev.accel**2 + cfg.w_steer_rate * u_prev.steer**2
         return out
+
+    @staticmethod
+    def _guarded_slack(slack: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """Per step, the largest slack (H x M ``slack``) against the obstacles at rest (of ``obs``, the slots'
+        obstacles) — what the plan guard judges. Braking or keeping an older plan is always safe from a thing at
+        rest; from a moving car (one cutting in, one closing from the side) the QP's plan that needs the least
+        slack is the best evasion, and refusing it for a stop or an old plan drove AFSP into a car on
+        highway-v0 (default seed 0, t = 9 s)."""
+        at_rest = np.zeros(slack.shape[1], dtype=bool)
+        at_rest[: len(obs)] = np.hypot(obs[:, 3], obs[:, 4]) <= _AT_REST_SPEED if len(obs) else []
+        return np.where(at_rest[None, :], slack, 0.0).max(axis=1, initial=0.0)
 
     def _slack(self, x: np.ndarray, which: np.ndarray) -> float:
         """The largest obstacle slack [m] a solution needs for the obstacles ``which``."""
