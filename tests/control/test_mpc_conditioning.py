@@ -95,7 +95,9 @@ def test_side_trials_share_one_real_time_budget(monkeypatch):
 
     def record(**kwargs):
         limits.append(kwargs["time_limit"])
-        return update(**kwargs)
+        # OSQP itself gets a real-time limit no loaded machine reaches: the fake clock decides what is left, and a
+        # solve cut short by real time would change which trials run (seen once under a load of 6).
+        return update(**{**kwargs, "time_limit": 10.0})
 
     monkeypatch.setattr(mpc._solver, "solve", slow_solve)
     monkeypatch.setattr(mpc._solver, "update_settings", record)
