@@ -1083,7 +1083,7 @@ class LTVMPC:
         slack is the best evasion, and refusing it for a stop or an old plan drove AFSP into a car on
         highway-v0 (default seed 0, t = 9 s)."""
         at_rest = np.zeros(slack.shape[1], dtype=bool)
-        at_rest[: len(obs)] = np.hypot(obs[:, 3], obs[:, 4]) <= _AT_REST_SPEED if len(obs) else []
+        at_rest[: len(obs)] = np.hypot(obs[:, 3], obs[:, 4]) <= _AT_REST_SPEED
         return np.where(at_rest[None, :], slack, 0.0).max(axis=1, initial=0.0)
 
     def _slack(self, x: np.ndarray, which: np.ndarray) -> float:

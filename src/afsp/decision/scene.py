@@ -42,6 +42,7 @@ object met only later occupies nothing.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -239,9 +240,14 @@ def occupied_span(obj: PerceivedObject, road: RoadContext, geometry: Geometry, f
     return _within_horizon(span, road, geometry)
 
 
+def _horizon_distance(road: RoadContext, geometry: Geometry) -> float:
+    """How far [m] the ego drives within the prediction horizon at its planned speed."""
+    return geometry.prediction_horizon * max(road.drive_speed, 0.0)
+
+
 def _within_horizon(span: Interval | None, road: RoadContext, geometry: Geometry) -> Interval | None:
     """``span`` of a moving object, or None when the ego meets it only beyond the prediction horizon."""
-    if span is not None and span[0] > geometry.prediction_horizon * max(road.drive_speed, 0.0):
+    if span is not None and span[0] > _horizon_distance(road, geometry):
         return None
     return span
 
@@ -253,8 +259,8 @@ def _own_lead(obj: PerceivedObject, lane: int | None, road: RoadContext) -> bool
 
 def _own_lead_span(obj: PerceivedObject, road: RoadContext, geometry: Geometry, span: Interval | None,
                    reached: Interval | None, follow: bool) -> Interval | None:
-    """The span of a lead in the ego's own lane when the ego is already closer than the front time gap
-    (module docstring, "Behind the ego's own lead"). ``span`` counts the headway, ``reached`` only the gaps."""
+    """The span of a moving lead in the ego's own lane (module docstring, "Behind the ego's own lead"): ``span``
+    counts the headway, ``reached`` only the gaps."""
     if follow or obj.ground_speed >= road.drive_speed - geometry.follow_margin:
         return reached  # followed: the ego restores the headway by slowing down
     if span is None or reached is None:
@@ -362,14 +368,14 @@ class LaneModel:
     def interval(self, state: LaneState) -> Interval:
         return self.free[state.lane][state.interval]
 
-    @property
+    @functools.cached_property
     def goal_beyond_horizon(self) -> bool:
         """Moving traffic and a goal farther than the ego drives within the prediction horizon: nothing is
         predicted there, so a lane-level path may end in any lane, and a later plan returns to the goal lane.
         Requiring the return now made every decision on highway-v0 (a goal 1.8 km ahead) that could not cross
         back through the traffic at once fall to the reduced margins and the conservative style."""
-        return self.moving and self.road.goal_distance > self.geometry.prediction_horizon * max(
-            self.road.drive_speed, 0.0)
+        # Cached: the path search asks at every state it reaches, and neither the objects nor the road change.
+        return self.moving and self.road.goal_distance > _horizon_distance(self.road, self.geometry)
 
     def at_goal(self, state: LaneState) -> bool:
         a, b = self.interval(state)
