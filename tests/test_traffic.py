@@ -57,7 +57,8 @@ def test_intervals_t_and_wilson_by_hand():
 
 @pytest.mark.parametrize(("kwargs", "field"), [
     ({"stacks": ("mpc", "mpc")}, "--stacks"), ({"stacks": ("x",)}, "--stacks"), ({"episodes": 0}, "--episodes"),
-    ({"env_id": "merge-v0"}, "--env"), ({"target_speed": 90.0}, "--target-speed")])
+    ({"env_id": "merge-v0"}, "--env"), ({"target_speed": 90.0}, "--target-speed"),
+    ({"prediction": "kalman"}, "--prediction")])
 def test_traffic_config_is_checked(kwargs, field):
     with pytest.raises(ValueError, match=field):
         TrafficConfig(**kwargs)
@@ -93,6 +94,16 @@ def test_cli_end_to_end(tmp_path):
     assert json.loads((tmp_path / "traffic.json").read_text())["summary"] == data["summary"]
 
 
+def test_cli_prediction_reaches_the_planner_and_the_record(tmp_path):
+    result = afsp("traffic", "--config", TINY, "--stacks", "astar", "--episodes", "1", "--no-gif",
+                  "--prediction", "lane-following", "--out", str(tmp_path), "--json")
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["prediction"] == "lane-following"
+    table = afsp("traffic", "--config", TINY, "--stacks", "idm-mobil", "--episodes", "1", "--no-gif",
+                 "--out", str(tmp_path / "t"))
+    assert "prediction constant-velocity" in table.stdout
+
+
 def test_cli_table(tmp_path):
     result = afsp("traffic", "--config", TINY, "--stacks", "idm-mobil", "--episodes", "1", "--no-gif",
                   "--out", str(tmp_path))
@@ -107,6 +118,7 @@ def test_cli_table(tmp_path):
     (["--stacks", "mpc,rocket"], "--stacks"),
     (["--env", "parking-v0"], "--env"),
     (["--target-speed", "80"], "--target-speed"),
+    (["--prediction", "kalman"], "--prediction"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, args, message):
     result = afsp("traffic", *args, "--out", str(tmp_path / "o"))

@@ -60,6 +60,12 @@ def test_is_a_simulator_and_describes_its_world(world):
 
     assert build_grid(scenario).cell_length == pytest.approx(12.5)
     assert build_grid(scenario, speed=4.0).cell_length == pytest.approx(3.0)
+    assert scenario.grid.prediction == "constant-velocity"
+    lane_following = HighwayEnvWorld(config=TINY, prediction="lane-following")
+    try:
+        assert lane_following.build(1).grid.prediction == "lane-following"
+    finally:
+        lane_following.close()
 
 
 def test_left_steering_moves_the_ego_left_in_our_frame(world):
@@ -132,7 +138,8 @@ def test_render_draws_the_traffic_in_the_legends_colours():
     assert count((100, 200, 255)) == 0  # highway-env's own vehicle blue
 
 
-@pytest.mark.parametrize("kwargs", [{"env_id": "merge-v0"}, {"ego_driver": "human"}, {"target_speed": -1.0}])
+@pytest.mark.parametrize("kwargs", [{"env_id": "merge-v0"}, {"ego_driver": "human"}, {"target_speed": -1.0},
+                                    {"prediction": "kalman"}])
 def test_bad_world_options(kwargs):
     with pytest.raises(ValueError):
         HighwayEnvWorld(**kwargs)

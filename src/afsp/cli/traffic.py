@@ -25,6 +25,10 @@ def traffic(
     episodes: int = typer.Option(5, "--episodes", min=1, max=200, help="Episodes per stack (seeds S, S+1, ...)."),
     seed: int = typer.Option(0, "--seed", min=0, help="First seed; every stack drives the same seeds."),
     target_speed: float = typer.Option(25.0, "--target-speed", help="Cruise speed of every stack, IDM's too [m/s]."),
+    prediction: str = typer.Option("constant-velocity", "--prediction",
+                                   help="How the planners (A*, AFSP) predict moving vehicles: constant-velocity "
+                                        "(default, along the heading) or lane-following (a lane change ends at the "
+                                        "centre of the lane it enters)."),
     gif: bool = typer.Option(True, "--gif/--no-gif", help="Write a GIF of the first episode per stack."),
     out: Path = typer.Option(Path("afsp-out/traffic"), "--out", help="Directory for traffic.json, the figure, GIFs."),
     json_out: bool = typer.Option(False, "--json", help="Print the result as JSON."),
@@ -38,7 +42,7 @@ def traffic(
     check_out_dir(out)
     names = tuple(s.strip() for s in stacks.split(",") if s.strip())
     cfg = TrafficConfig(env_id=env, env=parse_env_config(config), stacks=names, episodes=episodes, seed=seed,
-                        target_speed=target_speed)
+                        target_speed=target_speed, prediction=prediction)
     for name in names:
         if ":" in name:
             from afsp.stacks import check_stack
@@ -57,6 +61,7 @@ def print_traffic(result: dict) -> None:
     from afsp.stacks import stack_label
 
     cfg = ", ".join(f"{k}={v}" for k, v in result["config"].items()) or "default config"
+    cfg += f"; prediction {result.get('prediction', 'constant-velocity')}"
     table = Table(title=f"{result['env']} ({cfg}), seeds {result['seeds'][0]}..{result['seeds'][-1]}: "
                         "mean [95 % interval]")
     for column in ("stack", "episodes", "collision_rate", "mean_speed m/s", "distance m", "lane_changes/km",

@@ -31,6 +31,7 @@ import numpy as np
 from scipy import stats
 
 from afsp.control import MPCConfig
+from afsp.scenario.model import CONSTANT_VELOCITY, PREDICTIONS
 from afsp.sim.highway_env_world import ENV_IDS, EnvConfig, HighwayEnvWorld, Snapshot
 from afsp.stacks import StackConfig, make_stack, stack_label
 from afsp.stacks.factory import BUILTIN_STACKS, TRAFFIC_STACKS
@@ -63,6 +64,8 @@ class TrafficConfig:
     seed: int = 0
     target_speed: float = 25.0
     mpc: MPCConfig = field(default_factory=lambda: highway_mpc_config())
+    prediction: str = CONSTANT_VELOCITY
+    """How the planners (A*, AFSP) predict moving vehicles: ``constant-velocity`` or ``lane-following``."""
 
     def __post_init__(self) -> None:
         if self.env_id not in ENV_IDS:
@@ -77,6 +80,8 @@ class TrafficConfig:
             raise ValueError("--stacks: expected each stack once")
         if not (math.isfinite(self.target_speed) and 0.0 < self.target_speed <= 40.0):
             raise ValueError(f"--target-speed: expected a speed in (0, 40] m/s, got {self.target_speed!r}")
+        if self.prediction not in PREDICTIONS:
+            raise ValueError(f"--prediction: expected one of {', '.join(PREDICTIONS)}, got {self.prediction!r}")
         if not 1 <= self.episodes <= MAX_EPISODES:
             raise ValueError(f"--episodes: expected 1..{MAX_EPISODES}, got {self.episodes}")
         if not 0 <= self.seed < 2**31 - MAX_EPISODES:
@@ -115,7 +120,7 @@ def run_episode(stack_name: str, seed: int, config: TrafficConfig, record_frames
     stack = make_stack(StackConfig(stack_name))
     driver = getattr(stack, "ego_driver", "external")
     world = HighwayEnvWorld(config.env_id, config.env, ego_driver=driver, target_speed=config.target_speed,
-                            render=record_frames)
+                            render=record_frames, prediction=config.prediction)
     try:
         scenario = world.build(seed)
         if hasattr(stack, "attach"):
@@ -191,7 +196,8 @@ def run_traffic(config: TrafficConfig, out: Path | None = None, gif: bool = True
             done += 1
             if progress is not None:
                 progress(done, len(seeds) * len(config.stacks))
-    result = assemble(config.env_id, config.env.model_dump(exclude_none=True), config.target_speed, per_stack)
+    result = assemble(config.env_id, config.env.model_dump(exclude_none=True), config.target_speed, per_stack,
+                      config.prediction)
     result.update({"wall_s": time.perf_counter() - started, "gifs": gifs})
     if out is not None:
         result["figure"] = str(save_traffic_figure(out / "traffic.png", result))
@@ -199,15 +205,18 @@ def run_traffic(config: TrafficConfig, out: Path | None = None, gif: bool = True
     return result
 
 
-def assemble(env_id: str, env_config: dict, target_speed: float, per_stack: dict[str, list[dict]]) -> dict:
+def assemble(env_id: str, env_config: dict, target_speed: float, per_stack: dict[str, list[dict]],
+             prediction: str = CONSTANT_VELOCITY) -> dict:
     """The result of a sweep from its episodes per stack."""
     seeds = sorted({e["seed"] for rows in per_stack.values() for e in rows})
     summary = {name: summarise(rows) for name, rows in per_stack.items() if rows}
     return {"env": env_id, "config": env_config, "seeds": seeds, "target_speed": target_speed,
-            "stacks": list(per_stack), "summary": summary, "episodes": per_stack, "target": target_check(summary)}
+            "prediction": prediction, "stacks": list(per_stack), "summary": summary, "episodes": per_stack,
+            "target": target_check(summary)}
 
 
-def result_from_jsonl(path: Path, env_id: str, env_config: dict, target_speed: float) -> dict:
+def result_from_jsonl(path: Path, env_id: str, env_config: dict, target_speed: float,
+                      prediction: str = CONSTANT_VELOCITY) -> dict:
     """The result of a sweep cut short, on the seeds every stack finished (``episodes.jsonl`` of
     :func:`run_traffic`)."""
     import json
@@ -216,7 +225,7 @@ def result_from_jsonl(path: Path, env_id: str, env_config: dict, target_speed: f
     stacks = list(dict.fromkeys(r["stack"] for r in rows))
     common = set.intersection(*({r["seed"] for r in rows if r["stack"] == s} for s in stacks)) if stacks else set()
     per_stack = {s: [r for r in rows if r["stack"] == s and r["seed"] in common] for s in stacks}
-    return assemble(env_id, env_config, target_speed, per_stack)
+    return assemble(env_id, env_config, target_speed, per_stack, prediction)
 
 
 def target_check(summary: dict) -> dict:

@@ -34,13 +34,13 @@ before, so a scene without speeds gives the same grid at every planned speed.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from afsp.scenario.categories import ObjectKind
 from afsp.scenario.limits import PREDICTION_HORIZON_S
-from afsp.scenario.model import Obstacle, Scenario
+from afsp.scenario.model import LANE_FOLLOWING, Obstacle, Scenario
 
 VEHICLE_INFLATION = 1.1
 """Scale of a vehicle's length and width in the planner (the paper's ×1.1)."""
@@ -131,9 +131,13 @@ class Prediction:
     horizon: float = PREDICTION_HORIZON_S
     """[s] look-ahead of the prediction: a moving obstacle blocks the rows the ego reaches within it, and past
     it only the rest of a conflict that began within it (module docstring); ``math.inf``: to the goal."""
+    min_lateral_speed: float = 0.3
+    """[m/s] lane-following prediction (the scenario's ``grid.prediction``) only: a vehicle moving sideways
+    slower than this keeps its lateral position."""
 
     def __post_init__(self) -> None:
-        for name in ("longitudinal_growth", "max_longitudinal", "lateral_growth", "max_lateral"):
+        for name in ("longitudinal_growth", "max_longitudinal", "lateral_growth", "max_lateral",
+                     "min_lateral_speed"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"Prediction.{name}: expected a finite number >= 0, got {value!r}")
@@ -144,17 +148,76 @@ class Prediction:
 DEFAULT_PREDICTION = Prediction()
 
 
+@dataclass(frozen=True)
+class LaneCentres:
+    """The lane centres a lane-following prediction settles vehicles on: ``first + j * width``, j < ``count``."""
+
+    first: float
+    width: float
+    count: int
+
+    def target(self, y: float, lateral_speed: float, min_lateral_speed: float) -> float | None:
+        """World y [m] of the centre a vehicle at ``y`` moving sideways at ``lateral_speed`` ends in: the next
+        centre in its direction of motion when it moves away from the nearest one (a change begun), the nearest
+        one when it moves towards it (a change ending); None when it does not move sideways (slower than
+        ``min_lateral_speed``) or heads off the road (no centre left in its direction)."""
+        if abs(lateral_speed) < min_lateral_speed:
+            return None
+        direction = 1 if lateral_speed > 0 else -1
+        s = (y - self.first) / self.width
+        nearest = min(max(round(s), 0), self.count - 1)
+        lane = min(max(nearest + direction if (s - nearest) * direction >= 0 else nearest, 0), self.count - 1)
+        centre = self.first + lane * self.width
+        return centre if (centre - y) * direction > 0 else None
+
+
+def lane_centres(scenario: Scenario, obstacle: Obstacle) -> LaneCentres | None:
+    """The planner's lane centres (its map, shifted as it believes) when the scenario's ``grid.prediction`` is
+    lane-following and ``obstacle`` is a vehicle; None: it is predicted at constant velocity."""
+    if scenario.grid.prediction != LANE_FOLLOWING or obstacle.kind is not ObjectKind.VEHICLE:
+        return None
+    return LaneCentres(scenario.perturbation.map_shift[1], scenario.road.lane_width, scenario.road.lanes)
+
+
+def settled_y(scenario: Scenario, obstacle: Obstacle, prediction: Prediction = DEFAULT_PREDICTION) -> float:
+    """World y [m] of the lane centre where ``obstacle``'s sideways motion ends under the scenario's
+    lane-following prediction (a vehicle changing lanes); its own y otherwise."""
+    y = obstacle.y_world(scenario.road.lane_width)
+    lanes = lane_centres(scenario, obstacle)
+    target = None if lanes is None else lanes.target(y, obstacle.speed * math.sin(obstacle.heading),
+                                                     prediction.min_lateral_speed)
+    return y if target is None else target
+
+
+def predicted_pose(x: float, y: float, heading: float, speed: float, t: float, prediction: Prediction,
+                   lanes: LaneCentres | None = None) -> tuple[float, float, float]:
+    """Centre (x, y) [m] and heading [rad] of a body ``t`` seconds ahead. Constant velocity along its heading,
+    unless ``lanes`` are given (lane-following prediction, vehicles only: :func:`lane_centres`): then it keeps its
+    speed along the road, and sideways it moves at its lateral speed only until it reaches the lane centre it
+    heads for (:meth:`LaneCentres.target`), straight along the lane from there; a vehicle not moving sideways,
+    or heading off the road, keeps its lateral position (and its heading)."""
+    vx, vy = speed * math.cos(heading), speed * math.sin(heading)
+    if lanes is None:
+        return x + vx * t, y + vy * t, heading
+    target = lanes.target(y, vy, prediction.min_lateral_speed)
+    if target is None:
+        return x + vx * t, y, heading
+    if abs(vy) * t >= abs(target - y):
+        return x + vx * t, target, 0.0
+    return x + vx * t, y + vy * t, heading
+
+
 def predicted_footprint(f: Footprint, speed: float, t: float, cell_time: float = 0.0,
-                        prediction: Prediction = DEFAULT_PREDICTION) -> Footprint:
-    """``f`` moved at ``speed`` along its heading for ``t`` seconds and grown as :class:`Prediction` says
-    (plus half the way it covers in ``cell_time``, the time the ego takes to cross one row)."""
+                        prediction: Prediction = DEFAULT_PREDICTION, lanes: LaneCentres | None = None) -> Footprint:
+    """``f`` moved at ``speed`` for ``t`` seconds (:func:`predicted_pose`; ``lanes`` for a vehicle) and grown as
+    :class:`Prediction` says (plus half the way it covers in ``cell_time``, the time the ego takes to cross one
+    row)."""
     along = abs(speed) * 0.5 * cell_time + min(prediction.longitudinal_growth * t, prediction.max_longitudinal)
     across = min(prediction.lateral_growth * t, prediction.max_lateral)
-    x = f.x + speed * math.cos(f.heading) * t
-    y = f.y + speed * math.sin(f.heading) * t
+    x, y, heading = predicted_pose(f.x, f.y, f.heading, speed, t, prediction, lanes)
     if f.radius is not None:
-        return Footprint(f.index, f.category, x, y, f.heading, radius=f.radius + max(along, across))
-    return Footprint(f.index, f.category, x, y, f.heading, f.half_length + along, f.half_width + across)
+        return Footprint(f.index, f.category, x, y, heading, radius=f.radius + max(along, across))
+    return Footprint(f.index, f.category, x, y, heading, f.half_length + along, f.half_width + across)
 
 
 def true_footprint(index: int, obstacle: Obstacle, lane_width: float) -> Footprint:
@@ -275,12 +338,14 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
         return hit
 
     moving = [o.speed != 0.0 for o in scenario.obstacles]
+    lanes_of = [lane_centres(scenario, o) for o in scenario.obstacles]
     # The last row at which each moving obstacle is predicted (its clearance counts up to there).
     predicted_until: dict[int, int] = {}
     for f, moves in zip(inflated, moving, strict=True):
         v = scenario.obstacles[f.index].speed
         if moves:
-            exact = Prediction(0.0, 0.0, 0.0, 0.0, prediction.horizon) if f.index == followed else prediction
+            exact = (replace(prediction, longitudinal_growth=0.0, max_longitudinal=0.0, lateral_growth=0.0,
+                             max_lateral=0.0) if f.index == followed else prediction)
             sweep = cell_time
             if f.index == followed and v != 0.0:
                 # The ego follows it at the planned speed: over a row it sweeps only what it gains or loses on
@@ -291,7 +356,8 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
             for i in range(1, rows):
                 if i * cell_time > prediction.horizon and not hit:
                     break  # past the horizon only a conflict under way is kept, to its end
-                hit = block(predicted_footprint(f, v, i * cell_time, sweep, exact), range(i, i + 1))
+                hit = block(predicted_footprint(f, v, i * cell_time, sweep, exact, lanes_of[f.index]),
+                            range(i, i + 1))
                 if hit or i * cell_time <= prediction.horizon:
                     last = i
             predicted_until[f.index] = last
@@ -306,15 +372,14 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
     ys = dy + np.arange(lanes)[None, :] * lane_width
     xs, ys = np.broadcast_arrays(xs, ys)
     clearance = np.full((rows, lanes), np.inf)
-    times = np.arange(rows)[:, None] * cell_time
     for f, moves in zip(true_shapes, moving, strict=True):
         if moves:  # where the object is when the ego gets there (its true footprint, not grown)
             v = scenario.obstacles[f.index].speed
-            at = Footprint(f.index, f.category, 0.0, 0.0, f.heading, f.half_length, f.half_width, f.radius)
-            px = xs - (f.x + v * math.cos(f.heading) * times)
-            py = ys - (f.y + v * math.sin(f.heading) * times)
-            distance = at.distance_field(px, py)
-            distance[predicted_until[f.index] + 1:] = np.inf
+            distance = np.full((rows, lanes), np.inf)
+            for i in range(predicted_until[f.index] + 1):
+                x, y, heading = predicted_pose(f.x, f.y, f.heading, v, i * cell_time, prediction, lanes_of[f.index])
+                at = Footprint(f.index, f.category, x, y, heading, f.half_length, f.half_width, f.radius)
+                distance[i] = at.distance_field(xs[i], ys[i])
             clearance = np.minimum(clearance, distance)
         else:
             clearance = np.minimum(clearance, f.distance_field(xs, ys))

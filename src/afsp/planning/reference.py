@@ -220,7 +220,8 @@ def curvature_speed(kappa: np.ndarray, speed: float, params: ReferenceParams = R
 
 @dataclass(frozen=True)
 class Lead:
-    """The car a plan follows, predicted at constant velocity from the plan's time (t = 0)."""
+    """The car a plan follows, predicted from the plan's time (t = 0) at constant velocity, sideways only up to
+    ``target_y`` when that is given."""
 
     x: float
     """Centre x [m] at t = 0."""
@@ -231,13 +232,18 @@ class Lead:
     heading: float = 0.0
     half_length: float = 2.5
     half_width: float = 1.0
+    target_y: float | None = None
+    """Lane-following prediction: the lane centre [m] its sideways motion ends at (None: constant velocity)."""
 
     def rear_x(self, t: float) -> float:
         """x [m] of its rear bumper at time ``t``."""
         return self.x - self.half_length + self.speed * math.cos(self.heading) * t
 
     def center_y(self, t: float) -> float:
-        return self.y + self.speed * math.sin(self.heading) * t
+        drift = self.speed * math.sin(self.heading) * t
+        if self.target_y is None:
+            return self.y + drift
+        return self.y + math.copysign(min(abs(drift), abs(self.target_y - self.y)), self.target_y - self.y)
 
 
 def follow_profile(reference: ReferenceTrajectory, lead: Lead, ego_x: float, ego_half_length: float,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-from afsp.planning.grid import DEFAULT_PREDICTION, LaneGrid, Prediction, build_grid
+from afsp.planning.grid import DEFAULT_PREDICTION, LaneGrid, Prediction, build_grid, settled_y
 from afsp.planning.reference import (
     Lead,
     ReferenceParams,
@@ -52,13 +52,16 @@ MIN_FOLLOW_SPEED = 0.5
 """[m/s] The slowest speed a plan follows a lead car at (slower leads: the controller brakes behind them)."""
 
 
-def lead_vehicle(scenario: Scenario, speed: float) -> tuple[int, float] | None:
+def lead_vehicle(scenario: Scenario, speed: float,
+                 prediction: Prediction = DEFAULT_PREDICTION) -> tuple[int, float] | None:
     """(index, speed) of the nearest obstacle ahead in the ego's lane that moves forward slower than ``speed``;
-    None when there is none. Its lane is the one its centre is in."""
+    None when there is none. Its lane is the one its centre is in, or with a lane-following prediction the one
+    it is predicted to end in (a car cutting in is the lead, one leaving the lane is not)."""
     width = scenario.road.lane_width
     ego_y = scenario.ego.lane * width
     ahead = [(o.x, k, o.speed) for k, o in enumerate(scenario.obstacles)
-             if o.x > scenario.ego.x and 0.0 < o.speed < speed and abs(o.y_world(width) - ego_y) < 0.5 * width]
+             if o.x > scenario.ego.x and 0.0 < o.speed < speed
+             and abs(settled_y(scenario, o, prediction) - ego_y) < 0.5 * width]
     if not ahead:
         return None
     _, index, lead_speed = min(ahead)
@@ -107,7 +110,7 @@ def plan_scenario(
                          params=params, speed=at, reference_params=reference_params, under_way=under_way)
 
     result = search(grid, planned_speed)
-    lead = lead_vehicle(scenario, planned_speed) if grid.moving and not result.complete else None
+    lead = lead_vehicle(scenario, planned_speed, prediction) if grid.moving and not result.complete else None
     if lead is not None:
         # No way past the slower car ahead at the planned speed (no gap): follow it at its speed instead.
         index, lead_speed = lead
@@ -125,7 +128,7 @@ def plan_scenario(
         reference = reference_from_cells(grid, result.cells, driven, reference_params, result.under_way)
         if followed is not None:
             # The lane changes were drawn for ``driven``; the profile's curvature cap keeps them drivable.
-            reference = follow_profile(reference, lead_of(scenario, followed), scenario.ego.x,
+            reference = follow_profile(reference, lead_of(scenario, followed, prediction), scenario.ego.x,
                                        0.5 * scenario.ego.length, style_speed, scenario.road.lane_width,
                                        reference_params)
     return ScenarioPlan(grid, result, reference)
@@ -148,12 +151,14 @@ def ego_lane_change(scenario: Scenario, grid: LaneGrid, speed: float,
     return LaneChangeUnderWay(move, done)
 
 
-def lead_of(scenario: Scenario, index: int) -> Lead:
-    """Obstacle ``index`` as the lead car a plan follows."""
+def lead_of(scenario: Scenario, index: int, prediction: Prediction = DEFAULT_PREDICTION) -> Lead:
+    """Obstacle ``index`` as the lead car a plan follows (predicted as ``prediction`` says)."""
     obstacle = scenario.obstacles[index]
     half_length, half_width = obstacle.half_extents()
-    return Lead(obstacle.x, obstacle.y_world(scenario.road.lane_width), obstacle.speed, obstacle.heading,
-                half_length, half_width)
+    y = obstacle.y_world(scenario.road.lane_width)
+    target = settled_y(scenario, obstacle, prediction)
+    return Lead(obstacle.x, y, obstacle.speed, obstacle.heading, half_length, half_width,
+                None if target == y else target)
 
 
 def parse_guide(text: str) -> tuple[Directive, ...]:

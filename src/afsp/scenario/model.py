@@ -23,6 +23,10 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from afsp.scenario import limits as L
 from afsp.scenario.categories import ObjectKind, category_kind, is_category
 
+CONSTANT_VELOCITY, LANE_FOLLOWING = "constant-velocity", "lane-following"
+PREDICTIONS = (CONSTANT_VELOCITY, LANE_FOLLOWING)
+"""How the planner predicts moving vehicles (``grid.prediction``; :mod:`afsp.planning.grid`)."""
+
 SCHEMA_VERSION = 1
 
 
@@ -114,6 +118,10 @@ class GridSpec(_Strict):
                                     description="[s] when set, a cell is at least as long as the ego drives in this "
                                                 "time at the planned speed (cells scale with speed); unset: "
                                                 "cell_length at every speed")
+    prediction: Literal["constant-velocity", "lane-following"] = Field(
+        CONSTANT_VELOCITY, description="how the planner predicts moving vehicles: constant-velocity (along the "
+                                       "heading) or lane-following (a lane change ends at the centre of the lane "
+                                       "it enters)")
 
     def length_at(self, speed: float) -> float:
         """The cell length [m] a grid planned at ``speed`` [m/s] uses: ``max(cell_length, speed * cell_time)``

@@ -44,7 +44,7 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 from pydantic import BaseModel, ConfigDict, Field, ValidationError  # noqa: E402
 
-from afsp.scenario.model import Scenario  # noqa: E402
+from afsp.scenario.model import CONSTANT_VELOCITY, PREDICTIONS, Scenario  # noqa: E402
 from afsp.scenario.state import Control, ObjectState, VehicleState  # noqa: E402
 from afsp.sim.bicycle import check_control, no_reverse_accel, saturate  # noqa: E402
 from afsp.sim.protocol import CONTROL_PERIOD, Overlay, SimState  # noqa: E402
@@ -124,7 +124,7 @@ class HighwayEnvWorld:
     """A highway-env environment as a :class:`~afsp.sim.protocol.Simulator` (module docstring)."""
 
     def __init__(self, env_id: str = "highway-v0", config: EnvConfig | None = None, *, ego_driver: str = "external",
-                 target_speed: float = 25.0, render: bool = False) -> None:
+                 target_speed: float = 25.0, render: bool = False, prediction: str = CONSTANT_VELOCITY) -> None:
         if env_id not in ENV_IDS:
             raise ValueError(f"--env: expected one of {', '.join(ENV_IDS)}, got {env_id!r}")
         if ego_driver not in EGO_DRIVERS:
@@ -132,7 +132,11 @@ class HighwayEnvWorld:
         if not (math.isfinite(target_speed) and 0.0 < target_speed <= 40.0):
             raise ValueError(f"--target-speed: expected a speed in (0, 40] m/s, got {target_speed!r}")
         self.env_id, self.config = env_id, config or EnvConfig()
+        if prediction not in PREDICTIONS:
+            raise ValueError(f"--prediction: expected one of {', '.join(PREDICTIONS)}, got {prediction!r}")
         self.ego_driver, self.target_speed = ego_driver, float(target_speed)
+        self.prediction = prediction
+        """The planner's prediction of moving vehicles in the scenarios this world builds (``grid.prediction``)."""
         self._render = render
         self._env: Any = None
         self._dt = 1.0 / SIMULATION_FREQUENCY
@@ -175,7 +179,7 @@ class HighwayEnvWorld:
             "ego": {"lane": self._lane_of(ego.y), "x": ego.x, "y": ego.y, "heading": ego.psi, "speed": ego.v},
             "goal": {"lane": self._lane_of(ego.y), "x": goal},
             "target_speed": self.target_speed,
-            "grid": {"cell_length": 3.0, "cell_time": CELL_TIME},
+            "grid": {"cell_length": 3.0, "cell_time": CELL_TIME, "prediction": self.prediction},
         })
 
     def _lane_of(self, y: float) -> int:
