@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
+from test_space_time import _inside
 
 from afsp.planning import build_grid, plan_scenario
 from afsp.planning.grid import DEFAULT_PREDICTION, LaneCentres, Prediction, predicted_pose
@@ -114,3 +116,51 @@ def test_the_scenario_key_is_checked():
     assert Scenario.model_validate({"name": "x", "road": {"length": 50.0, "lanes": 2}, "ego": {"lane": 0},
                                     "goal": {"lane": 0, "x": 40.0},
                                     "target_speed": 4.0}).grid.prediction == "constant-velocity"
+
+
+def _settled(y: float, vy: float, t: float, centres: list[float]) -> tuple[float, bool]:
+    """The spec, written out independently: sideways at vy until the first centre strictly ahead in the
+    direction of motion (none: no sideways motion at all); (y at t, whether it has arrived)."""
+    if abs(vy) < 0.3:
+        return y, False
+    ahead = [c for c in centres if (c - y) * vy > 0]
+    if not ahead:
+        return y, False
+    target = min(ahead, key=lambda c: abs(c - y))
+    if abs(vy) * t >= abs(target - y):
+        return target, True
+    return y + vy * t, False
+
+
+@st.composite
+def cut_in_scenes(draw):
+    lanes = draw(st.integers(2, 3))
+    cars = []
+    for _ in range(draw(st.integers(1, 3))):
+        cars.append({"category": "vehicle", "x": draw(st.floats(8.0, 60.0)), "lane": draw(st.integers(0, lanes - 1)),
+                     "length": 4.5, "width": 1.8, "speed": draw(st.sampled_from([1.0, 2.0, 3.0, 5.0])),
+                     "heading": draw(st.sampled_from([-0.3, -0.15, 0.0, 0.15, 0.3]))})
+    world = scene(*cars, prediction="lane-following", lanes=lanes, speed=draw(st.sampled_from([3.0, 4.2, 6.0])))
+    return world.with_changes(ego=world.ego.model_copy(update={"lane": draw(st.integers(0, lanes - 1))}),
+                              goal=world.goal.model_copy(update={"x": 60.0}))
+
+
+@settings(max_examples=40, deadline=None)
+@given(cut_in_scenes())
+def test_no_cell_of_a_returned_path_is_occupied_at_its_arrival_time_under_lane_following(world):
+    plan = plan_scenario(world, vanilla=True, prediction=EXACT)
+    if not plan.result.found:
+        return
+    grid = plan.grid
+    dt = grid.cell_length / grid.planned_speed
+    centres = [j * 3.0 for j in range(world.road.lanes)]
+    for i, j in plan.result.cells[1:]:
+        cx, cy = grid.cell_center(i, j)
+        t = i * dt
+        for o in world.obstacles:
+            y, arrived = _settled(o.y_world(3.0), o.speed * math.sin(o.heading), t, centres)
+            heading = 0.0 if arrived else o.heading
+            half_length, half_width = o.length * 0.55 + 1.0, o.width * 0.55 + 1.0
+            ox = o.x + o.speed * math.cos(o.heading) * t
+            for px in np.linspace(cx - 1.5, cx + 1.5, 13):
+                assert not _inside(ox, y, heading, half_length, half_width, px, cy), (i, j, o)

@@ -157,18 +157,18 @@ class LaneCentres:
     count: int
 
     def target(self, y: float, lateral_speed: float, min_lateral_speed: float) -> float | None:
-        """World y [m] of the centre a vehicle at ``y`` moving sideways at ``lateral_speed`` ends in: the next
-        centre in its direction of motion when it moves away from the nearest one (a change begun), the nearest
-        one when it moves towards it (a change ending); None when it does not move sideways (slower than
-        ``min_lateral_speed``) or heads off the road (no centre left in its direction)."""
+        """World y [m] of the centre a vehicle at ``y`` moving sideways at ``lateral_speed`` ends in: the first
+        centre strictly ahead in its direction of motion (the next lane's when it moves away from its own
+        centre, a change begun; its own when it moves towards it, a change ending); None when it does not move
+        sideways (slower than ``min_lateral_speed``) or no centre is left ahead (it heads off the road)."""
         if abs(lateral_speed) < min_lateral_speed:
             return None
-        direction = 1 if lateral_speed > 0 else -1
         s = (y - self.first) / self.width
-        nearest = min(max(round(s), 0), self.count - 1)
-        lane = min(max(nearest + direction if (s - nearest) * direction >= 0 else nearest, 0), self.count - 1)
-        centre = self.first + lane * self.width
-        return centre if (centre - y) * direction > 0 else None
+        if lateral_speed > 0:
+            lane = max(math.floor(s) + 1, 0)
+            return self.first + lane * self.width if lane < self.count else None
+        lane = min(math.ceil(s) - 1, self.count - 1)
+        return self.first + lane * self.width if lane >= 0 else None
 
 
 def lane_centres(scenario: Scenario, obstacle: Obstacle) -> LaneCentres | None:
