@@ -58,11 +58,10 @@ def traffic(
 
 
 def print_traffic(result: dict) -> None:
+    from afsp.experiments.traffic import config_label
     from afsp.stacks import stack_label
 
-    cfg = ", ".join(f"{k}={v}" for k, v in result["config"].items()) or "default config"
-    cfg += f"; prediction {result.get('prediction', 'constant-velocity')}"
-    table = Table(title=f"{result['env']} ({cfg}), seeds {result['seeds'][0]}..{result['seeds'][-1]}: "
+    table = Table(title=f"{result['env']} ({config_label(result)}), seeds {result['seeds'][0]}..{result['seeds'][-1]}: "
                         "mean [95 % interval]")
     for column in ("stack", "episodes", "collision_rate", "mean_speed m/s", "distance m", "lane_changes/km",
                    "min_ttc s"):

@@ -237,6 +237,12 @@ def target_check(summary: dict) -> dict:
             "mean_speed_ge_idm_mobil": a["mean_speed"]["mean"] >= b["mean_speed"]["mean"]}
 
 
+def config_label(result: dict) -> str:
+    """The highway-env keys of a result and the planners' prediction, for titles."""
+    keys = ", ".join(f"{k}={v}" for k, v in result["config"].items()) or "default config"
+    return f"{keys}; prediction {result.get('prediction', CONSTANT_VELOCITY)}"
+
+
 def save_traffic_figure(path: Path, result: dict) -> Path:
     """One panel per metric: each stack's mean with its 95 % interval and the episodes as dots."""
     import matplotlib
@@ -259,8 +265,7 @@ def save_traffic_figure(path: Path, result: dict) -> Path:
             ax.scatter(np.full(len(per), i) + np.linspace(-0.15, 0.15, len(per)), per, s=10, color="k", zorder=3)
         ax.set_xticks(range(len(names)), [stack_label(n) for n in names], rotation=20)
         ax.set_title(key + units[key], fontsize=9)
-    cfg = ", ".join(f"{k}={v}" for k, v in result["config"].items()) or "default config"
-    fig.suptitle(f"{result['env']} ({cfg}), seeds {result['seeds'][0]}..{result['seeds'][-1]}; "
+    fig.suptitle(f"{result['env']} ({config_label(result)}), seeds {result['seeds'][0]}..{result['seeds'][-1]}; "
                  "bars: mean, whiskers: 95 % interval (t; Wilson for collisions), dots: episodes", fontsize=9)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
