@@ -14,6 +14,7 @@ import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from afsp.decision import DecisionRequest
 from afsp.planning import PlannerParams, SemanticCosts, planner_params
@@ -21,6 +22,9 @@ from afsp.scenario import Directive
 from afsp.stacks.base import BaseStack, RunSetup
 from afsp.stacks.observation import Observation
 from afsp.stacks.pipeline import NULL_SINK, FixedTheta, RefinedTheta, SlowPipeline, StackResult, StageSink, ThetaPolicy
+
+if TYPE_CHECKING:
+    from afsp.planning.refinement import Memory
 
 DeciderOption = str | int | float | bool | None
 
@@ -134,6 +138,7 @@ class AFSPStack(ObservingStack):
         self.guide = tuple(guide) if guide is not None else None
         self.theta, self.refine = theta, refine
         self._temp: tempfile.TemporaryDirectory | None = None
+        self._memory: Memory | None = None
         self.pipeline: SlowPipeline | None = None
 
     @property
@@ -151,6 +156,7 @@ class AFSPStack(ObservingStack):
 
     def setup(self, run: RunSetup) -> None:
         super().setup(run)
+        self._memory = None
         decide = None
         if self.asks_decider:
             from afsp.decision import make_decision_maker
@@ -174,7 +180,10 @@ class AFSPStack(ObservingStack):
         from afsp.planning.refinement import Memory, refine_theta
 
         path = self._memory_path()
-        memory = Memory.open(path) if path is not None else None
+        if path is not None and self._memory is None:
+            # Once per run: opening checks and initialises the file in a write transaction (≈ 20–30 ms a time).
+            self._memory = Memory.open(path)
+        memory = self._memory if path is not None else None
         return refine_theta(scene, directives, self.refine.refiner, memory, self.refine.max_retries,
                             planner=self.planner)
 
@@ -194,6 +203,7 @@ class AFSPStack(ObservingStack):
 
     def close(self) -> None:
         super().close()
+        self._memory = None
         if self._temp is not None:
             self._temp.cleanup()
             self._temp = None
