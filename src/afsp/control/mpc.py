@@ -78,6 +78,7 @@ from __future__ import annotations
 import bisect
 import logging
 import math
+import struct
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -92,13 +93,14 @@ from afsp.control.piqp_backend import PiqpQP
 from afsp.control.vehicle import VehicleParams, steer_for_curvature
 from afsp.scenario.reference import Reference
 from afsp.scenario.state import Control, VehicleState
-from afsp.sim.bicycle import bicycle_step as euler_step
+from afsp.sim.bicycle import bicycle_rollout
 
 __all__ = ["FOLLOW", "LTVMPC", "MPCConfig", "MPCSolution", "ObstacleCircle", "circles_for_box", "horizon_reference"]
 
 logger = logging.getLogger(__name__)
 
 _INF = np.inf
+_STATE_BYTES = struct.Struct("<4d").pack
 _NX = 4
 _NU = 2
 _CORNERS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
@@ -605,6 +607,8 @@ class LTVMPC:
         self._a_rows = self._A0.indices.astype(np.intp)
         self._a_cols = np.repeat(np.arange(self._nvar), np.diff(self._A0.indptr))
         self._xbar = np.zeros(self._nvar)
+        self._last_rollout: tuple[bytes, np.ndarray] | None = None
+        self._step_index = np.arange(h)[:, None]
         self._objective_offset = 0.0
         self._build_cost_constants()
         self._osqp = cfg.qp_solver == "osqp"
@@ -957,7 +961,7 @@ class LTVMPC:
         cmd = Control(accel=float(inputs[0, 0]), steer=float(inputs[0, 1]))
         self._last_command = cmd
         return MPCSolution(
-            accel=cmd.accel, steer=cmd.steer, predicted=self._rollout(state, inputs), inputs=inputs,
+            accel=cmd.accel, steer=cmd.steer, predicted=self._rollout(state, inputs).copy(), inputs=inputs,
             status=status, solve_ms=solve_ms, used_fallback=False, reason=reason, iterations=int(iters),
             total_ms=(time.perf_counter() - t_start) * 1e3, reference=href,
         )
@@ -1154,13 +1158,17 @@ class LTVMPC:
         return self._plan_inputs[idx].copy()
 
     def _rollout(self, state: VehicleState, inputs: np.ndarray) -> np.ndarray:
-        out = np.empty((inputs.shape[0] + 1, _NX))
-        cur = (state.x, state.y, state.psi, state.v)
-        out[0] = cur
-        dt, length = self.config.dt, self.params.length
-        for k, (accel, steer) in enumerate(inputs.tolist()):  # the scalar step: no state objects per step
-            cur = euler_step(*cur, accel, steer, dt, length)
-            out[k + 1] = cur
+        """(H+1, 4) states from ``state`` under ``inputs``, read-only. The last one is kept, keyed by the start's
+        and the inputs' bytes: the turn-off check, each side trial's first pass and the slack bound roll the
+        same nominal out from the same state."""
+        key = _STATE_BYTES(state.x, state.y, state.psi, state.v) + inputs.tobytes()
+        cached = self._last_rollout
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        out = np.array(bicycle_rollout(state.x, state.y, state.psi, state.v, inputs.tolist(), self.config.dt,
+                                       self.params.length), dtype=float)
+        out.setflags(write=False)
+        self._last_rollout = (key, out)
         return out
 
     def _linearise(self, zbar: np.ndarray, ubar: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1200,11 +1208,9 @@ class LTVMPC:
         rx = dx_disc[:, None, :] - ox[:, :, None]  # (H, n, J)
         ry = dy_disc[:, None, :] - oy[:, :, None]
         dist = np.hypot(rx, ry)
-        j = np.argmin(dist, axis=2)  # nearest ego disc per (step, obstacle)
-        sel = np.take_along_axis
-        rxs = sel(rx, j[..., None], 2)[..., 0]
-        rys = sel(ry, j[..., None], 2)[..., 0]
-        dn = sel(dist, j[..., None], 2)[..., 0]
+        j = dist.argmin(axis=2)  # nearest ego disc per (step, obstacle)
+        pick = (self._step_index, np.arange(n_obs)[None, :], j)
+        rxs, rys, dn = rx[pick], ry[pick], dist[pick]
         off = self._disc_offsets[j]
         degenerate = dn < 1e-6
         if np.any(degenerate):  # disc centred on the obstacle: push back along the heading
@@ -1391,7 +1397,7 @@ class LTVMPC:
         cmd = Control(accel=float(inputs[0, 0]), steer=float(inputs[0, 1]))
         self._last_command = cmd
         if all(math.isfinite(val) for val in (state.x, state.y, state.psi, state.v)):
-            predicted = self._rollout(state, inputs)
+            predicted = self._rollout(state, inputs).copy()
         else:
             predicted = np.full((h + 1, _NX), np.nan)
         logger.info("MPC fallback", extra={"kind": kind, "reason": reason})

@@ -14,6 +14,7 @@ rules below to the command first, so that both backends see the same effective i
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 
 from afsp.scenario.state import Control
 
@@ -64,11 +65,23 @@ def bicycle_step(x: float, y: float, psi: float, v: float, accel: float, steer: 
     Positions [m], heading [rad], speed [m/s], acceleration [m/s^2], steering [rad], ``dt`` [s],
     ``length`` [m] (the wheelbase; the slip point is at its middle).
     """
-    if v > MAX_SPEED:
-        accel = min(accel, 1.0 * (MAX_SPEED - v))
-    beta = math.atan(0.5 * math.tan(steer))
-    x += v * math.cos(psi + beta) * dt
-    y += v * math.sin(psi + beta) * dt
-    psi += v * math.sin(beta) / (length / 2) * dt
-    v += accel * dt
-    return x, y, psi, v
+    return bicycle_rollout(x, y, psi, v, ((accel, steer),), dt, length)[1]
+
+
+def bicycle_rollout(x: float, y: float, psi: float, v: float, inputs: Iterable[Sequence[float]], dt: float,
+                    length: float) -> list[tuple[float, float, float, float]]:
+    """The states (x, y, psi, v) from the given one on, one :func:`bicycle_step` of ``dt`` per (accel, steer) of
+    ``inputs``: the start and one state per input. One loop over plain floats: the MPC rolls its 15-step horizon
+    out several times a step, where a call per step was most of the time."""
+    cos, sin, tan, atan = math.cos, math.sin, math.tan, math.atan
+    out = [(x, y, psi, v)]
+    for accel, steer in inputs:
+        if v > MAX_SPEED:
+            accel = min(accel, 1.0 * (MAX_SPEED - v))
+        beta = atan(0.5 * tan(steer))
+        x += v * cos(psi + beta) * dt
+        y += v * sin(psi + beta) * dt
+        psi += v * sin(beta) / (length / 2) * dt
+        v += accel * dt
+        out.append((x, y, psi, v))
+    return out
