@@ -308,6 +308,11 @@ class MPCConfig:
             raise ValueError(f"--mpc-side: expected one of {', '.join(SIDE_RULES)}, got {self.side_rule!r}")
 
 
+def _clip(value: float, lo: float, hi: float) -> float:
+    """``float(np.clip(value, lo, hi))`` for one float with lo <= hi (NaN stays NaN), without numpy's overhead."""
+    return min(max(value, lo), hi)
+
+
 def _check_road(road: object, name: str) -> tuple[float, float]:
     """Validate road edges given as (y_min, y_max) [m] and return them as floats."""
     try:
@@ -609,6 +614,7 @@ class LTVMPC:
         self._xbar = np.zeros(self._nvar)
         self._last_rollout: tuple[bytes, np.ndarray] | None = None
         self._step_index = np.arange(h)[:, None]
+        self._steer_ff: dict[object, float] = {}
         self._objective_offset = 0.0
         self._build_cost_constants()
         self._osqp = cfg.qp_solver == "osqp"
@@ -843,10 +849,9 @@ class LTVMPC:
             self._plan_age += 1
         u_prev = previous_control if previous_control is not None else self._last_command
         if u_prev is not None:
-            u_prev = Control(
-                accel=float(np.clip(u_prev.accel, self.params.accel_min, self.params.accel_max)),
-                steer=float(np.clip(u_prev.steer, -self.params.steer_max, self.params.steer_max)),
-            )
+            prm = self.params
+            u_prev = Control(accel=_clip(float(u_prev.accel), prm.accel_min, prm.accel_max),
+                             steer=_clip(float(u_prev.steer), -prm.steer_max, prm.steer_max))
         ref = _validate_reference(reference)
         road_now = road if road is not None else self.config.road
         if road_now is not None:
@@ -1064,7 +1069,7 @@ class LTVMPC:
 
     def _cost_constant(self, href: np.ndarray, u_prev: Control | None) -> float:
         """The cost's part that the QP's objective 0.5 x'Px + q'x leaves out (the reference's own squares)."""
-        cfg, prm, wk = self.config, self.params, self._wk
+        cfg, wk = self.config, self._wk
         pr = href[1:]
         c_r, s_r = np.cos(pr[:, 2]), np.sin(pr[:, 2])
         w_lat, w_lon = cfg.w_s * wk, cfg.w_s * cfg.longitudinal_factor * wk
@@ -1073,7 +1078,7 @@ class LTVMPC:
         qyy = w_lon * s_r**2 + w_lat * c_r**2
         out = float(np.sum(qxx * pr[:, 0] ** 2 + 2 * qxy * pr[:, 0] * pr[:, 1] + qyy * pr[:, 1] ** 2))
         out += float(np.sum(wk * (cfg.w_psi * pr[:, 2] ** 2 + cfg.w_u * pr[:, 4] ** 2)))
-        steer_ff = np.array([steer_for_curvature(float(kp), prm) for kp in href[: self._h, 3]])
+        steer_ff = np.array(self._steer_feedforward(href[: self._h, 3]))
         out += cfg.w_steer * float(np.sum(steer_ff**2))
         if u_prev is not None:
             out += cfg.w_accel_rate * u_prev.accel**2 + cfg.w_steer_rate * u_prev.steer**2
@@ -1118,14 +1123,21 @@ class LTVMPC:
                 self._solver.update_settings(time_limit=budget)
                 self._osqp_time_limit = budget
             with solver_output_to_stderr():
-                res = self._solver.solve(raise_error=False)
-            status, status_val, iters = res.info.status, res.info.status_val, res.info.iter
+                if self._osqp:
+                    # the extension's own solve: the wrapper's adds a namespace of every info field per call
+                    ext = self._solver._solver
+                    ext.solve()
+                    info, res_x, res_y = ext.info, ext.solution.x, ext.solution.y
+                else:
+                    res = self._solver.solve(raise_error=False)
+                    info, res_x, res_y = res.info, res.x, res.y
+            status, status_val, iters = info.status, info.status_val, info.iter
             if self._osqp:
-                self._duals = (None if res.y is None else res.y.copy(), self._solver._solver.get_settings().rho)
-            x = None if res.x is None else res.x + self._xbar
-            if status_val not in _ACCEPTED or x is None or not np.all(np.isfinite(x)):
+                self._duals = (None if res_y is None else res_y.copy(), self._solver._solver.get_settings().rho)
+            x = None if res_x is None else res_x + self._xbar
+            if status_val not in _ACCEPTED or x is None or not np.isfinite(x).all():
                 return status, status_val, iters, x, math.inf
-            objective = float(res.info.obj_val) + self._objective_offset
+            objective = float(info.obj_val) + self._objective_offset
             ubar = x[self._iu : self._is].reshape(self._h, _NU).copy()
         return status, status_val, iters, x, objective
 
@@ -1150,12 +1162,27 @@ class LTVMPC:
         h, dt = self._h, self.config.dt
         if self._plan_inputs is None:
             ubar = np.zeros((h, _NU))
-            ubar[:, 1] = [steer_for_curvature(float(kp), self.params) for kp in href[:h, 3]]
+            ubar[:, 1] = self._steer_feedforward(href[:h, 3])
             return ubar
         # the previous plan is piecewise constant on [k dt, (k+1) dt); sample it at the shifted step midpoints
         elapsed = self._plan_age * self.config.control_period
         idx = np.minimum(((elapsed + np.arange(h) * dt) / dt + 1e-9).astype(int), h - 1)
         return self._plan_inputs[idx].copy()
+
+    def _steer_feedforward(self, kappas: np.ndarray) -> list[float]:
+        """:func:`steer_for_curvature` of each curvature, remembered per value (the horizon asks for 15 a pass,
+        mostly the same few: a lane's reference has one). A zero is keyed with its sign, which the result keeps."""
+        cache = self._steer_ff
+        if len(cache) > 4096:
+            cache.clear()
+        out = []
+        for kp in kappas.tolist():
+            key = kp if kp else (kp, math.copysign(1.0, kp))
+            steer = cache.get(key)
+            if steer is None:
+                steer = cache[key] = steer_for_curvature(kp, self.params)
+            out.append(steer)
+        return out
 
     def _rollout(self, state: VehicleState, inputs: np.ndarray) -> np.ndarray:
         """(H+1, 4) states from ``state`` under ``inputs``, read-only. The last one is kept, keyed by the start's
@@ -1314,7 +1341,7 @@ class LTVMPC:
         q[iz[1]] = -2 * (qxy * pr[:, 0] + qyy * pr[:, 1])
         q[iz[2]] = self._q_psi * pr[:, 2]
         q[iz[3]] = self._q_v * pr[:, 4]
-        steer_ff = np.array([steer_for_curvature(float(kp), prm) for kp in href[:h, 3]])
+        steer_ff = np.array(self._steer_feedforward(href[:h, 3]))
         q[self._iu_steer] = -2 * cfg.w_steer * steer_ff
         if u_prev is not None:
             q[self._u(0, 0)] += -2 * cfg.w_accel_rate * u_prev.accel

@@ -22,6 +22,9 @@ from contextlib import contextmanager
 
 import numpy as np
 
+_INFINITY: dict[object, float] = {}
+"""OSQP's infinity per algebra (a constant of the extension)."""
+
 
 class SolverDataError(RuntimeError):
     """OSQP refused (or would refuse) a data update."""
@@ -53,12 +56,15 @@ def solver_output_to_stderr() -> Iterator[None]:
 def checked_update(solver: object, *, q: np.ndarray, l: np.ndarray, u: np.ndarray,  # noqa: E741
                    Px: np.ndarray, Ax: np.ndarray) -> None:  # noqa: N803 - OSQP's names
     """``solver.update(q=, l=, u=, Px=, Ax=)`` that fails loudly instead of silently (module docstring)."""
-    infinity = solver.constant("OSQP_INFTY")  # type: ignore[attr-defined]
+    algebra = getattr(solver, "algebra", None)
+    infinity = _INFINITY.get(algebra)
+    if infinity is None:  # the wrapper imports its extension module on every ``constant`` call
+        infinity = _INFINITY[algebra] = solver.constant("OSQP_INFTY")  # type: ignore[attr-defined]
     l, u = np.maximum(l, -infinity), np.minimum(u, infinity)  # noqa: E741 - as OSQP's own update does
     for name, values in (("q", q), ("Px", Px), ("Ax", Ax)):
-        if not np.all(np.isfinite(values)):
+        if not np.isfinite(values).all():
             raise SolverDataError(f"osqp update: non-finite {name}")
-    if not np.all(l <= u):  # also false for NaN bounds
+    if not (l <= u).all():  # also false for NaN bounds
         raise SolverDataError("osqp update: a lower bound above its upper bound (or NaN)")
     ext = getattr(solver, "_solver", None)
     with solver_output_to_stderr():
