@@ -121,23 +121,24 @@ class PassingSides:
         if n == 0:
             return sides
         ox, oy, rad = obs[:, 0], obs[:, 1], obs[:, 2]
+        bottom, top = oy - rad, oy + rad  # each disc's lateral extent
         clear_e = self.disc_radius + cfg.safety_distance
         reach = max(state.v, float(href[:, 4].max())) * self.horizon * cfg.dt + 2.0 * prm.length
         ahead = (ox + rad > state.x - half_len) & (ox - rad - state.x < reach)
         slow = np.hypot(obs[:, 3], obs[:, 4]) <= cfg.pass_speed_max
-        if not np.any(ahead):
+        if not ahead.any():
             return sides
         # the ego's lateral corridor at each obstacle: from where it is to where the reference is there
-        ref_y = np.interp(ox, href[:, 0], href[:, 1]) if np.all(np.diff(href[:, 0]) > 0) else \
+        ref_y = np.interp(ox, href[:, 0], href[:, 1]) if (href[1:, 0] > href[:-1, 0]).all() else \
             np.full(n, href[-1, 1])
         cor_lo, cor_hi = np.minimum(state.y, ref_y), np.maximum(state.y, ref_y)
-        in_corridor = ahead & (oy + rad + clear_e > cor_lo) & (oy - rad - clear_e < cor_hi)
+        in_corridor = ahead & (top + clear_e > cor_lo) & (bottom - clear_e < cor_hi)
         blocking = in_corridor & slow
         # Moving traffic in the way is followed, not swerved around. In the way means on a collision course: the
         # discs would overlap. A car in the next lane that only comes within the safety distance when the ego is
         # a little off its lane centre is kept clear by its ordinary constraint row; following it made the QP
         # buy metres of slack behind a car that is not ahead in the ego's lane.
-        on_course = ahead & (oy + rad + self.disc_radius > cor_lo) & (oy - rad - self.disc_radius < cor_hi)
+        on_course = ahead & (top + self.disc_radius > cor_lo) & (bottom - self.disc_radius < cor_hi)
         sides[on_course & ~slow] = FOLLOW
         # obstacles at a similar x that the ego cannot pass between form one cluster
         near_x = np.abs(ox[:, None] - ox[None, :]) < rad[:, None] + rad[None, :] + prm.length
@@ -162,24 +163,24 @@ class PassingSides:
                     label[j] = seed
                     members.append(int(j))
             mem = np.array(members)
-            lo_c, hi_c = float(np.min(oy[mem] - rad[mem])), float(np.max(oy[mem] + rad[mem]))
+            lo_c, hi_c = float(bottom[mem].min()), float(top[mem].max())
             centre = 0.5 * (lo_c + hi_c)
-            others = np.any(near_x[mem], axis=0)
+            others = near_x[mem].any(axis=0)
             others[mem] = False
             above, below = others & (oy > centre), others & (oy <= centre)
-            left_top = min(side_hi, float(np.min(oy[above] - rad[above], initial=np.inf)) - clear_e)
-            right_bottom = max(side_lo, float(np.max(oy[below] + rad[below], initial=-np.inf)) + clear_e)
+            left_top = min(side_hi, float(bottom[above].min(initial=np.inf)) - clear_e)
+            right_bottom = max(side_lo, float(top[below].max(initial=-np.inf)) + clear_e)
             room = {1: left_top - (hi_c + clear_e), -1: (lo_c - clear_e) - right_bottom}
             feasible = [sd for sd in (1, -1) if room[sd] >= 0.0]
             # the same room with moving traffic left out (of the cluster and of its sides): is a side closed
             # only while traffic passes?
             mem_s = mem[slow[mem]]
-            lo_s, hi_s = float(np.min(oy[mem_s] - rad[mem_s])), float(np.max(oy[mem_s] + rad[mem_s]))
-            still = np.any(near_x[mem_s], axis=0) & slow
+            lo_s, hi_s = float(bottom[mem_s].min()), float(top[mem_s].max())
+            still = near_x[mem_s].any(axis=0) & slow
             still[mem_s] = False
             s_above, s_below = still & (oy > centre), still & (oy <= centre)
-            s_top = min(side_hi, float(np.min(oy[s_above] - rad[s_above], initial=np.inf)) - clear_e)
-            s_bottom = max(side_lo, float(np.max(oy[s_below] + rad[s_below], initial=-np.inf)) + clear_e)
+            s_top = min(side_hi, float(bottom[s_above].min(initial=np.inf)) - clear_e)
+            s_bottom = max(side_lo, float(top[s_below].max(initial=-np.inf)) + clear_e)
             still_room = {1: s_top - (hi_s + clear_e), -1: (lo_s - clear_e) - s_bottom}
             opens_later = still_room[1] >= 0.0 or still_room[-1] >= 0.0
             # sides with room among what stands still: moving traffic beside them is left to the QP, which
@@ -187,7 +188,7 @@ class PassingSides:
             still_open = [sd for sd in (1, -1) if still_room[sd] >= 0.0]
             entries = [self._recall(float(ox[i]), float(oy[i]), ids[i], now) for i in members]
             remembered = [e.side for e in entries if e is not None]
-            ref_here = float(np.mean(ref_y[mem]))
+            ref_here = float(ref_y[mem].mean())
             side = 0
             kept = int(np.sign(sum(remembered))) if remembered else 0
             passable = feasible if rule == "commit" else [1, -1]  # the look-ahead's choice is the commit rule's
@@ -241,7 +242,7 @@ class PassingSides:
         if entry is None:
             entry = SideMemory(obstacle_id, 0.0, 0.0, 0.0, 0.0, side, now)
             self.memory.append(entry)
-        entry.x, entry.y, entry.vx, entry.vy = (float(v) for v in row[[0, 1, 3, 4]])
+        entry.x, entry.y, _radius, entry.vx, entry.vy = row.tolist()[:5]
         entry.side, entry.seen = side, now
 
     def _refused(self, ids: list[int | None], members: list[int], side: int) -> bool:
