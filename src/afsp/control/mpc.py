@@ -791,6 +791,12 @@ class LTVMPC:
             av[g[f"road{c}_s"]] = -left  # the slack relaxes a left corner downwards, a right one upwards
         av[g["road_s"]] = 1.0
         self._a_const = av
+        prm = self.params
+        # per body corner: its psi group in A, its rows, the corner's offsets along and across the body
+        # (f L/2, l W/2 as the road rows multiply them) and its side
+        self._corner_rows = [(g[f"road{c}_psi"], slice(self._r_road + c * h, self._r_road + (c + 1) * h),
+                              front * 0.5 * prm.length, left * 0.5 * prm.width, left)
+                             for c, (front, left) in enumerate(_CORNERS)]
 
         self._l0 = np.full(self._ncon, -_INF)
         self._u0 = np.full(self._ncon, _INF)
@@ -1208,7 +1214,8 @@ class LTVMPC:
         cp, spn = np.cos(psi + beta), np.sin(psi + beta)
         sb, cb = np.sin(beta), np.cos(beta)
         dbeta = 0.5 / np.cos(d) ** 2 / (1.0 + 0.25 * tan_d**2)
-        f = np.stack([v * cp, v * spn, v * sb / lr, a], axis=1)
+        f = np.empty((h, _NX))
+        f[:, 0], f[:, 1], f[:, 2], f[:, 3] = v * cp, v * spn, v * sb / lr, a
         jz = np.zeros((h, _NX, _NX))
         jz[:, 0, 2], jz[:, 0, 3] = -v * spn, cp
         jz[:, 1, 2], jz[:, 1, 3] = v * cp, spn
@@ -1297,13 +1304,10 @@ class LTVMPC:
         if m > 0 and obs.shape[0] > 0:
             n_obs = obs.shape[0]
             nx, ny, nt, rhs = self._obstacle_rows(zbar, obs, sides)
-            cx = np.zeros((h, m))
-            cy = np.zeros((h, m))
-            cpsi = np.zeros((h, m))
-            lb = np.full((h, m), -_INF)
-            cx[:, :n_obs], cy[:, :n_obs], cpsi[:, :n_obs], lb[:, :n_obs] = nx, ny, nt, rhs
-            av[g["obs_x"]], av[g["obs_y"]], av[g["obs_psi"]] = cx.ravel(), cy.ravel(), cpsi.ravel()
-            lo[self._r_obs : self._r_slk] = lb.ravel()
+            # written into the slots' (H, M) views of av and lo; the empty slots keep the constants' 0 and -inf
+            for name, values in (("obs_x", nx), ("obs_y", ny), ("obs_psi", nt)):
+                av[g[name]].reshape(h, m)[:, :n_obs] = values
+            lo[self._r_obs : self._r_slk].reshape(h, m)[:, :n_obs] = rhs
 
         # --- road edges on the body's corners (rows always present; +-inf bounds leave them inactive).
         # Corner lateral position y + f L/2 sin(psi) + l W/2 cos(psi), linearised in psi at the nominal.
@@ -1313,11 +1317,10 @@ class LTVMPC:
                 edge_lo = edge_hi = 0.5 * (road[0] + road[1])
             psi_n = zbar[1:, 2]
             sn, cn = np.sin(psi_n), np.cos(psi_n)
-            for c, (front, left) in enumerate(_CORNERS):
-                slope = front * 0.5 * prm.length * cn - left * 0.5 * prm.width * sn
-                offset = front * 0.5 * prm.length * sn + left * 0.5 * prm.width * cn - slope * psi_n
-                av[g[f"road{c}_psi"]] = slope
-                rows = slice(self._r_road + c * h, self._r_road + (c + 1) * h)
+            for group, rows, along, across, left in self._corner_rows:
+                slope = along * cn - across * sn
+                offset = along * sn + across * cn - slope * psi_n
+                av[group] = slope
                 if left > 0:
                     up[rows] = edge_hi - offset
                 else:
@@ -1344,8 +1347,8 @@ class LTVMPC:
         steer_ff = np.array(self._steer_feedforward(href[:h, 3]))
         q[self._iu_steer] = -2 * cfg.w_steer * steer_ff
         if u_prev is not None:
-            q[self._u(0, 0)] += -2 * cfg.w_accel_rate * u_prev.accel
-            q[self._u(0, 1)] += -2 * cfg.w_steer_rate * u_prev.steer
+            q[self._iu] += -2 * cfg.w_accel_rate * u_prev.accel
+            q[self._iu + 1] += -2 * cfg.w_steer_rate * u_prev.steer
 
         # The QP is solved in deviations d = x - xbar from the nominal (slacks: xbar = 0), so every variable
         # is O(1) wherever the car is on the map: 0.5 d'Pd + (q + P xbar)'d, l - A xbar <= A d <= u - A xbar.

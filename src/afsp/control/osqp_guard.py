@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import sys
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 import numpy as np
 
@@ -35,22 +33,34 @@ _depth = 0
 _saved_stdout: object = None
 
 
-@contextmanager
-def solver_output_to_stderr() -> Iterator[None]:
-    """Send what OSQP prints to stderr for the duration (module docstring). Nested and concurrent uses share
-    one swap, so the last one out puts the real stdout back."""
-    global _depth, _saved_stdout
-    with _lock:
-        if _depth == 0:
-            _saved_stdout, sys.stdout = sys.stdout, sys.stderr
-        _depth += 1
-    try:
-        yield
-    finally:
+class _StdoutToStderr:
+    """The swap of :func:`solver_output_to_stderr` (a class: it runs twice per MPC pass, where a generator-based
+    context manager's set-up was a few microseconds each time)."""
+
+    __slots__ = ()
+
+    def __enter__(self) -> None:
+        global _depth, _saved_stdout
+        with _lock:
+            if _depth == 0:
+                _saved_stdout, sys.stdout = sys.stdout, sys.stderr
+            _depth += 1
+
+    def __exit__(self, *exc: object) -> None:
+        global _depth, _saved_stdout
         with _lock:
             _depth -= 1
             if _depth == 0:
                 sys.stdout, _saved_stdout = _saved_stdout, None
+
+
+_SWAP = _StdoutToStderr()
+
+
+def solver_output_to_stderr() -> _StdoutToStderr:
+    """Send what OSQP prints to stderr for the duration of a ``with`` block (module docstring). Nested and
+    concurrent uses share one swap, so the last one out puts the real stdout back."""
+    return _SWAP
 
 
 def checked_update(solver: object, *, q: np.ndarray, l: np.ndarray, u: np.ndarray,  # noqa: E741
