@@ -13,6 +13,7 @@ seeded noise), whatever map the planner believed.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -172,7 +173,8 @@ def perceived_obstacles(objects: Sequence[ObjectState], scenario: Scenario, bias
     offsets = bias[np.arange(len(objects)) % len(bias)]
     if jitter > 0:  # one draw for all objects: the same numbers, in the same order, as one draw per object
         offsets = offsets + rng.normal(0.0, jitter, size=(len(objects), 2))
-    for obj, (dx, dy) in zip(objects, offsets, strict=True):
+    # plain floats: the same sums, without numpy scalars' overhead in every disc's arithmetic
+    for obj, (dx, dy) in zip(objects, offsets.tolist(), strict=True):
         x, y = obj.x + dx, obj.y + dy
         if obj.radius is None:
             scale = VEHICLE_INFLATION if obj.kind is ObjectKind.VEHICLE else 1.0
@@ -186,7 +188,7 @@ def perceived_obstacles(objects: Sequence[ObjectState], scenario: Scenario, bias
 
 def body_clearance(state: VehicleState, footprints, params: VehicleParams) -> float:
     """Distance [m] from the ego's covering discs to the nearest true obstacle footprint (0 when touching)."""
-    offsets, radius = params.footprint_circles()
+    offsets, radius = _ego_discs(params)
     c, s = math.cos(state.psi), math.sin(state.psi)
     best = math.inf
     for offset in offsets:
@@ -194,6 +196,13 @@ def body_clearance(state: VehicleState, footprints, params: VehicleParams) -> fl
         for f in footprints:
             best = min(best, f.distance(px, py) - radius)
     return max(best, 0.0) if best != math.inf else math.inf
+
+
+@functools.lru_cache(maxsize=16)
+def _ego_discs(params: VehicleParams) -> tuple[tuple[float, ...], float]:
+    """The ego's covering discs (offsets as plain floats, radius) per vehicle: the same numbers at every step."""
+    offsets, radius = params.footprint_circles()
+    return tuple(offsets.tolist()), radius
 
 
 def object_footprint(obj: ObjectState) -> Footprint:
@@ -206,8 +215,16 @@ def object_footprint(obj: ObjectState) -> Footprint:
 def clearances(states: np.ndarray, objects: Sequence[Sequence[ObjectState]], params: VehicleParams) -> np.ndarray:
     """(N,) :func:`body_clearance` of each ego state (rows x, y, psi, v) to the objects as they were at that same
     step: time-aligned, so a moving car is measured where it was, not where it started (inf with no objects)."""
-    return np.array([body_clearance(VehicleState(*row), [object_footprint(o) for o in step_objects], params)
-                     for row, step_objects in zip(states, objects, strict=True)])
+    out: list[float] = []
+    last: tuple | None = None
+    for row, step_objects in zip(states.tolist(), objects, strict=True):
+        step_objects = tuple(step_objects)
+        # a step where the ego and every object are as they were (a stall) has the step before's clearance
+        if last is None or last[0] != row or last[1] != step_objects:
+            last = (row, step_objects,
+                    body_clearance(VehicleState(*row), [object_footprint(o) for o in step_objects], params))
+        out.append(last[2])
+    return np.array(out)
 
 
 class _Period:
