@@ -3,11 +3,13 @@ world it simulates stays bitwise the one highway-env's own ``Road.step`` simulat
 
 from __future__ import annotations
 
+import math
 import struct
 from collections import Counter
 
 import numpy as np
 import pytest
+from highway_env import utils
 from highway_env.road.road import Road
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import RoadObject
@@ -134,3 +136,38 @@ def test_the_pre_check_answers_as_highway_envs(xy, size, heading, speed) -> None
     if expected:  # then highway-env finds the pair apart too
         intersecting, will_intersect, _ = body._is_colliding(other, dt)
         assert not intersecting and not will_intersect
+
+
+def _sat(body: RoadObject, other: RoadObject, dt: float) -> tuple[bool, bool]:
+    """highway-env's separating-axis answer on the polygons, without its spherical pre-check."""
+    intersecting, will_intersect, _ = utils.are_polygons_intersecting(body.polygon(), other.polygon(),
+                                                                      body.velocity * dt, other.velocity * dt)
+    return intersecting, will_intersect
+
+
+@settings(max_examples=300, deadline=None)
+@given(xy=st.lists(st.floats(-8.0, 8.0), min_size=2, max_size=2), size=st.lists(st.floats(0.2, 6.0), min_size=4,
+       max_size=4), headings=st.lists(st.floats(-3.2, 3.2), min_size=2, max_size=2),
+       speeds=st.lists(st.floats(0.0, 40.0), min_size=2, max_size=2), offset=st.floats(80.0, 300.0))
+def test_the_box_check_only_answers_apart_where_highway_env_does(xy, size, headings, speeds, offset) -> None:
+    # Boxes within a few metres of each other (most within the spherical pre-check), far from the origin as on a road
+    body = highway._sized(Vehicle(None, [offset, 0.0], headings[0], speeds[0]), size[0], size[1])
+    other = highway._sized(Vehicle(None, [offset + xy[0], xy[1]], headings[1], speeds[1]), size[2], size[3])
+    if highway._boxes_apart(body, other, 0.05):
+        assert _sat(body, other, 0.05) == (False, False)
+
+
+def test_the_box_check_answers_apart_for_a_clear_gap_and_not_for_a_touch() -> None:
+    # Two 4 x 2 m cars side by side, centres 3 m apart across: a 1 m gap, inside the spherical pre-check's reach
+    ego = highway._sized(Vehicle(None, [100.0, 0.0], 0.0, 10.0), 4.0, 2.0)
+    beside = highway._sized(Vehicle(None, [100.0, 3.0], 0.0, 0.0), 4.0, 2.0)
+    assert not highway._far_apart(ego, beside, 0.05)
+    assert highway._boxes_apart(ego, beside, 0.05)
+    # 2 m across: the long sides touch
+    touching = highway._sized(Vehicle(None, [100.0, 2.0], 0.0, 0.0), 4.0, 2.0)
+    assert not highway._boxes_apart(ego, touching, 0.05)
+    ahead = highway._sized(Vehicle(None, [104.3, 0.0], 0.0, 0.0), 4.0, 2.0)  # 0.3 m ahead; 10 m/s x 0.05 s = 0.5 m
+    assert _sat(ego, ahead, 0.05) == (False, True)
+    assert not highway._boxes_apart(ego, ahead, 0.05)
+    rotated = highway._sized(Vehicle(None, [100.0, 3.5], math.pi / 2, 0.0), 4.0, 2.0)  # across, 0.5 m clear
+    assert highway._boxes_apart(ego, rotated, 0.05) and _sat(ego, rotated, 0.05) == (False, False)

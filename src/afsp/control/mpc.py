@@ -1129,14 +1129,8 @@ class LTVMPC:
                 self._solver.update_settings(time_limit=budget)
                 self._osqp_time_limit = budget
             with solver_output_to_stderr():
-                if self._osqp:
-                    # the extension's own solve: the wrapper's adds a namespace of every info field per call
-                    ext = self._solver._solver
-                    ext.solve()
-                    info, res_x, res_y = ext.info, ext.solution.x, ext.solution.y
-                else:
-                    res = self._solver.solve(raise_error=False)
-                    info, res_x, res_y = res.info, res.x, res.y
+                res = self._solver.solve(raise_error=False)
+            info, res_x, res_y = res.info, res.x, res.y
             status, status_val, iters = info.status, info.status_val, info.iter
             if self._osqp:
                 self._duals = (None if res_y is None else res_y.copy(), self._solver._solver.get_settings().rho)

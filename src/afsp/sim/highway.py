@@ -140,6 +140,40 @@ def _far_apart(body: RoadObject, other: RoadObject, dt: float) -> bool:
     return math.sqrt(offset.dot(offset)) > (body.diagonal + other.diagonal) / 2 + body.speed * dt
 
 
+_SAT_MARGIN = 1e-6
+"""[m] How far apart :func:`_boxes_apart` needs the boxes on one axis: far above the rounding of either computation
+(positions of a few hundred metres), far below any gap that matters."""
+
+
+def _boxes_apart(body: RoadObject, other: RoadObject, dt: float) -> bool:
+    """True when one of the four edge normals of the two boxes separates them by more than ``_SAT_MARGIN`` even with
+    ``body``'s interval stretched by the relative displacement over ``dt``: then highway-env's separating-axis test
+    (``utils.are_polygons_intersecting``, which ``RoadObject._is_colliding`` runs on the polygons) finds that axis too
+    and answers neither intersecting nor about to. The same projections in closed form on floats (a box's interval
+    on an axis is its centre's projection +- its half extents' projections), where highway-env builds and projects
+    polygons with numpy for every pair within the spherical pre-check: cars passing a few metres apart."""
+    ax, ay = body.position.tolist()
+    bx, by = other.position.tolist()
+    ca, sa = math.cos(body.heading), math.sin(body.heading)
+    cb, sb = math.cos(other.heading), math.sin(other.heading)
+    dvx = (body.speed * ca - other.speed * cb) * dt  # displacement of body relative to other
+    dvy = (body.speed * sa - other.speed * sb) * dt
+    hla, hwa, hlb, hwb = body.LENGTH / 2, body.WIDTH / 2, other.LENGTH / 2, other.WIDTH / 2
+    for nx, ny in ((ca, sa), (-sa, ca), (cb, sb), (-sb, cb)):
+        ra = hla * abs(ca * nx + sa * ny) + hwa * abs(ca * ny - sa * nx)
+        rb = hlb * abs(cb * nx + sb * ny) + hwb * abs(cb * ny - sb * nx)
+        pa, pb = ax * nx + ay * ny, bx * nx + by * ny
+        min_a, max_a, min_b, max_b = pa - ra, pa + ra, pb - rb, pb + rb
+        shift = nx * dvx + ny * dvy
+        if shift < 0:
+            min_a += shift
+        else:
+            max_a += shift
+        if (min_b - max_a if min_a < min_b else min_a - max_b) > _SAT_MARGIN:
+            return True
+    return False
+
+
 class _SettlingRoad(Road):
     """highway-env's ``Road.step`` without the work whose outcome is already known; the outcome is the same.
 
@@ -150,7 +184,8 @@ class _SettlingRoad(Road):
       always stepped.)
     - A pair that ``_is_colliding`` found neither intersecting nor about to is not checked again until one of
       the two bodies moves (a parked car and a cone beside it, every step of a run); ``handle_collisions`` does
-      nothing for such a pair.
+      nothing for such a pair. A pair within the spherical pre-check that one box's edge normal separates by a
+      clear margin (:func:`_boxes_apart`) is such a pair too, found without building the polygons.
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
@@ -179,7 +214,7 @@ class _SettlingRoad(Road):
                 state = (shapes[pair[0]], shapes[pair[1]])
                 if self._apart.get(pair) == state:
                     continue
-                if _far_apart(vehicle, other, dt):
+                if _far_apart(vehicle, other, dt) or _boxes_apart(vehicle, other, dt):
                     self._apart[pair] = state
                     continue
                 intersecting, will_intersect, _ = vehicle._is_colliding(other, dt)
