@@ -1130,14 +1130,13 @@ class LTVMPC:
                 self._osqp_time_limit = budget
             with solver_output_to_stderr():
                 res = self._solver.solve(raise_error=False)
-            info, res_x, res_y = res.info, res.x, res.y
-            status, status_val, iters = info.status, info.status_val, info.iter
+            status, status_val, iters = res.info.status, res.info.status_val, res.info.iter
             if self._osqp:
-                self._duals = (None if res_y is None else res_y.copy(), self._solver._solver.get_settings().rho)
-            x = None if res_x is None else res_x + self._xbar
+                self._duals = (None if res.y is None else res.y.copy(), self._solver._solver.get_settings().rho)
+            x = None if res.x is None else res.x + self._xbar
             if status_val not in _ACCEPTED or x is None or not np.isfinite(x).all():
                 return status, status_val, iters, x, math.inf
-            objective = float(info.obj_val) + self._objective_offset
+            objective = float(res.info.obj_val) + self._objective_offset
             ubar = x[self._iu : self._is].reshape(self._h, _NU).copy()
         return status, status_val, iters, x, objective
 

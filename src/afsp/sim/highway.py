@@ -49,6 +49,7 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 from highway_env.road.lane import LineType, StraightLane  # noqa: E402
 from highway_env.road.road import Road, RoadNetwork  # noqa: E402
+from highway_env.utils import wrap_to_pi  # noqa: E402
 from highway_env.vehicle.behavior import IDMVehicle  # noqa: E402
 from highway_env.vehicle.kinematics import Vehicle  # noqa: E402
 from highway_env.vehicle.objects import Obstacle as HighwayObstacle  # noqa: E402
@@ -138,6 +139,26 @@ def _far_apart(body: RoadObject, other: RoadObject, dt: float) -> bool:
     "neither intersecting nor about to"."""
     offset = other.position - body.position
     return math.sqrt(offset.dot(offset)) > (body.diagonal + other.diagonal) / 2 + body.speed * dt
+
+
+class _StraightNetwork(RoadNetwork):
+    """highway-env's ``RoadNetwork`` whose closest-lane search (every vehicle's ``on_state_update``, each sub-step)
+    does ``StraightLane.distance_with_heading``'s arithmetic inline, the same numpy calls in the same order, without
+    its four method calls per lane; any other lane, or no heading, goes to highway-env's own search."""
+
+    def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None) -> Any:
+        indexes, distances = [], []
+        for _from, to_dict in self.graph.items():
+            for _to, lanes in to_dict.items():
+                for _id, lane in enumerate(lanes):
+                    if heading is None or type(lane) is not StraightLane:
+                        return super().get_closest_lane_index(position, heading)
+                    delta = position - lane.start
+                    s, r = float(np.dot(delta, lane.direction)), float(np.dot(delta, lane.direction_lateral))
+                    angle = np.abs(wrap_to_pi(heading - lane.heading))
+                    distances.append(abs(r) + max(s - lane.length, 0) + max(0 - s, 0) + 1.0 * angle)
+                    indexes.append((_from, _to, _id))
+        return indexes[int(np.argmin(distances))]
 
 
 _SAT_MARGIN = 1e-6
@@ -280,7 +301,7 @@ class HighwaySimulator:
 
     def _network(self, scenario: Scenario) -> RoadNetwork:
         road, margin = scenario.road, self.config.road_margin
-        network = RoadNetwork()
+        network = _StraightNetwork()
         for j in range(road.lanes):
             # Our lane j's left edge (towards +y) is highway-env's side 0 (smaller y there); each inner
             # boundary is drawn once, as the striped right edge of the lane above it.
