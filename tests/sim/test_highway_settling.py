@@ -10,7 +10,7 @@ from collections import Counter
 import numpy as np
 import pytest
 from highway_env import utils
-from highway_env.road.road import Road
+from highway_env.road.road import Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import RoadObject
 from hypothesis import HealthCheck, example, given, settings
@@ -171,3 +171,16 @@ def test_the_box_check_answers_apart_for_a_clear_gap_and_not_for_a_touch() -> No
     assert not highway._boxes_apart(ego, ahead, 0.05)
     rotated = highway._sized(Vehicle(None, [100.0, 3.5], math.pi / 2, 0.0), 4.0, 2.0)  # across, 0.5 m clear
     assert highway._boxes_apart(ego, rotated, 0.05) and _sat(ego, rotated, 0.05) == (False, False)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(x=st.floats(-20.0, 150.0), y=st.floats(-12.0, 3.0), heading=st.one_of(st.none(), st.floats(-7.0, 7.0)))
+def test_the_closest_lane_is_highway_envs(make_scenario, x, y, heading) -> None:
+    # The backend's three-lane network against highway-env's own search on the same lanes (positions in its frame)
+    sim = HighwaySimulator()
+    sim.reset(make_scenario([]), seed=0)
+    network = sim.ego_vehicle.road.network
+    assert type(network) is not RoadNetwork
+    position = np.array([x, y])
+    assert network.get_closest_lane_index(position, heading) == RoadNetwork.get_closest_lane_index(
+        network, position, heading)
