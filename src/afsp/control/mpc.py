@@ -1147,7 +1147,7 @@ class LTVMPC:
             return np.zeros((0, 5)), []
         arr = np.array([[o.x, o.y, o.radius, o.vx, o.vy] for o in obstacles], dtype=float)
         ids = [o.obstacle_id for o in obstacles]
-        finite = np.flatnonzero(np.all(np.isfinite(arr), axis=1))
+        finite = np.flatnonzero(np.isfinite(arr).all(axis=1))
         if finite.size > self._m:
             if not self._warned_obstacles:
                 logger.info("more obstacles than MPC slots; keeping the nearest",
@@ -1369,21 +1369,18 @@ class LTVMPC:
     def _project_inputs(self, raw: np.ndarray, u_prev: Control | None) -> np.ndarray:
         """Clip the plan into the hard bounds and rate limits (removes OSQP's ~eps_abs residuals)."""
         prm, cfg = self.params, self.config
-        lo = (prm.accel_min, -prm.steer_max)
-        hi = (prm.accel_max, prm.steer_max)
-        rate = (prm.jerk_max, prm.steer_rate_max)
+        a_lo, a_hi, d_lo, d_hi = prm.accel_min, prm.accel_max, -prm.steer_max, prm.steer_max
         rows = []
         prev = None if u_prev is None else (u_prev.accel, u_prev.steer)
         # plain floats: 15 x 2 values, where numpy's per-call overhead was most of the time
-        for k, row in enumerate(raw.tolist()):
-            period = cfg.control_period if k == 0 else cfg.dt
-            cur = []
-            for j in range(_NU):
-                lo_j, hi_j = lo[j], hi[j]
-                if prev is not None:
-                    step = rate[j] * period
-                    lo_j, hi_j = max(lo_j, prev[j] - step), min(hi_j, prev[j] + step)
-                cur.append(min(max(row[j], lo_j), hi_j))
+        for k, (accel, steer) in enumerate(raw.tolist()):
+            if prev is None:
+                cur = (min(max(accel, a_lo), a_hi), min(max(steer, d_lo), d_hi))
+            else:
+                period = cfg.control_period if k == 0 else cfg.dt
+                step_a, step_d = prm.jerk_max * period, prm.steer_rate_max * period
+                cur = (min(max(accel, max(a_lo, prev[0] - step_a)), min(a_hi, prev[0] + step_a)),
+                       min(max(steer, max(d_lo, prev[1] - step_d)), min(d_hi, prev[1] + step_d)))
             rows.append(cur)
             prev = cur
         return np.array(rows, dtype=float).reshape(raw.shape)
