@@ -42,8 +42,9 @@ def test_the_steer_feed_forward_is_steer_for_curvature_of_each_value() -> None:
     params = VehicleParams()
     mpc = LTVMPC(params)
     kappas = np.array([0.0, -0.0, 0.01, 0.01, -0.05, 0.3, 0.0, -0.0])
-    for _ in range(2):  # the second time from the kept values
-        got = mpc._steer_feedforward(kappas)
-        expected = [steer_for_curvature(k, params) for k in kappas.tolist()]
+    flipped = -kappas  # the same values but for the zeros' and the others' signs
+    for values in (kappas, kappas, flipped, kappas, flipped[::-1]):  # repeats come from the kept values
+        got = list(mpc._steer_feedforward(values))
+        expected = [steer_for_curvature(k, params) for k in values.tolist()]
         assert got == expected
         assert [math.copysign(1.0, g) for g in got] == [math.copysign(1.0, e) for e in expected]

@@ -615,6 +615,7 @@ class LTVMPC:
         self._last_rollout: tuple[bytes, np.ndarray] | None = None
         self._step_index = np.arange(h)[:, None]
         self._steer_ff: dict[object, float] = {}
+        self._steer_ff_last: tuple[bytes, tuple[float, ...]] = (b"", ())
         self._objective_offset = 0.0
         self._build_cost_constants()
         self._osqp = cfg.qp_solver == "osqp"
@@ -863,7 +864,7 @@ class LTVMPC:
         if road_now is not None:
             road_now = _check_road(road_now, "road")
         st = np.array([state.x, state.y, state.psi, state.v], dtype=float)
-        if not np.all(np.isfinite(st)) or not np.all(np.isfinite(ref)):
+        if not np.isfinite(st).all() or not np.isfinite(ref).all():
             return self._fallback(state, u_prev, "non-finite state or reference", t_start, 0.0)
         try:
             decel = -self.params.accel_min if self.config.reachable_reference else math.inf
@@ -937,7 +938,7 @@ class LTVMPC:
         reason = ""
         if not accepted:
             reason = f"osqp status: {status}"
-        elif x is None or not np.all(np.isfinite(x)):
+        elif x is None or not np.isfinite(x).all():
             reason = "osqp returned a non-finite solution"
         elif solve_ms > self.config.time_limit * 1e3:
             reason = f"time limit exceeded ({solve_ms:.2f} ms)"
@@ -1168,9 +1169,14 @@ class LTVMPC:
         idx = np.minimum(((elapsed + np.arange(h) * dt) / dt + 1e-9).astype(int), h - 1)
         return self._plan_inputs[idx].copy()
 
-    def _steer_feedforward(self, kappas: np.ndarray) -> list[float]:
+    def _steer_feedforward(self, kappas: np.ndarray) -> tuple[float, ...]:
         """:func:`steer_for_curvature` of each curvature, remembered per value (the horizon asks for 15 a pass,
-        mostly the same few: a lane's reference has one). A zero is keyed with its sign, which the result keeps."""
+        mostly the same few: a lane's reference has one), and the last answer for the same bytes (each pass and
+        side trial of a step asks again; a lane's every step). A zero is keyed with its sign, which the result
+        keeps."""
+        raw = kappas.tobytes()
+        if self._steer_ff_last[0] == raw:
+            return self._steer_ff_last[1]
         cache = self._steer_ff
         if len(cache) > 4096:
             cache.clear()
@@ -1181,7 +1187,8 @@ class LTVMPC:
             if steer is None:
                 steer = cache[key] = steer_for_curvature(kp, self.params)
             out.append(steer)
-        return out
+        self._steer_ff_last = (raw, tuple(out))
+        return self._steer_ff_last[1]
 
     def _rollout(self, state: VehicleState, inputs: np.ndarray) -> np.ndarray:
         """(H+1, 4) states from ``state`` under ``inputs``, read-only. The last one is kept, keyed by the start's
@@ -1240,16 +1247,16 @@ class LTVMPC:
         rxs, rys, dn = rx[pick], ry[pick], dist[pick]
         off = self._disc_offsets[j]
         degenerate = dn < 1e-6
-        if np.any(degenerate):  # disc centred on the obstacle: push back along the heading
+        if degenerate.any():  # disc centred on the obstacle: push back along the heading
             rxs = np.where(degenerate, -ca[:, None], rxs)
             rys = np.where(degenerate, -sa[:, None], rys)
             dn = np.where(degenerate, 1.0, dn)
         follow = (sides == FOLLOW)[None, :] & (rxs < 0.0)
-        if np.any(follow):  # behind a followed obstacle: the normal points straight back
+        if follow.any():  # behind a followed obstacle: the normal points straight back
             rys = np.where(follow, 0.0, rys)
             dn = np.where(follow, np.abs(rxs), dn)
         committed = np.abs(sides) == 1
-        if np.any(committed):
+        if committed.any():
             # tangent to the inflated disc on the committed side: the lateral offset is floored at the
             # clearance, so behind the obstacle the normal leans to that side and beside it is lateral
             clear = obs[:, 2] + self._disc_radius + cfg.safety_distance
@@ -1260,7 +1267,7 @@ class LTVMPC:
         nx, ny = rxs / dn, rys / dn
         standoff = np.zeros((h, n_obs))
         waiting = self._sides.waiting
-        if cfg.wait_standoff > 0 and waiting.shape[0] == n_obs and np.any(waiting):
+        if cfg.wait_standoff > 0 and waiting.shape[0] == n_obs and waiting.any():
             standoff = np.where(follow & waiting[None, :], cfg.wait_standoff, 0.0)
         # disc centre c = p + off * e(psi) ~ cbar + (p - pbar) + off * t(psibar) * (psi - psibar)
         nt = off * (-nx * sa[:, None] + ny * ca[:, None])
