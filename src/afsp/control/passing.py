@@ -140,6 +140,8 @@ class PassingSides:
         # buy metres of slack behind a car that is not ahead in the ego's lane.
         on_course = ahead & (top + self.disc_radius > cor_lo) & (bottom - self.disc_radius < cor_hi)
         sides[on_course & ~slow] = FOLLOW
+        if not blocking.any():  # the clusters below are only formed around what blocks the corridor
+            return sides
         # obstacles at a similar x that the ego cannot pass between form one cluster
         near_x = np.abs(ox[:, None] - ox[None, :]) < rad[:, None] + rad[None, :] + prm.length
         near_x &= ahead[:, None] & ahead[None, :]
