@@ -7,7 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from afsp.control import LTVMPC, VehicleParams, steer_for_curvature
+import afsp.control.mpc as mpc_module
+from afsp.control import LTVMPC, VehicleParams, lane_keeping_reference, steer_for_curvature
+from afsp.control.mpc import horizon_reference
+from afsp.scenario import Reference
 from afsp.scenario.state import VehicleState
 from afsp.sim.bicycle import bicycle_step
 
@@ -48,3 +51,25 @@ def test_the_steer_feed_forward_is_steer_for_curvature_of_each_value() -> None:
         expected = [steer_for_curvature(k, params) for k in values.tolist()]
         assert got == expected
         assert [math.copysign(1.0, g) for g in got] == [math.copysign(1.0, e) for e in expected]
+
+
+def _references() -> list[Reference]:
+    x = np.linspace(0.0, 40.0, 81)
+    ramp = np.interp(x, [0.0, 20.0, 40.0], [4.2, 2.0, 2.0])
+    return [
+        lane_keeping_reference(VehicleState(3.3, 3.0, 0.0, 4.2), 3.0, 4.2),  # four constant columns
+        Reference.from_columns(x, 3.0, 0.0, 0.0, ramp),  # a varying speed
+        Reference.from_columns(x, np.where(x < 15.0, 0.0, -0.0), -0.0, -0.0, 4.2),  # zeros with a negative sign
+        Reference.from_columns(x, -0.0, 0.0, np.where(x < 15.0, -0.0, 0.0), 4.2),
+        Reference.from_columns(x, 0.1 * np.sin(x / 5.0), np.arctan(0.02 * np.cos(x / 5.0)), 0.0, 3.0),
+    ]
+
+
+def test_constant_columns_give_the_interpolation_of_the_general_path(monkeypatch) -> None:
+    state = VehicleState(5.0, 2.6, 0.05, 4.0)
+    fast = [horizon_reference(state, ref, 15, 0.2, speed_cap=cap) for ref in _references() for cap in (math.inf, 3.1)]
+    monkeypatch.setattr(mpc_module, "_constant", lambda values: None)  # every column interpolated
+    monkeypatch.setattr(mpc_module, "_lists_cache", None)
+    slow = [horizon_reference(state, ref, 15, 0.2, speed_cap=cap) for ref in _references() for cap in (math.inf, 3.1)]
+    for a, b in zip(fast, slow, strict=True):
+        assert a.tobytes() == b.tobytes()  # bitwise, the sign of every zero included

@@ -439,13 +439,26 @@ def _reference_geometry(ref: np.ndarray) -> tuple:
     return out
 
 
-def _reference_lists(ref: np.ndarray, s_nodes: np.ndarray) -> tuple[list[float], list[float]]:
-    """Arc length and speed at the nodes as Python lists (kept with the cached geometry)."""
+def _constant(values: np.ndarray) -> float | None:
+    """The value every entry of ``values`` has, if they all have one and it is no zero with a negative sign among
+    them: ``np.interp`` (and :func:`_interp_one`) of such a column is that value at every point (a zero slope times
+    the offset, plus the value), so it need not be interpolated."""
+    first = float(values[0])
+    if (values == first).all() and (first != 0.0 or not np.signbit(values).any()):
+        return first
+    return None
+
+
+def _reference_lists(ref: np.ndarray, s_nodes: np.ndarray, psi_nodes: np.ndarray) -> tuple:
+    """Arc length and speed at the nodes as Python lists and the constant of each column of the horizon reference
+    (x, y, psi, kappa, v; None where it varies), kept with the cached geometry: a lane's reference has four
+    constant columns, most references a constant speed."""
     global _lists_cache
     cached = _lists_cache
     if cached is not None and cached[0] is s_nodes:
         return cached[1]
-    out = (s_nodes.tolist(), ref[:, 4].tolist())
+    consts = tuple(_constant(values) for values in (ref[:, 0], ref[:, 1], psi_nodes, ref[:, 3], ref[:, 4]))
+    out = (s_nodes.tolist(), ref[:, 4].tolist(), consts)
     _lists_cache = (s_nodes, out)
     return out
 
@@ -488,10 +501,11 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
     s = s_nodes[i] + t[i] * seg_len[i]
 
     s_end = s_nodes[-1]
-    s_list, v_list = _reference_lists(ref, s_nodes)
+    s_list, v_list, consts = _reference_lists(ref, s_nodes, psi_nodes)
+    v_const = consts[4]
     s_k = [float(s)]
     for k in range(horizon):
-        v_here = min(_interp_one(s_k[k], s_list, v_list), speed_cap)
+        v_here = min(_interp_one(s_k[k], s_list, v_list) if v_const is None else v_const, speed_cap)
         s_k.append(s_k[k] + max(v_here, 0.0) * dt)
     if decel < math.inf:
         v0 = max(state.v, 0.0)
@@ -507,7 +521,7 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
     s_k = np.array(s_k)
     out = np.empty((horizon + 1, 5))
     for col, values in ((0, ref[:, 0]), (1, ref[:, 1]), (2, psi_nodes), (3, ref[:, 3]), (4, ref[:, 4])):
-        out[:, col] = np.interp(s_k, s_nodes, values)
+        out[:, col] = np.interp(s_k, s_nodes, values) if consts[col] is None else consts[col]
     beyond = np.maximum(s_k - s_end, 0.0)
     out[:, 0] += beyond * math.cos(psi_nodes[-1])
     out[:, 1] += beyond * math.sin(psi_nodes[-1])
