@@ -78,6 +78,7 @@ from __future__ import annotations
 import bisect
 import logging
 import math
+import struct
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -92,13 +93,14 @@ from afsp.control.piqp_backend import PiqpQP
 from afsp.control.vehicle import VehicleParams, steer_for_curvature
 from afsp.scenario.reference import Reference
 from afsp.scenario.state import Control, VehicleState
-from afsp.sim.bicycle import bicycle_step as euler_step
+from afsp.sim.bicycle import bicycle_rollout
 
 __all__ = ["FOLLOW", "LTVMPC", "MPCConfig", "MPCSolution", "ObstacleCircle", "circles_for_box", "horizon_reference"]
 
 logger = logging.getLogger(__name__)
 
 _INF = np.inf
+_STATE_BYTES = struct.Struct("<4d").pack
 _NX = 4
 _NU = 2
 _CORNERS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
@@ -306,6 +308,11 @@ class MPCConfig:
             raise ValueError(f"--mpc-side: expected one of {', '.join(SIDE_RULES)}, got {self.side_rule!r}")
 
 
+def _clip(value: float, lo: float, hi: float) -> float:
+    """``float(np.clip(value, lo, hi))`` for one float with lo <= hi (NaN stays NaN), without numpy's overhead."""
+    return min(max(value, lo), hi)
+
+
 def _check_road(road: object, name: str) -> tuple[float, float]:
     """Validate road edges given as (y_min, y_max) [m] and return them as floats."""
     try:
@@ -432,13 +439,26 @@ def _reference_geometry(ref: np.ndarray) -> tuple:
     return out
 
 
-def _reference_lists(ref: np.ndarray, s_nodes: np.ndarray) -> tuple[list[float], list[float]]:
-    """Arc length and speed at the nodes as Python lists (kept with the cached geometry)."""
+def _constant(values: np.ndarray) -> float | None:
+    """The value every entry of ``values`` has, if they all have one and it is no zero with a negative sign among
+    them: ``np.interp`` (and :func:`_interp_one`) of such a column is that value at every point (a zero slope times
+    the offset, plus the value), so it need not be interpolated."""
+    first = float(values[0])
+    if (values == first).all() and (first != 0.0 or not np.signbit(values).any()):
+        return first
+    return None
+
+
+def _reference_lists(ref: np.ndarray, s_nodes: np.ndarray, psi_nodes: np.ndarray) -> tuple:
+    """Arc length and speed at the nodes as Python lists and the constant of each column of the horizon reference
+    (x, y, psi, kappa, v; None where it varies), kept with the cached geometry: a lane's reference has four
+    constant columns, most references a constant speed."""
     global _lists_cache
     cached = _lists_cache
     if cached is not None and cached[0] is s_nodes:
         return cached[1]
-    out = (s_nodes.tolist(), ref[:, 4].tolist())
+    consts = tuple(_constant(values) for values in (ref[:, 0], ref[:, 1], psi_nodes, ref[:, 3], ref[:, 4]))
+    out = (s_nodes.tolist(), ref[:, 4].tolist(), consts)
     _lists_cache = (s_nodes, out)
     return out
 
@@ -481,10 +501,11 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
     s = s_nodes[i] + t[i] * seg_len[i]
 
     s_end = s_nodes[-1]
-    s_list, v_list = _reference_lists(ref, s_nodes)
+    s_list, v_list, consts = _reference_lists(ref, s_nodes, psi_nodes)
+    v_const = consts[4]
     s_k = [float(s)]
     for k in range(horizon):
-        v_here = min(_interp_one(s_k[k], s_list, v_list), speed_cap)
+        v_here = min(_interp_one(s_k[k], s_list, v_list) if v_const is None else v_const, speed_cap)
         s_k.append(s_k[k] + max(v_here, 0.0) * dt)
     if decel < math.inf:
         v0 = max(state.v, 0.0)
@@ -500,7 +521,7 @@ def horizon_reference(state: VehicleState, reference: Reference, horizon: int, d
     s_k = np.array(s_k)
     out = np.empty((horizon + 1, 5))
     for col, values in ((0, ref[:, 0]), (1, ref[:, 1]), (2, psi_nodes), (3, ref[:, 3]), (4, ref[:, 4])):
-        out[:, col] = np.interp(s_k, s_nodes, values)
+        out[:, col] = np.interp(s_k, s_nodes, values) if consts[col] is None else consts[col]
     beyond = np.maximum(s_k - s_end, 0.0)
     out[:, 0] += beyond * math.cos(psi_nodes[-1])
     out[:, 1] += beyond * math.sin(psi_nodes[-1])
@@ -605,6 +626,10 @@ class LTVMPC:
         self._a_rows = self._A0.indices.astype(np.intp)
         self._a_cols = np.repeat(np.arange(self._nvar), np.diff(self._A0.indptr))
         self._xbar = np.zeros(self._nvar)
+        self._last_rollout: tuple[bytes, np.ndarray] | None = None
+        self._step_index = np.arange(h)[:, None]
+        self._steer_ff: dict[object, float] = {}
+        self._steer_ff_last: tuple[bytes, tuple[float, ...]] = (b"", ())
         self._objective_offset = 0.0
         self._build_cost_constants()
         self._osqp = cfg.qp_solver == "osqp"
@@ -781,6 +806,12 @@ class LTVMPC:
             av[g[f"road{c}_s"]] = -left  # the slack relaxes a left corner downwards, a right one upwards
         av[g["road_s"]] = 1.0
         self._a_const = av
+        prm = self.params
+        # per body corner: its psi group in A, its rows, the corner's offsets along and across the body
+        # (f L/2, l W/2 as the road rows multiply them) and its side
+        self._corner_rows = [(g[f"road{c}_psi"], slice(self._r_road + c * h, self._r_road + (c + 1) * h),
+                              front * 0.5 * prm.length, left * 0.5 * prm.width, left)
+                             for c, (front, left) in enumerate(_CORNERS)]
 
         self._l0 = np.full(self._ncon, -_INF)
         self._u0 = np.full(self._ncon, _INF)
@@ -839,16 +870,15 @@ class LTVMPC:
             self._plan_age += 1
         u_prev = previous_control if previous_control is not None else self._last_command
         if u_prev is not None:
-            u_prev = Control(
-                accel=float(np.clip(u_prev.accel, self.params.accel_min, self.params.accel_max)),
-                steer=float(np.clip(u_prev.steer, -self.params.steer_max, self.params.steer_max)),
-            )
+            prm = self.params
+            u_prev = Control(accel=_clip(float(u_prev.accel), prm.accel_min, prm.accel_max),
+                             steer=_clip(float(u_prev.steer), -prm.steer_max, prm.steer_max))
         ref = _validate_reference(reference)
         road_now = road if road is not None else self.config.road
         if road_now is not None:
             road_now = _check_road(road_now, "road")
         st = np.array([state.x, state.y, state.psi, state.v], dtype=float)
-        if not np.all(np.isfinite(st)) or not np.all(np.isfinite(ref)):
+        if not np.isfinite(st).all() or not np.isfinite(ref).all():
             return self._fallback(state, u_prev, "non-finite state or reference", t_start, 0.0)
         try:
             decel = -self.params.accel_min if self.config.reachable_reference else math.inf
@@ -922,7 +952,7 @@ class LTVMPC:
         reason = ""
         if not accepted:
             reason = f"osqp status: {status}"
-        elif x is None or not np.all(np.isfinite(x)):
+        elif x is None or not np.isfinite(x).all():
             reason = "osqp returned a non-finite solution"
         elif solve_ms > self.config.time_limit * 1e3:
             reason = f"time limit exceeded ({solve_ms:.2f} ms)"
@@ -957,7 +987,7 @@ class LTVMPC:
         cmd = Control(accel=float(inputs[0, 0]), steer=float(inputs[0, 1]))
         self._last_command = cmd
         return MPCSolution(
-            accel=cmd.accel, steer=cmd.steer, predicted=self._rollout(state, inputs), inputs=inputs,
+            accel=cmd.accel, steer=cmd.steer, predicted=self._rollout(state, inputs).copy(), inputs=inputs,
             status=status, solve_ms=solve_ms, used_fallback=False, reason=reason, iterations=int(iters),
             total_ms=(time.perf_counter() - t_start) * 1e3, reference=href,
         )
@@ -1060,7 +1090,7 @@ class LTVMPC:
 
     def _cost_constant(self, href: np.ndarray, u_prev: Control | None) -> float:
         """The cost's part that the QP's objective 0.5 x'Px + q'x leaves out (the reference's own squares)."""
-        cfg, prm, wk = self.config, self.params, self._wk
+        cfg, wk = self.config, self._wk
         pr = href[1:]
         c_r, s_r = np.cos(pr[:, 2]), np.sin(pr[:, 2])
         w_lat, w_lon = cfg.w_s * wk, cfg.w_s * cfg.longitudinal_factor * wk
@@ -1069,7 +1099,7 @@ class LTVMPC:
         qyy = w_lon * s_r**2 + w_lat * c_r**2
         out = float(np.sum(qxx * pr[:, 0] ** 2 + 2 * qxy * pr[:, 0] * pr[:, 1] + qyy * pr[:, 1] ** 2))
         out += float(np.sum(wk * (cfg.w_psi * pr[:, 2] ** 2 + cfg.w_u * pr[:, 4] ** 2)))
-        steer_ff = np.array([steer_for_curvature(float(kp), prm) for kp in href[: self._h, 3]])
+        steer_ff = np.array(self._steer_feedforward(href[: self._h, 3]))
         out += cfg.w_steer * float(np.sum(steer_ff**2))
         if u_prev is not None:
             out += cfg.w_accel_rate * u_prev.accel**2 + cfg.w_steer_rate * u_prev.steer**2
@@ -1119,7 +1149,7 @@ class LTVMPC:
             if self._osqp:
                 self._duals = (None if res.y is None else res.y.copy(), self._solver._solver.get_settings().rho)
             x = None if res.x is None else res.x + self._xbar
-            if status_val not in _ACCEPTED or x is None or not np.all(np.isfinite(x)):
+            if status_val not in _ACCEPTED or x is None or not np.isfinite(x).all():
                 return status, status_val, iters, x, math.inf
             objective = float(res.info.obj_val) + self._objective_offset
             ubar = x[self._iu : self._is].reshape(self._h, _NU).copy()
@@ -1132,7 +1162,7 @@ class LTVMPC:
             return np.zeros((0, 5)), []
         arr = np.array([[o.x, o.y, o.radius, o.vx, o.vy] for o in obstacles], dtype=float)
         ids = [o.obstacle_id for o in obstacles]
-        finite = np.flatnonzero(np.all(np.isfinite(arr), axis=1))
+        finite = np.flatnonzero(np.isfinite(arr).all(axis=1))
         if finite.size > self._m:
             if not self._warned_obstacles:
                 logger.info("more obstacles than MPC slots; keeping the nearest",
@@ -1146,21 +1176,46 @@ class LTVMPC:
         h, dt = self._h, self.config.dt
         if self._plan_inputs is None:
             ubar = np.zeros((h, _NU))
-            ubar[:, 1] = [steer_for_curvature(float(kp), self.params) for kp in href[:h, 3]]
+            ubar[:, 1] = self._steer_feedforward(href[:h, 3])
             return ubar
         # the previous plan is piecewise constant on [k dt, (k+1) dt); sample it at the shifted step midpoints
         elapsed = self._plan_age * self.config.control_period
         idx = np.minimum(((elapsed + np.arange(h) * dt) / dt + 1e-9).astype(int), h - 1)
         return self._plan_inputs[idx].copy()
 
+    def _steer_feedforward(self, kappas: np.ndarray) -> tuple[float, ...]:
+        """:func:`steer_for_curvature` of each curvature, remembered per value (the horizon asks for 15 a pass,
+        mostly the same few: a lane's reference has one), and the last answer for the same bytes (each pass and
+        side trial of a step asks again; a lane's every step). A zero is keyed with its sign, which the result
+        keeps."""
+        raw = kappas.tobytes()
+        if self._steer_ff_last[0] == raw:
+            return self._steer_ff_last[1]
+        cache = self._steer_ff
+        if len(cache) > 4096:
+            cache.clear()
+        out = []
+        for kp in kappas.tolist():
+            key = kp if kp else (kp, math.copysign(1.0, kp))
+            steer = cache.get(key)
+            if steer is None:
+                steer = cache[key] = steer_for_curvature(kp, self.params)
+            out.append(steer)
+        self._steer_ff_last = (raw, tuple(out))
+        return self._steer_ff_last[1]
+
     def _rollout(self, state: VehicleState, inputs: np.ndarray) -> np.ndarray:
-        out = np.empty((inputs.shape[0] + 1, _NX))
-        cur = (state.x, state.y, state.psi, state.v)
-        out[0] = cur
-        dt, length = self.config.dt, self.params.length
-        for k, (accel, steer) in enumerate(inputs.tolist()):  # the scalar step: no state objects per step
-            cur = euler_step(*cur, accel, steer, dt, length)
-            out[k + 1] = cur
+        """(H+1, 4) states from ``state`` under ``inputs``, read-only. The last one is kept, keyed by the start's
+        and the inputs' bytes: the turn-off check, each side trial's first pass and the slack bound roll the
+        same nominal out from the same state."""
+        key = _STATE_BYTES(state.x, state.y, state.psi, state.v) + inputs.tobytes()
+        cached = self._last_rollout
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        out = np.array(bicycle_rollout(state.x, state.y, state.psi, state.v, inputs.tolist(), self.config.dt,
+                                       self.params.length), dtype=float)
+        out.setflags(write=False)
+        self._last_rollout = (key, out)
         return out
 
     def _linearise(self, zbar: np.ndarray, ubar: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1173,7 +1228,8 @@ class LTVMPC:
         cp, spn = np.cos(psi + beta), np.sin(psi + beta)
         sb, cb = np.sin(beta), np.cos(beta)
         dbeta = 0.5 / np.cos(d) ** 2 / (1.0 + 0.25 * tan_d**2)
-        f = np.stack([v * cp, v * spn, v * sb / lr, a], axis=1)
+        f = np.empty((h, _NX))
+        f[:, 0], f[:, 1], f[:, 2], f[:, 3] = v * cp, v * spn, v * sb / lr, a
         jz = np.zeros((h, _NX, _NX))
         jz[:, 0, 2], jz[:, 0, 3] = -v * spn, cp
         jz[:, 1, 2], jz[:, 1, 3] = v * cp, spn
@@ -1200,23 +1256,21 @@ class LTVMPC:
         rx = dx_disc[:, None, :] - ox[:, :, None]  # (H, n, J)
         ry = dy_disc[:, None, :] - oy[:, :, None]
         dist = np.hypot(rx, ry)
-        j = np.argmin(dist, axis=2)  # nearest ego disc per (step, obstacle)
-        sel = np.take_along_axis
-        rxs = sel(rx, j[..., None], 2)[..., 0]
-        rys = sel(ry, j[..., None], 2)[..., 0]
-        dn = sel(dist, j[..., None], 2)[..., 0]
+        j = dist.argmin(axis=2)  # nearest ego disc per (step, obstacle)
+        pick = (self._step_index, np.arange(n_obs)[None, :], j)
+        rxs, rys, dn = rx[pick], ry[pick], dist[pick]
         off = self._disc_offsets[j]
         degenerate = dn < 1e-6
-        if np.any(degenerate):  # disc centred on the obstacle: push back along the heading
+        if degenerate.any():  # disc centred on the obstacle: push back along the heading
             rxs = np.where(degenerate, -ca[:, None], rxs)
             rys = np.where(degenerate, -sa[:, None], rys)
             dn = np.where(degenerate, 1.0, dn)
         follow = (sides == FOLLOW)[None, :] & (rxs < 0.0)
-        if np.any(follow):  # behind a followed obstacle: the normal points straight back
+        if follow.any():  # behind a followed obstacle: the normal points straight back
             rys = np.where(follow, 0.0, rys)
             dn = np.where(follow, np.abs(rxs), dn)
         committed = np.abs(sides) == 1
-        if np.any(committed):
+        if committed.any():
             # tangent to the inflated disc on the committed side: the lateral offset is floored at the
             # clearance, so behind the obstacle the normal leans to that side and beside it is lateral
             clear = obs[:, 2] + self._disc_radius + cfg.safety_distance
@@ -1227,7 +1281,7 @@ class LTVMPC:
         nx, ny = rxs / dn, rys / dn
         standoff = np.zeros((h, n_obs))
         waiting = self._sides.waiting
-        if cfg.wait_standoff > 0 and waiting.shape[0] == n_obs and np.any(waiting):
+        if cfg.wait_standoff > 0 and waiting.shape[0] == n_obs and waiting.any():
             standoff = np.where(follow & waiting[None, :], cfg.wait_standoff, 0.0)
         # disc centre c = p + off * e(psi) ~ cbar + (p - pbar) + off * t(psibar) * (psi - psibar)
         nt = off * (-nx * sa[:, None] + ny * ca[:, None])
@@ -1264,13 +1318,10 @@ class LTVMPC:
         if m > 0 and obs.shape[0] > 0:
             n_obs = obs.shape[0]
             nx, ny, nt, rhs = self._obstacle_rows(zbar, obs, sides)
-            cx = np.zeros((h, m))
-            cy = np.zeros((h, m))
-            cpsi = np.zeros((h, m))
-            lb = np.full((h, m), -_INF)
-            cx[:, :n_obs], cy[:, :n_obs], cpsi[:, :n_obs], lb[:, :n_obs] = nx, ny, nt, rhs
-            av[g["obs_x"]], av[g["obs_y"]], av[g["obs_psi"]] = cx.ravel(), cy.ravel(), cpsi.ravel()
-            lo[self._r_obs : self._r_slk] = lb.ravel()
+            # written into the slots' (H, M) views of av and lo; the empty slots keep the constants' 0 and -inf
+            for name, values in (("obs_x", nx), ("obs_y", ny), ("obs_psi", nt)):
+                av[g[name]].reshape(h, m)[:, :n_obs] = values
+            lo[self._r_obs : self._r_slk].reshape(h, m)[:, :n_obs] = rhs
 
         # --- road edges on the body's corners (rows always present; +-inf bounds leave them inactive).
         # Corner lateral position y + f L/2 sin(psi) + l W/2 cos(psi), linearised in psi at the nominal.
@@ -1280,11 +1331,10 @@ class LTVMPC:
                 edge_lo = edge_hi = 0.5 * (road[0] + road[1])
             psi_n = zbar[1:, 2]
             sn, cn = np.sin(psi_n), np.cos(psi_n)
-            for c, (front, left) in enumerate(_CORNERS):
-                slope = front * 0.5 * prm.length * cn - left * 0.5 * prm.width * sn
-                offset = front * 0.5 * prm.length * sn + left * 0.5 * prm.width * cn - slope * psi_n
-                av[g[f"road{c}_psi"]] = slope
-                rows = slice(self._r_road + c * h, self._r_road + (c + 1) * h)
+            for group, rows, along, across, left in self._corner_rows:
+                slope = along * cn - across * sn
+                offset = along * sn + across * cn - slope * psi_n
+                av[group] = slope
                 if left > 0:
                     up[rows] = edge_hi - offset
                 else:
@@ -1308,11 +1358,11 @@ class LTVMPC:
         q[iz[1]] = -2 * (qxy * pr[:, 0] + qyy * pr[:, 1])
         q[iz[2]] = self._q_psi * pr[:, 2]
         q[iz[3]] = self._q_v * pr[:, 4]
-        steer_ff = np.array([steer_for_curvature(float(kp), prm) for kp in href[:h, 3]])
+        steer_ff = np.array(self._steer_feedforward(href[:h, 3]))
         q[self._iu_steer] = -2 * cfg.w_steer * steer_ff
         if u_prev is not None:
-            q[self._u(0, 0)] += -2 * cfg.w_accel_rate * u_prev.accel
-            q[self._u(0, 1)] += -2 * cfg.w_steer_rate * u_prev.steer
+            q[self._iu] += -2 * cfg.w_accel_rate * u_prev.accel
+            q[self._iu + 1] += -2 * cfg.w_steer_rate * u_prev.steer
 
         # The QP is solved in deviations d = x - xbar from the nominal (slacks: xbar = 0), so every variable
         # is O(1) wherever the car is on the map: 0.5 d'Pd + (q + P xbar)'d, l - A xbar <= A d <= u - A xbar.
@@ -1340,21 +1390,18 @@ class LTVMPC:
     def _project_inputs(self, raw: np.ndarray, u_prev: Control | None) -> np.ndarray:
         """Clip the plan into the hard bounds and rate limits (removes OSQP's ~eps_abs residuals)."""
         prm, cfg = self.params, self.config
-        lo = (prm.accel_min, -prm.steer_max)
-        hi = (prm.accel_max, prm.steer_max)
-        rate = (prm.jerk_max, prm.steer_rate_max)
+        a_lo, a_hi, d_lo, d_hi = prm.accel_min, prm.accel_max, -prm.steer_max, prm.steer_max
         rows = []
         prev = None if u_prev is None else (u_prev.accel, u_prev.steer)
         # plain floats: 15 x 2 values, where numpy's per-call overhead was most of the time
-        for k, row in enumerate(raw.tolist()):
-            period = cfg.control_period if k == 0 else cfg.dt
-            cur = []
-            for j in range(_NU):
-                lo_j, hi_j = lo[j], hi[j]
-                if prev is not None:
-                    step = rate[j] * period
-                    lo_j, hi_j = max(lo_j, prev[j] - step), min(hi_j, prev[j] + step)
-                cur.append(min(max(row[j], lo_j), hi_j))
+        for k, (accel, steer) in enumerate(raw.tolist()):
+            if prev is None:
+                cur = (min(max(accel, a_lo), a_hi), min(max(steer, d_lo), d_hi))
+            else:
+                period = cfg.control_period if k == 0 else cfg.dt
+                step_a, step_d = prm.jerk_max * period, prm.steer_rate_max * period
+                cur = (min(max(accel, max(a_lo, prev[0] - step_a)), min(a_hi, prev[0] + step_a)),
+                       min(max(steer, max(d_lo, prev[1] - step_d)), min(d_hi, prev[1] + step_d)))
             rows.append(cur)
             prev = cur
         return np.array(rows, dtype=float).reshape(raw.shape)
@@ -1391,7 +1438,7 @@ class LTVMPC:
         cmd = Control(accel=float(inputs[0, 0]), steer=float(inputs[0, 1]))
         self._last_command = cmd
         if all(math.isfinite(val) for val in (state.x, state.y, state.psi, state.v)):
-            predicted = self._rollout(state, inputs)
+            predicted = self._rollout(state, inputs).copy()
         else:
             predicted = np.full((h + 1, _NX), np.nan)
         logger.info("MPC fallback", extra={"kind": kind, "reason": reason})

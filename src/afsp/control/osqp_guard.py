@@ -17,10 +17,11 @@ from __future__ import annotations
 
 import sys
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 import numpy as np
+
+_INFINITY: dict[object, float] = {}
+"""OSQP's infinity per algebra (a constant of the extension)."""
 
 
 class SolverDataError(RuntimeError):
@@ -32,33 +33,48 @@ _depth = 0
 _saved_stdout: object = None
 
 
-@contextmanager
-def solver_output_to_stderr() -> Iterator[None]:
-    """Send what OSQP prints to stderr for the duration (module docstring). Nested and concurrent uses share
-    one swap, so the last one out puts the real stdout back."""
-    global _depth, _saved_stdout
-    with _lock:
-        if _depth == 0:
-            _saved_stdout, sys.stdout = sys.stdout, sys.stderr
-        _depth += 1
-    try:
-        yield
-    finally:
+class _StdoutToStderr:
+    """The swap of :func:`solver_output_to_stderr` (a class: it runs twice per MPC pass, where a generator-based
+    context manager's set-up was a few microseconds each time)."""
+
+    __slots__ = ()
+
+    def __enter__(self) -> None:
+        global _depth, _saved_stdout
+        with _lock:
+            if _depth == 0:
+                _saved_stdout, sys.stdout = sys.stdout, sys.stderr
+            _depth += 1
+
+    def __exit__(self, *exc: object) -> None:
+        global _depth, _saved_stdout
         with _lock:
             _depth -= 1
             if _depth == 0:
                 sys.stdout, _saved_stdout = _saved_stdout, None
 
 
+_SWAP = _StdoutToStderr()
+
+
+def solver_output_to_stderr() -> _StdoutToStderr:
+    """Send what OSQP prints to stderr for the duration of a ``with`` block (module docstring). Nested and
+    concurrent uses share one swap, so the last one out puts the real stdout back."""
+    return _SWAP
+
+
 def checked_update(solver: object, *, q: np.ndarray, l: np.ndarray, u: np.ndarray,  # noqa: E741
                    Px: np.ndarray, Ax: np.ndarray) -> None:  # noqa: N803 - OSQP's names
     """``solver.update(q=, l=, u=, Px=, Ax=)`` that fails loudly instead of silently (module docstring)."""
-    infinity = solver.constant("OSQP_INFTY")  # type: ignore[attr-defined]
+    algebra = getattr(solver, "algebra", None)
+    infinity = _INFINITY.get(algebra)
+    if infinity is None:  # the wrapper imports its extension module on every ``constant`` call
+        infinity = _INFINITY[algebra] = solver.constant("OSQP_INFTY")  # type: ignore[attr-defined]
     l, u = np.maximum(l, -infinity), np.minimum(u, infinity)  # noqa: E741 - as OSQP's own update does
     for name, values in (("q", q), ("Px", Px), ("Ax", Ax)):
-        if not np.all(np.isfinite(values)):
+        if not np.isfinite(values).all():
             raise SolverDataError(f"osqp update: non-finite {name}")
-    if not np.all(l <= u):  # also false for NaN bounds
+    if not (l <= u).all():  # also false for NaN bounds
         raise SolverDataError("osqp update: a lower bound above its upper bound (or NaN)")
     ext = getattr(solver, "_solver", None)
     with solver_output_to_stderr():
