@@ -85,6 +85,13 @@ def test_a_car_cutting_in_blocks_the_ego_lane_where_the_ego_catches_up_with_it()
     assert not cv.blocked[:, 0].any()
 
 
+def test_a_map_shift_moves_the_cells_not_the_lanes_the_car_settles_in():
+    # The planner's map 1 m to the left: the car cutting in still ends at the world's lane 0 centre (y = 0) and is
+    # still the lead; the cells it blocks move with the map.
+    shifted = scene(CUT_IN, prediction="lane-following").with_changes(perturbation={"map_shift": [0.0, 1.0]})
+    assert lead_of(shifted, 0).target_y == 0.0 and lead_vehicle(shifted, 6.0) == (0, 3.0)
+
+
 def test_the_car_cutting_in_is_the_lead_only_under_lane_following():
     lf, cv = scene(CUT_IN, prediction="lane-following"), scene(CUT_IN, prediction="constant-velocity")
     assert lead_vehicle(lf, 6.0) == (0, 3.0)

@@ -172,11 +172,12 @@ class LaneCentres:
 
 
 def lane_centres(scenario: Scenario, obstacle: Obstacle) -> LaneCentres | None:
-    """The planner's lane centres (its map, shifted as it believes) when the scenario's ``grid.prediction`` is
-    lane-following and ``obstacle`` is a vehicle; None: it is predicted at constant velocity."""
+    """The road's lane centres in the world when the scenario's ``grid.prediction`` is lane-following and
+    ``obstacle`` is a vehicle; None: it is predicted at constant velocity. World, not the planner's shifted map:
+    the prediction is of where the car drives, and obstacles stay where the world has them (module docstring)."""
     if scenario.grid.prediction != LANE_FOLLOWING or obstacle.kind is not ObjectKind.VEHICLE:
         return None
-    return LaneCentres(scenario.perturbation.map_shift[1], scenario.road.lane_width, scenario.road.lanes)
+    return LaneCentres(0.0, scenario.road.lane_width, scenario.road.lanes)
 
 
 def settled_y(scenario: Scenario, obstacle: Obstacle, prediction: Prediction = DEFAULT_PREDICTION) -> float:
