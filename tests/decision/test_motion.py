@@ -381,3 +381,23 @@ def test_random_moving_scenes_always_get_a_plan_and_static_ones_ignore_the_motio
     plan = RulesDecisionMaker().plan(static)
     assert "moving" not in plan.reasoning and "Time gaps" not in plan.reasoning
     assert RulesDecisionMaker().plan(static.model_copy(update={"ego_speed": 0.0})) == plan
+
+
+# ---- a lead stopped in the lane ----
+
+def test_the_follow_model_does_not_follow_a_car_stopped_in_the_lane():
+    # Stopped 20 m ahead (ground speed 0 < 0.5 m/s): in the follow model it occupies the ego lane as a parked car
+    # would, from 20 - (2.25 + 2.5 + 1) = 14.25 m to 20 + 5.75 = 25.75 m (k = 1; no headway, as when followed).
+    stopped = request(node(20.0, 0.0, -V))
+    lane = LaneModel(stopped.topology, stopped.road(), follow=True).free[1]
+    assert lane[0][1] == pytest.approx(14.25) and lane[1][0] == pytest.approx(25.75)
+    # A lead still moving at 3 m/s is followed: the ego lane is free to the goal.
+    moving = request(node(20.0, 0.0, 3.0 - V))
+    assert LaneModel(moving.topology, moving.road(), follow=True).free[1] == [(-math.inf, math.inf)]
+
+
+def test_behind_a_stopped_car_the_decision_is_no_plain_follow():
+    # The neighbour lane's rear gap (a 6 m/s car 10 m behind: 0.9 s < 1.0 s) rules out a change at the full
+    # margins; the follow model used to "follow" the stopped car (KEEP, normal style: standing behind it).
+    result = decide(node(20.0, 0.0, -V), node(-10.0, -3.0, 6.0 - V))
+    assert result.plan.directives != (K,) or result.plan.style is Style.CONSERVATIVE

@@ -36,8 +36,10 @@ full span except that the first ``change_length`` metres stay free when the ego 
 (it may still leave the lane now), unless the ego would reach the lead sooner. In the other lanes, where the ego
 would cut in behind a car, the headway counts in full. With ``follow=True`` the ego is assumed to follow every
 moving object ahead (adopting its speed when it is slower, the planner keeping the headway), so those objects
-are met only if already too close. With ``Geometry.prediction_horizon`` (8 s, the planner grid's) a moving
-object met only later occupies nothing.
+are met only if already too close; not one slower than 0.5 m/s (``MIN_FOLLOW_SPEED_MPS``, the planner's
+slowest follow speed too): a car stopped in the lane occupies it as a parked car would, or the follow model
+would keep the ego behind a crash for ever (highway-v0 dense seed 8, docs/traffic-benchmark.md). With
+``Geometry.prediction_horizon`` (8 s, the planner grid's) a moving object met only later occupies nothing.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ from dataclasses import dataclass
 
 from afsp.perception.topology import TopologyGraph
 from afsp.scenario.categories import ObjectKind, category_kind
-from afsp.scenario.limits import PREDICTION_HORIZON_S
+from afsp.scenario.limits import MIN_FOLLOW_SPEED_MPS, PREDICTION_HORIZON_S
 from afsp.scenario.model import Directive
 
 TYPICAL_SIZE: dict[str, tuple[float, float]] = {
@@ -208,12 +210,13 @@ def encounter(obj: PerceivedObject, road: RoadContext, behind: float, ahead: flo
     """Ego positions x [m] at which the ego's offset from the object lies in (−behind, ahead), the object
     predicted at constant velocity and the ego driving at ``road.drive_speed`` (module docstring); None when
     never. An object at rest gives (s − behind, s + ahead). A moving object ahead slower than the ego by less
-    than ``follow_margin`` is followed: the ego takes its speed."""
+    than ``follow_margin`` is followed: the ego takes its speed; one slower than ``MIN_FOLLOW_SPEED_MPS`` (stopped
+    in the lane) never is, so even the follow model must pass it or stop behind it."""
     if obj.speed is None:
         return obj.s - behind, obj.s + ahead
     v_ego = road.drive_speed
     v_obj = obj.speed
-    if obj.s > 0.0 and v_obj >= v_ego - follow_margin:
+    if obj.s > 0.0 and v_obj >= v_ego - follow_margin and v_obj >= MIN_FOLLOW_SPEED_MPS:
         v_obj = max(v_obj, v_ego)
     if abs(v_ego - v_obj) < _SAME_SPEED or v_ego <= 0.0:
         # The offset stays −s (the ego standing still counts the same: it is wherever the object lets it be).

@@ -24,6 +24,7 @@ from afsp.planning.semantic_astar import (
     SemanticCosts,
     plan_path,
 )
+from afsp.scenario.limits import MIN_FOLLOW_SPEED_MPS
 from afsp.scenario.model import Directive, Scenario
 
 
@@ -48,7 +49,7 @@ def reference_speed(style_speed: float | None, scenario: Scenario) -> float:
     return style_speed or scenario.target_speed
 
 
-MIN_FOLLOW_SPEED = 0.5
+MIN_FOLLOW_SPEED = MIN_FOLLOW_SPEED_MPS
 """[m/s] The slowest speed a plan follows a lead car at (slower leads: the controller brakes behind them)."""
 
 
