@@ -69,12 +69,21 @@ class Footprint:
         ex, ey = max(abs(lx) - self.half_length, 0.0), max(abs(ly) - self.half_width, 0.0)
         return math.hypot(ex, ey)
 
-    def distance_field(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        """:meth:`distance` for arrays of points (same shapes in, same shape out)."""
+    def distance_field(self, px: np.ndarray, py: np.ndarray, x: float | np.ndarray | None = None,
+                       y: float | np.ndarray | None = None, heading: float | np.ndarray | None = None) -> np.ndarray:
+        """:meth:`distance` for arrays of points (same shapes in, same shape out). ``x``, ``y``, ``heading``
+        (default: the shape's own) may be arrays that broadcast against the points: the shape at several poses
+        at once (a moving obstacle, one pose per grid row)."""
+        x = self.x if x is None else x
+        y = self.y if y is None else y
         if self.radius is not None:
-            return np.maximum(np.hypot(px - self.x, py - self.y) - self.radius, 0.0)
-        c, s = math.cos(self.heading), math.sin(self.heading)
-        dx, dy = px - self.x, py - self.y
+            return np.maximum(np.hypot(px - x, py - y) - self.radius, 0.0)
+        if heading is None:
+            c, s = math.cos(self.heading), math.sin(self.heading)
+        else:  # math's cos and sin per pose, as for a single one
+            c = np.vectorize(math.cos, otypes=[float])(heading)
+            s = np.vectorize(math.sin, otypes=[float])(heading)
+        dx, dy = px - x, py - y
         ex = np.maximum(np.abs(c * dx + s * dy) - self.half_length, 0.0)
         ey = np.maximum(np.abs(-s * dx + c * dy) - self.half_width, 0.0)
         return np.hypot(ex, ey)
@@ -203,9 +212,16 @@ def predicted_pose(x: float, y: float, heading: float, speed: float, t: float, p
     target = lanes.target(y, vy, prediction.min_lateral_speed)
     if target is None:
         return x + vx * t, y, heading
-    if abs(vy) * t >= abs(target - y):
-        return x + vx * t, target, 0.0
-    return x + vx * t, y + vy * t, heading
+    settled = lateral_position(y, vy, t, target)
+    return x + vx * t, settled, 0.0 if settled == target else heading
+
+
+def lateral_position(y: float, lateral_speed: float, t: float, target: float | None) -> float:
+    """y [m] after ``t`` seconds of moving sideways at ``lateral_speed`` towards ``target``, where the motion
+    ends (None: it never does, constant velocity)."""
+    if target is not None and abs(lateral_speed) * t >= abs(target - y):
+        return target
+    return y + lateral_speed * t
 
 
 def predicted_footprint(f: Footprint, speed: float, t: float, cell_time: float = 0.0,
@@ -376,11 +392,11 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
     for f, moves in zip(true_shapes, moving, strict=True):
         if moves:  # where the object is when the ego gets there (its true footprint, not grown)
             v = scenario.obstacles[f.index].speed
+            n = predicted_until[f.index] + 1
+            poses = np.array([predicted_pose(f.x, f.y, f.heading, v, i * cell_time, prediction, lanes_of[f.index])
+                              for i in range(n)])
             distance = np.full((rows, lanes), np.inf)
-            for i in range(predicted_until[f.index] + 1):
-                x, y, heading = predicted_pose(f.x, f.y, f.heading, v, i * cell_time, prediction, lanes_of[f.index])
-                at = Footprint(f.index, f.category, x, y, heading, f.half_length, f.half_width, f.radius)
-                distance[i] = at.distance_field(xs[i], ys[i])
+            distance[:n] = f.distance_field(xs[:n], ys[:n], poses[:, :1], poses[:, 1:2], poses[:, 2:])
             clearance = np.minimum(clearance, distance)
         else:
             clearance = np.minimum(clearance, f.distance_field(xs, ys))

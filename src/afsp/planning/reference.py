@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from afsp.planning.grid import LaneGrid
+from afsp.planning.grid import LaneGrid, lateral_position
 from afsp.scenario.reference import Reference
 
 SMOOTHSTEP_PEAK_CURVATURE = 10.0 / math.sqrt(3.0)
@@ -240,10 +240,7 @@ class Lead:
         return self.x - self.half_length + self.speed * math.cos(self.heading) * t
 
     def center_y(self, t: float) -> float:
-        drift = self.speed * math.sin(self.heading) * t
-        if self.target_y is None:
-            return self.y + drift
-        return self.y + math.copysign(min(abs(drift), abs(self.target_y - self.y)), self.target_y - self.y)
+        return lateral_position(self.y, self.speed * math.sin(self.heading), t, self.target_y)
 
 
 def follow_profile(reference: ReferenceTrajectory, lead: Lead, ego_x: float, ego_half_length: float,

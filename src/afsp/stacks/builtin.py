@@ -183,8 +183,7 @@ class AFSPStack(ObservingStack):
         if path is not None and self._memory is None:
             # Once per run: opening checks and initialises the file in a write transaction (≈ 20–30 ms a time).
             self._memory = Memory.open(path)
-        memory = self._memory if path is not None else None
-        return refine_theta(scene, directives, self.refine.refiner, memory, self.refine.max_retries,
+        return refine_theta(scene, directives, self.refine.refiner, self._memory, self.refine.max_retries,
                             planner=self.planner)
 
     def plan(self, observation: Observation, *, job: int = 0, sink: StageSink = NULL_SINK) -> StackResult:
