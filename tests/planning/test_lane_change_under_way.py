@@ -10,11 +10,15 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from scipy.optimize import brentq
 
-from afsp.planning import LaneGrid, Move, lane_sequence_reference, plan_scenario
+from afsp.planning import LaneGrid, Move, SemanticCosts, lane_sequence_reference, plan_scenario
 from afsp.planning.reference import lane_change_under_way
+from afsp.planning.scenario_plan import Tracking, ego_lane_change
 from afsp.planning.semantic_astar import LaneChangeUnderWay
-from afsp.scenario import load_scenario
+from afsp.scenario import Directive, VehicleState, load_scenario
+from afsp.scenario.model import Obstacle
+from afsp.stacks.observation import tracking_of
 
 
 def step(xi: float) -> tuple[float, float]:
@@ -100,3 +104,54 @@ def test_a_car_only_drifting_off_centre_gets_a_plan_from_the_lane_centre():
     ref = planned.reference
     assert planned.result.under_way == 0.0
     assert np.interp(scenario.ego.x, ref.x, ref.y) == pytest.approx(planned.grid.lane_y(0), abs=1e-6)
+
+
+# ---- the reference the ego tracks (Tracking), and a change the directives ask for is continued ----
+
+def test_a_reference_already_changing_lanes_is_continued_though_the_car_has_not_moved_yet():
+    # The car is on its lane centre, heading straight; the reference it follows is 0.1 m to its left, heading
+    # left: ξ = S⁻¹(0.1 / W) of the way through. Judged from the pose alone there is no change under way.
+    scenario = mid_change(0.35).with_changes(
+        ego=mid_change(0.35).ego.model_copy(update={"y": 0.0, "heading": 0.0}))
+    grid = plan_scenario(scenario).grid
+    assert ego_lane_change(scenario, grid, scenario.target_speed) is None
+    tracked = ego_lane_change(scenario, grid, scenario.target_speed, tracking=Tracking(0.1, 0.01))
+    width = scenario.road.lane_width
+    expected = brentq(lambda xi: step(xi)[0] - 0.1 / width, 0.0, 0.5)
+    assert tracked.move is Move.FL and tracked.done == pytest.approx(expected, abs=1e-6)
+    # A reference heading back to the lane centre, or one within 0.5 % of a lane of it, is not changing lanes.
+    assert ego_lane_change(scenario, grid, scenario.target_speed, tracking=Tracking(0.1, -0.01)) is None
+    assert ego_lane_change(scenario, grid, scenario.target_speed, tracking=Tracking(0.004 * width, 0.01)) is None
+
+
+def test_tracking_reads_the_reference_at_the_ego():
+    grid = highway_grid()
+    ref = lane_sequence_reference(grid, [0] * 3 + [1] * 37, 25.0)
+    i = int(np.argmax(ref.y > 1.0))
+    ego = VehicleState(x=float(ref.x[i]), y=0.4, psi=0.0, v=25.0)
+    seen = tracking_of(ref, ego)
+    assert seen.dy == pytest.approx(ref.y[i] - 0.4) and seen.heading == pytest.approx(ref.heading[i])
+    assert tracking_of(ref, VehicleState(x=float(ref.x[0]) - 1.0, y=0.0, psi=0.0, v=25.0)) is None
+
+
+def test_a_change_under_way_that_the_first_directive_asks_for_is_continued():
+    # A 3-lane road at rest, goal lane 0, [LEFT]: every row in lane 1 pays the goal-lane deviation (0.05 W) and
+    # the continued change's shorter chord costs more than a whole one, so with a small C_DELAY (0.05, the
+    # refiner's lowest rung) steering the car back from 35 % into its change and changing a row later is the
+    # cheaper path (it was the path before changes under way were continued).
+    scenario = mid_change(0.35).with_changes(goal=mid_change(0.35).goal.model_copy(update={"lane": 0}))
+    lazy = SemanticCosts(c_delay=0.05)
+    planned = plan_scenario(scenario, (Directive.LEFT,), lazy)
+    assert planned.result.moves[0] is Move.FL and planned.result.under_way == pytest.approx(0.35, abs=1e-6)
+    # When the target lane is closed where the change would end, the change is left and a new one made later.
+    blocked = scenario.with_changes(obstacles=(Obstacle(category="barrier", x=scenario.ego.x + 20.0, y=3.0,
+                                                        length=30.0, width=1.0),))
+    later = plan_scenario(blocked, (Directive.LEFT,), lazy)
+    assert later.result.found and later.result.under_way == 0.0
+
+
+def test_without_a_directive_for_it_the_change_under_way_stays_an_option():
+    # The same car with [KEEP] first: the search may take it back (the vanilla A* and a KEEP decision).
+    scenario = mid_change(0.35).with_changes(goal=mid_change(0.35).goal.model_copy(update={"lane": 0}))
+    planned = plan_scenario(scenario, (Directive.KEEP, Directive.LEFT), SemanticCosts(c_delay=0.05))
+    assert planned.result.found and planned.result.under_way == 0.0

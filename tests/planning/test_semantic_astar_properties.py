@@ -170,13 +170,19 @@ def test_dijkstra_returns_the_brute_force_minimum(problem):
 @given(problems(), st.integers(2, 5), st.sampled_from(["FL", "FR"]), st.floats(0.01, 0.49))
 def test_a_start_part_of_the_way_into_a_lane_change_gives_the_brute_force_minimum(problem, n, move, done):
     """Re-planning during a lane change: its first move may continue the change over the rows left, which the
-    docs put at round(done·n), at most n // 2, behind the start; the minimum and the path follow that rule."""
+    docs put at round(done·n), at most n // 2, behind the start; the minimum and the path follow that rule.
+    When the first directive asks for that change, the cheapest complete path that continues it wins, and only
+    without one the cheapest of all."""
     grid, directives, costs, _ = problem
     rows_done = min(round(done * n), n // 2)
     result = plan_path(grid, directives, costs, heuristic="none", params=PlannerParams(transition_rows=n),
                        under_way=LaneChangeUnderWay(Move[move], done))
     paths = brute_force(grid, directives, costs, n, (move, rows_done))
     complete_costs = [c for c, _, k in paths if k == len(directives)]
+    asked = bool(directives) and directives[0] is {"FL": Directive.LEFT, "FR": Directive.RIGHT}[move]
+    continuing = [c for c, moves, k in paths if k == len(directives) and moves and moves[0] == move]
+    if asked and continuing:
+        complete_costs = continuing
     assert result.complete == bool(complete_costs)
     if complete_costs:
         assert math.isclose(result.cost, min(complete_costs), rel_tol=1e-9, abs_tol=1e-9)

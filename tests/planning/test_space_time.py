@@ -190,3 +190,20 @@ def test_dijkstra_on_the_time_indexed_grid_returns_the_brute_force_minimum(cars,
     assert result.complete == bool(complete)
     if complete:
         assert math.isclose(result.cost, min(complete), rel_tol=1e-9, abs_tol=1e-9)
+
+
+def test_past_a_slower_car_the_plan_returns_to_the_goal_lane_only_beyond_the_horizon():
+    # Ego 4 m/s on 3 m rows (0.75 s each): the 8 s horizon ends at row 10, so rows from 11 on pay the goal-lane
+    # deviation. A 1 m/s car 12 m ahead is passed within the horizon; a plan that paid the deviation from row 0
+    # went back to lane 1 as soon as it was past (a return a later plan may not need at all).
+    world = scene(car(12.0, 1, 1.0), goal_x=300.0)
+    grid = build_grid(world)
+    assert grid.cell_length == pytest.approx(3.0) and grid.deviation_from_row == 11
+    plan = plan_scenario(world, vanilla=True)
+    lanes = [j for _, j in plan.result.cells]
+    out = next(i for i, j in enumerate(lanes) if j != 1)
+    back = next(i for i in range(out, len(lanes)) if lanes[i] == 1)
+    assert back >= grid.deviation_from_row
+    # At rest, or with the goal within the horizon, every row pays it as before.
+    assert build_grid(scene(car(12.0, 1), goal_x=300.0)).deviation_from_row == 0
+    assert build_grid(scene(car(12.0, 1, 1.0), goal_x=30.0)).deviation_from_row == 0

@@ -293,6 +293,14 @@ class LaneGrid:
     """The speed [m/s] the rows' arrival times were computed at (space–time blocking of moving obstacles)."""
     moving: tuple[int, ...] = ()
     """Indices of the obstacles with a speed, blocked where they will be (module docstring)."""
+    deviation_from_row: int = 0
+    """The first row that pays the planner's goal-lane deviation (``PlannerParams.w_dev``): 0, or with moving
+    obstacles and the goal beyond the prediction horizon the first row past the horizon. Nothing is predicted
+    beyond it, so within it a path need not head back to the goal lane: a later plan returns, as the decision
+    layer has it (``LaneModel.goal_beyond_horizon``). Charged from row 0, every plan that changed lanes to pass
+    or follow returned to the goal lane at once, where the road was highway-env's start lane a kilometre and more
+    ahead, and the reference dropped the change and its return as a pair no car can drive (highway-v0 dense,
+    docs/traffic-benchmark.md)."""
     cache: dict = field(default_factory=dict, compare=False, repr=False)
     """Search tables derived from this (immutable) grid, keyed by the parameters they depend on."""
 
@@ -400,8 +408,11 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
             clearance = np.minimum(clearance, distance)
         else:
             clearance = np.minimum(clearance, f.distance_field(xs, ys))
+    horizon_rows = math.floor(prediction.horizon / cell_time) if math.isfinite(prediction.horizon) else rows
+    deviation_from_row = horizon_rows + 1 if any(moving) and goal_row > horizon_rows else 0
     return LaneGrid(rows=rows, lanes=lanes, cell_length=cell_length, lane_width=lane_width, origin_x=origin_x,
                     lateral_offset=dy, start=(0, scenario.ego.lane), goal=(goal_row, scenario.goal.lane),
                     blocked=blocked, obstacles=true_shapes, inflated=inflated, ego_half_width=margin,
                     blocked_by=blocked_by, cell_clearance=clearance, target_speed=scenario.target_speed,
-                    planned_speed=planned, moving=tuple(k for k, m in enumerate(moving) if m))
+                    planned_speed=planned, moving=tuple(k for k, m in enumerate(moving) if m),
+                    deviation_from_row=deviation_from_row)

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from afsp.planning.grid import LaneGrid, lateral_position
+from afsp.scenario.limits import LANE_CHANGE_MIN_FRACTION
 from afsp.scenario.reference import Reference
 
 SMOOTHSTEP_PEAK_CURVATURE = 10.0 / math.sqrt(3.0)
@@ -309,22 +310,27 @@ def reference_from_cells(grid: LaneGrid, cells: Sequence[tuple[int, int]], speed
 
 
 def lane_change_under_way(offset: float, heading: float, lane_width: float, speed: float,
-                          params: ReferenceParams = ReferenceParams()) -> float | None:
+                          params: ReferenceParams = ReferenceParams(), *,
+                          min_fraction: float = LANE_CHANGE_MIN_FRACTION, steepness: bool = True) -> float | None:
     """How far (ξ ∈ (0, ½), a fraction of the step's length) the ego is through a lane change away from its
     lane's centre, judged from its lateral ``offset`` [m] from that centre and its ``heading`` [rad]; None when
     it is not changing lanes.
 
     A car on the step W·S(ξ) is ``offset`` = W·S(ξ) across, so ξ = S⁻¹(|offset|/W), and its heading is
     atan(W·S'(ξ)/D) towards the new lane (D the step's length at ``speed``). It is taken to be changing lanes
-    when it is at least 5 % of a lane across (smaller offsets are the controller's tracking error) and heads
-    away from its lane's centre at least half as steeply as the step does there (a car that only drifts off
-    centre heads flatter). A steeper swerve (the controller dodging a car) passes too: the search may then
-    continue it as a lane change or take the car back. Past half a lane the car is in the new lane, and a plan
-    from there starts at that lane's centre."""
+    when it is at least ``min_fraction`` of a lane across (5 %, ``LANE_CHANGE_MIN_FRACTION``: smaller offsets
+    are the controller's tracking error) and heads away from its lane's centre at least half as steeply as the
+    step does there (a car that only drifts off centre heads flatter). A steeper swerve (the controller dodging
+    a car) passes too: the search may then continue it as a lane change or take the car back. Past half a lane
+    the car is in the new lane, and a plan from there starts at that lane's centre. The defaults are for a car's
+    pose; a reference's own pose, which has no tracking error and was drawn at its own speed, passes a smaller
+    ``min_fraction`` and ``steepness=False`` (no heading test)."""
     fraction = abs(offset) / lane_width
-    if not 0.05 <= fraction < 0.5 or heading * offset <= 0.0 or not speed > 0:
+    if not min_fraction <= fraction < 0.5 or heading * offset <= 0.0 or not speed > 0:
         return None
     xi = _smoothstep_inverse(fraction)
+    if not steepness:
+        return xi
     slope = lane_width * float(_smoothstep(np.array([xi]))[1][0]) / transition_length(lane_width, speed, params)
     if abs(math.tan(heading)) < 0.5 * slope:
         return None

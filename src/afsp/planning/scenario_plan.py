@@ -81,6 +81,7 @@ def plan_scenario(
     speed: float | None = None,
     grid: LaneGrid | None = None,
     prediction: Prediction = DEFAULT_PREDICTION,
+    tracking: Tracking | None = None,
 ) -> ScenarioPlan:
     """Plan a scenario. Directives: ``guide`` when given, else the scenario's ``guide``; ``vanilla=True`` (or no
     guide anywhere) runs vanilla A*. The reference runs at ``speed`` (default: the scenario's target speed),
@@ -96,15 +97,16 @@ def plan_scenario(
     (1.5 s) to the lead predicted at the time the ego gets there (``reason`` says it follows). Plans that do not
     follow run at the style speed, capped only where the path curves.
 
-    A plan made while the ego is part of the way through a lane change (its pose says so: :func:`ego_lane_change`)
-    may continue it over the rows left, and its reference then continues the step from where the ego is on it."""
+    A plan made while the ego is part of the way through a lane change (the reference it follows, ``tracking``, or
+    its pose says so: :func:`ego_lane_change`) may continue it over the rows left, and its reference then continues
+    the step from there."""
     directives = tuple(guide) if guide is not None else (scenario.guide or ())
     planned_speed = style_speed = reference_speed(speed, scenario)
     followed: int | None = None
     grid = grid or build_grid(scenario, speed=planned_speed, prediction=prediction)
     vanilla = vanilla or not directives
 
-    under_way = ego_lane_change(scenario, grid, planned_speed, reference_params)
+    under_way = ego_lane_change(scenario, grid, planned_speed, reference_params, tracking)
 
     def search(on: LaneGrid, at: float) -> PlanResult:
         return plan_path(on, () if vanilla else directives, theta=None if vanilla else theta, heuristic=heuristic,
@@ -135,16 +137,44 @@ def plan_scenario(
     return ScenarioPlan(grid, result, reference)
 
 
+@dataclass(frozen=True)
+class Tracking:
+    """The reference the ego follows, where the ego is along it: its lateral position relative to the ego's
+    ``dy`` [m] (positive left) and its ``heading`` [rad]. A plan made while that reference is part of the way
+    through a lane change continues the change from there (:func:`ego_lane_change`):
+    the ego lags its reference, and judged from the ego's pose alone a change is seen only once the ego is 5 % of
+    a lane across, so in traffic that re-plans every 0.3-0.7 s each plan restarted the change at the lane centre
+    and it was never driven (highway-v0 dense, docs/traffic-benchmark.md)."""
+
+    dy: float
+    heading: float
+
+
+TRACKED_MIN_FRACTION = 0.005
+"""A reference this far across its step (0.5 % of a lane, 2 cm on a 4 m lane) is changing lanes: below it the
+continued step would start within one row of where a new one would."""
+
+
 def ego_lane_change(scenario: Scenario, grid: LaneGrid, speed: float,
-                    reference_params: ReferenceParams = ReferenceParams()) -> LaneChangeUnderWay | None:
-    """The lane change the ego is part of the way through (re-planning while it drives one), judged from its
-    pose against its lane's centre on the grid (:func:`afsp.planning.reference.lane_change_under_way`); None
-    when it is not changing lanes, or heads for a lane the road does not have."""
+                    reference_params: ReferenceParams = ReferenceParams(),
+                    tracking: Tracking | None = None) -> LaneChangeUnderWay | None:
+    """The lane change the ego is part of the way through (re-planning while it drives one): the one the reference
+    it follows is part of the way through at its position (``tracking``: from the first departure, since a
+    reference has no tracking error), else the one its pose shows against its lane's centre on the grid
+    (:func:`afsp.planning.reference.lane_change_under_way`); None when it is not changing lanes, or heads for a
+    lane the road does not have."""
     ego = scenario.ego
     if ego.y is None:
         return None
     offset = ego.y - grid.lane_y(grid.start[1])
-    done = lane_change_under_way(offset, ego.heading, grid.lane_width, speed, reference_params)
+    done = None
+    if tracking is not None:
+        done = lane_change_under_way(offset + tracking.dy, tracking.heading, grid.lane_width, speed,
+                                     reference_params, min_fraction=TRACKED_MIN_FRACTION, steepness=False)
+        if done is not None:
+            offset += tracking.dy
+    if done is None:
+        done = lane_change_under_way(offset, ego.heading, grid.lane_width, speed, reference_params)
     move = Move.FL if offset > 0 else Move.FR
     lane = grid.start[1] + (1 if move is Move.FL else -1)
     if done is None or not 0 <= lane < grid.lanes:

@@ -376,6 +376,11 @@ def _move_builder(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic):
     h = _heuristic_table(grid, params, heuristic).tolist()
     blocked = grid.blocked.tolist()
     deviation = params.w_dev * grid.lane_width
+    first_paying = grid.deviation_from_row
+
+    def paying(a: int, b: int) -> int:
+        """How many of rows a..b pay the goal-lane deviation."""
+        return max(0, b - max(a, first_paying) + 1)
 
     def moves_from(i: int, j: int, spans: Sequence[tuple[int, int]]) -> list[tuple]:
         successors = []
@@ -387,7 +392,8 @@ def _move_builder(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic):
             if any(blocked[r][j if r - i <= before else j2] for r in range(i + 1, end + 1)):
                 continue
             geometric = grid.cell_length if move is Move.F else math.hypot(rows * grid.cell_length, grid.lane_width)
-            cost = geometric + deviation * (before * abs(j - gj) + (rows - before) * abs(j2 - gj))
+            cost = geometric + deviation * (paying(i + 1, i + before) * abs(j - gj)
+                                            + paying(i + before + 1, end) * abs(j2 - gj))
             successors.append((int(move), end * lanes + j2, cost, h[end][j2], j2))
         return successors
 
@@ -395,20 +401,28 @@ def _move_builder(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic):
     return moves_from
 
 
+_DIRECTIVE_MOVE = {Directive.LEFT: Move.FL, Directive.RIGHT: Move.FR}
+
+
 def _with_start_under_way(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic, table: list[list[tuple]],
-                          under_way: LaneChangeUnderWay | None) -> list[list[tuple]]:
+                          under_way: LaneChangeUnderWay | None, commit: bool = False) -> list[list[tuple]]:
     """``table`` with the start state's moves replaced by those of a start part of the way into ``under_way``:
     its move then spans only the rows left (:func:`move_span`). No state but the start is on row 0, so only
-    its entry changes. A continued change costs the chord of its remaining rows, like any lane change."""
+    its entry changes. A continued change costs the chord of its remaining rows, like any lane change.
+    ``commit``: the continued change is the start's only move (module docstring of :func:`plan_path`)."""
     n = params.transition_rows
     assert n is not None
     done = under_way.rows_done(n) if under_way is not None else 0
-    if done == 0:
+    if done == 0 and not commit:
         return table
+    assert under_way is not None
     spans = [move_span(m, Move.F, n, done if m is under_way.move else 0) for m in Move]
     si, sj = grid.start
     table = list(table)
-    table[(si * grid.lanes + sj) * 3 + Move.F] = _move_builder(grid, params, heuristic)(si, sj, spans)
+    successors = _move_builder(grid, params, heuristic)(si, sj, spans)
+    if commit:
+        successors = [entry for entry in successors if entry[0] == int(under_way.move)]
+    table[(si * grid.lanes + sj) * 3 + Move.F] = successors
     return table
 
 
@@ -512,11 +526,12 @@ def plan_path(
         return result(found=False, complete=False, params=params, reason=f"goal cell {grid.goal} is blocked by "
                       f"obstacle(s) {list(grid.blocked_by.get(grid.goal, ()))}")
 
-    def attempt(span: int, realizable: int) -> PlanResult | None:
-        """The best path with lane changes over ``span`` rows realizing the first ``realizable`` directives."""
+    def attempt(span: int, realizable: int, commit: bool = False) -> PlanResult | None:
+        """The best path with lane changes over ``span`` rows realizing the first ``realizable`` directives
+        (``commit``: continuing the change under way)."""
         nonlocal expansions
         at = replace(params, transition_rows=span)
-        table = _with_start_under_way(grid, at, heuristic, _successors(grid, at, heuristic), under_way)
+        table = _with_start_under_way(grid, at, heuristic, _successors(grid, at, heuristic), under_way, commit)
         moves, cost, more = _search(grid, table, directives[:realizable], theta, at.eps,
                                     heuristic == "default" and not at.legacy, at.legacy)
         expansions += more
@@ -548,8 +563,14 @@ def plan_path(
     order = [(span, total) for span in drivable]
     order += [(span, k) for k in range(total - 1, -1, -1) for span in drivable]
     order += [(span, k) for span in last_resort for k in range(total, -1, -1)]
-    for span, realizable in order:
-        found = attempt(span, realizable)
+    # A change under way that the first directive asks for is continued: only if no complete path continues it
+    # is it left (the car steered back). As one option among others the search took the car back whenever an F
+    # move was marginally cheaper (a small C_DELAY after refinement, a heuristic's potential near the next car)
+    # and started the change again later, and in traffic that re-plans every half second it was never driven.
+    if under_way is not None and directives and _DIRECTIVE_MOVE.get(directives[0]) is under_way.move:
+        order = [(span, total, True) for span in drivable] + order
+    for span, realizable, *commit in order:
+        found = attempt(span, realizable, *commit)
         if found is not None:
             return replace(found, directives=directives, expansions=expansions,
                            time_ms=(time.perf_counter() - started) * 1e3)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import logging
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from afsp.runtime.config import RuntimeConfig
 from afsp.runtime.scheduler import TIME_EPS, Resolved, SimScheduler, WallScheduler
 from afsp.runtime.slow import SlowJob, SlowOutcome
 from afsp.runtime.switching import CloudReference, Status, predicted_conflict, reference_status
-from afsp.stacks.observation import Observation, changed_objects
+from afsp.stacks.observation import Observation, changed_objects, tracking_of
 
 log = logging.getLogger(__name__)
 
@@ -148,6 +148,9 @@ class SlowLayer:
         return None
 
     def _submit(self, obs: Observation, reason: str) -> None:
+        if self.current is not None and self.status is Status.VALID:
+            # The plan continues a lane change the reference in use is part of the way through (Tracking).
+            obs = replace(obs, tracking=tracking_of(self.current.reference, obs.ego))
         fault = self.runtime.faults.draw(self.rng)
         job = SlowJob(self._next_job, reason, obs, fault, int(self.rng.integers(2**32)))
         self._next_job += 1

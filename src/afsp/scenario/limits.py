@@ -36,6 +36,10 @@ constant speed says nothing about where it will be."""
 MIN_FOLLOW_SPEED_MPS = 0.5
 """The slowest lead [m/s] that planner and decision layer follow: a slower one (a car stopped in the lane, a
 crash ahead) is passed or braked for, since following it means standing behind it."""
+LANE_CHANGE_MIN_FRACTION = 0.05
+"""A car at least this fraction of a lane off its lane's centre, and heading away from it, is changing lanes
+(smaller offsets are a controller's tracking error): the planner continues the change
+(:func:`afsp.planning.reference.lane_change_under_way`) and the decision layer puts no KEEP before it."""
 MAX_HEADING_RAD = 2.0 * math.pi
 """Headings [rad] lie in [-2π, 2π]."""
 MAX_MAP_SHIFT_M = 50.0

@@ -117,7 +117,7 @@ class AStarStack(ObservingStack):
         self.heuristic = heuristic
 
     def plan(self, observation: Observation, *, job: int = 0, sink: StageSink = NULL_SINK) -> StackResult:
-        return self.pipeline.run(self.scene(observation), sink=sink, source=self.name)
+        return self.pipeline.run(self.scene(observation), sink=sink, source=self.name, tracking=observation.tracking)
 
 
 class AFSPStack(ObservingStack):
@@ -193,12 +193,12 @@ class AFSPStack(ObservingStack):
         if not self.asks_decider:
             guide = self.guide if self.guide is not None else tuple(world.guide or ())
             return self.pipeline.run(scene, guide=guide, guide_source="guide" if self.guide is not None
-                                     else "scenario", sink=sink, source=self.name)
+                                     else "scenario", sink=sink, source=self.name, tracking=observation.tracking)
 
         def observe() -> DecisionRequest:
             return DecisionRequest.from_state(world, list(observation.objects), observation.ego, self.detector(job))
 
-        return self.pipeline.run(scene, observe=observe, sink=sink, source=self.name)
+        return self.pipeline.run(scene, observe=observe, sink=sink, source=self.name, tracking=observation.tracking)
 
     def close(self) -> None:
         super().close()

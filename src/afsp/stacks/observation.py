@@ -21,19 +21,34 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from afsp.perception.detector import objects_from_scenario
-from afsp.scenario import ObjectState, Scenario, VehicleState
+from afsp.planning.scenario_plan import Tracking
+from afsp.scenario import ObjectState, Reference, Scenario, VehicleState
 from afsp.scenario.model import Obstacle
 
 
 @dataclass(frozen=True)
 class Observation:
-    """The ego and the objects as perceived locally at simulated time ``time`` [s] (control step ``step``)."""
+    """The ego and the objects as perceived locally at simulated time ``time`` [s] (control step ``step``), and
+    where the reference in use is (``tracking``; None when the ego follows none)."""
 
     time: float
     step: int
     ego: VehicleState
     objects: tuple[ObjectState, ...]
+    tracking: Tracking | None = None
+
+
+def tracking_of(reference: Reference, ego: VehicleState) -> Tracking | None:
+    """Where ``reference`` is at the ego's x (linear between its samples); None when the ego is not alongside it
+    or its x does not rise monotonically (nothing to read a lateral position from)."""
+    x = reference.x
+    if x.size < 2 or not (x[0] <= ego.x <= x[-1]) or np.any(np.diff(x) <= 0.0):
+        return None
+    heading = np.unwrap(reference.heading)
+    return Tracking(float(np.interp(ego.x, x, reference.y)) - ego.y, float(np.interp(ego.x, x, heading)))
 
 
 def predicted(obj: ObjectState, elapsed: float) -> tuple[float, float]:

@@ -41,6 +41,7 @@ from afsp.planning import (
     reference_speed,
 )
 from afsp.planning.refinement import RefinementOutcome
+from afsp.planning.scenario_plan import Tracking
 from afsp.scenario import Directive, Reference, Scenario
 
 log = logging.getLogger(__name__)
@@ -173,19 +174,20 @@ class SlowPipeline:
 
     def run(self, scene: Scenario, *, guide: Sequence[Directive] | None = None, guide_source: str = "guide",
             request: DecisionRequest | None = None, observe: Callable[[], DecisionRequest] | None = None,
-            sink: StageSink = NULL_SINK, source: str = "planner") -> StackResult:
+            sink: StageSink = NULL_SINK, source: str = "planner", tracking: Tracking | None = None) -> StackResult:
         """Plan ``scene``. Directives: ``guide`` when given, else the decision on ``request`` (or on the request
-        ``observe`` makes); the reference is stamped with ``source``."""
+        ``observe`` makes); the reference is stamped with ``source``. ``tracking``: where the reference the ego
+        follows is (a lane change it is part of the way through is continued)."""
         result = StackResult()
         try:
-            self._run(scene, guide, guide_source, request, observe, sink, source, result)
+            self._run(scene, guide, guide_source, request, observe, sink, source, result, tracking)
         except JobEnded as ended:
             result.error = ended.reason
         return result
 
     def _run(self, scene: Scenario, guide: Sequence[Directive] | None, guide_source: str,
              request: DecisionRequest | None, observe: Callable[[], DecisionRequest] | None, sink: StageSink,
-             source: str, result: StackResult) -> None:
+             source: str, result: StackResult, tracking: Tracking | None = None) -> None:
         directives: tuple[Directive, ...] = ()
         if not self.vanilla and guide is None and request is None:
             if observe is None:
@@ -222,7 +224,7 @@ class SlowPipeline:
         result.theta = theta
         started = time.perf_counter()
         plan = plan_scenario(scene, directives, theta or DEFAULT_COSTS, vanilla=not directives,
-                             speed=result.speed, params=self.planner)
+                             speed=result.speed, params=self.planner, tracking=tracking)
         sink.end("planning", time.perf_counter() - started)
         result.plan = plan
         if plan.reference is None:
