@@ -130,9 +130,15 @@ def test_slow_lead_and_a_free_neighbour_lane_overtake():
 
 def test_a_car_closing_from_behind_with_a_small_rear_time_gap_makes_the_ego_follow():
     # 6 m/s, 10 m behind in lane 0: bumper gap 10 - 2.25 - 2.5 = 5.25 m, 5.25 / 6 = 0.9 s < 1.0 s.
-    result = decide(SLOW_LEAD, node(-10.0, -3.0, 6.0 - V))
+    closing = node(-10.0, -3.0, 6.0 - V)
+    off = RulesConfig(faster_lane_gain=math.inf)
+    result = decide(SLOW_LEAD, closing, config=off)
     assert result.plan.directives == (K,)
     assert "rear 0.9 s" in result.plan.reasoning and "follow the vehicle ahead" in result.plan.reasoning
+    # With the speed incentive the follow decision lets it pass and then moves into lane 0, which has nothing
+    # ahead (its speed is the target's, 1.7 m/s above the lead's): a KEEP, then the change.
+    result = decide(SLOW_LEAD, closing)
+    assert result.plan.directives == (K, R) and "lane 0 is faster" in result.plan.reasoning
 
 
 def test_a_slower_car_behind_in_the_neighbour_lane_does_not_stop_the_overtake():
@@ -184,8 +190,13 @@ def test_a_slow_lead_reached_within_one_change_length_is_followed():
     model = LaneModel(request(lead).topology, request(lead).road())
     span = model.span(model.objects[0], lane=1)
     assert span[0] == pytest.approx(4.2 / 1.7 * 1.25)
-    plan = decide(lead).plan
+    plan = decide(lead, config=RulesConfig(faster_lane_gain=math.inf)).plan
     assert plan.directives == (K,) and "follow the vehicle ahead" in plan.reasoning
+    assert "reduced margins" not in plan.reasoning
+    # The speed incentive: behind it (at its speed) the ego can still move into lane 0, free at the target
+    # speed, and return in a later plan, since the goal 85 m ahead lies beyond the 8 s horizon.
+    plan = decide(lead).plan
+    assert plan.directives[-1] is R and "lane 0 is faster" in plan.reasoning
     assert "reduced margins" not in plan.reasoning
 
 
@@ -401,3 +412,53 @@ def test_behind_a_stopped_car_the_decision_is_no_plain_follow():
     # margins; the follow model used to "follow" the stopped car (KEEP, normal style: standing behind it).
     result = decide(node(20.0, 0.0, -V), node(-10.0, -3.0, 6.0 - V))
     assert result.plan.directives != (K,) or result.plan.style is Style.CONSERVATIVE
+
+
+# ---- the follow decision's speed incentive (RulesConfig.faster_lane_gain) ----
+# Three lanes, 3 m wide, ego in lane 1; the goal 200 m ahead lies beyond the 8 s horizon (33.6 m at 4.2 m/s).
+# Each neighbour has a car 13 m ahead: in the overtake model it is reached at once (13 m is inside the
+# 12.05 m + change length it needs), so no lane has the gaps to overtake; in the follow model it is followed
+# (13 m > the 12.05 m headway), so either change can be made behind it.
+
+def three_lanes(*nodes: TopologyNode, ego_lane: int = 1) -> DecisionRequest:
+    return DecisionRequest(topology=TopologyGraph(nodes=nodes), ego_lane=ego_lane, lanes=3, lane_width=3.0,
+                           goal_lane=1, goal_distance=200.0, target_speed=V, ego_speed=V)
+
+
+def test_the_follow_decision_moves_behind_a_car_at_least_the_gain_faster():
+    own, left, right = node(20.0, 0.0, 2.5 - V), node(13.0, 3.0, 3.5 - V), node(13.0, -3.0, 2.5 - V)
+    plan = RulesDecisionMaker().decide(three_lanes(own, left, right)).plan
+    # Lane 2 ahead moves at 3.5 m/s, the ego lane at 2.5: 1.0 m/s faster, the default gain. The change can
+    # start anywhere (latest start beyond keep_lead): a KEEP first.
+    assert plan.directives == (K, L)
+    assert "lane 2 3.5 m/s" in plan.reasoning and "lane 2 is faster" in plan.reasoning
+    # Turned off, or with a gain the 1.0 m/s does not reach: stay behind the own lead.
+    off = RulesConfig(faster_lane_gain=math.inf)
+    assert RulesDecisionMaker(off).decide(three_lanes(own, left, right)).plan.directives == (K,)
+    high = RulesConfig(faster_lane_gain=1.5)
+    assert RulesDecisionMaker(high).decide(three_lanes(own, left, right)).plan.directives == (K,)
+
+
+def test_the_follow_decision_does_not_return_to_a_goal_lane_the_gain_slower():
+    # Ego in lane 2 behind a 3.5 m/s car; goal lane 1 has a 2.5 m/s car 13 m ahead (1.0 m/s slower).
+    own, goal_lane_car = node(13.0, 0.0, 3.5 - V), node(13.0, -3.0, 2.5 - V)
+    plan = RulesDecisionMaker().decide(three_lanes(own, goal_lane_car, ego_lane=2)).plan
+    assert plan.directives == (K,) and "return in a later plan" in plan.reasoning
+    # Without the incentive the goal lane comes first, slower or not.
+    off = RulesConfig(faster_lane_gain=math.inf)
+    back = RulesDecisionMaker(off).decide(three_lanes(own, goal_lane_car, ego_lane=2)).plan
+    assert back.directives[-1] is R
+
+
+def test_no_keep_before_a_change_the_ego_is_already_driving():
+    # The named-option scene above: (K, R, K, L) with the ego on its lane centre. Half a metre to the right of it
+    # (17 % of a lane) and heading right, the first change is under way: no KEEP before it.
+    lead = node(20.0, 0.5, 3.5 - V)
+    far = RulesConfig(geometry=Geometry(prediction_horizon=math.inf))
+    moving = DecisionRequest(topology=TopologyGraph(nodes=(lead,)), ego_lane=1, lanes=2, lane_width=3.0,
+                             goal_lane=1, goal_distance=200.0, target_speed=V, ego_speed=V, ego_offset=-0.5,
+                             ego_heading=-0.01)
+    assert RulesDecisionMaker(far).decide(moving).plan.directives == (R, K, L)
+    # Heading back to the centre it is not changing lanes: the KEEP stays.
+    back = moving.model_copy(update={"ego_heading": 0.01})
+    assert RulesDecisionMaker(far).decide(back).plan.directives == (K, R, K, L)

@@ -39,8 +39,9 @@ from dataclasses import dataclass, field, replace
 
 from afsp.decision.plan import MAX_DIRECTIVES, DrivePlan, Style, StyleSpeeds
 from afsp.decision.request import DecisionRequest, DecisionResult
-from afsp.decision.scene import RELAXED_GEOMETRY, Change, Geometry, LaneModel, LaneState, PerceivedObject
+from afsp.decision.scene import RELAXED_GEOMETRY, Change, Geometry, LaneModel, LaneState, PerceivedObject, RoadContext
 from afsp.scenario.categories import ObjectKind
+from afsp.scenario.limits import LANE_CHANGE_MIN_FRACTION
 from afsp.scenario.model import Directive
 
 
@@ -63,6 +64,11 @@ class RulesConfig:
     """A dynamic object (pedestrian, child, animal) this close makes the style conservative."""
     max_expansions: int = 20000
     """Bound on the path enumeration."""
+    faster_lane_gain: float = 1.0
+    """[m/s] When no lane has the gaps to overtake (the follow decision), a path that ends in a lane whose traffic
+    ahead moves at least this much faster than the ego lane's is preferred, and one that ends in a lane this much
+    slower is avoided, even back into the goal lane (MOBIL's speed incentive, here in speed: the rear gap the path
+    search checks is its safety criterion). ``math.inf`` turns it off (before 2026-12-21: always off)."""
 
 
 @dataclass(frozen=True)
@@ -88,11 +94,21 @@ def risk_level(obj: PerceivedObject, ego_lane: int, config: RulesConfig, goal_di
     return "low"
 
 
+def changing_towards(road: RoadContext, directive: Directive) -> bool:
+    """Whether the ego is already changing lanes the way ``directive`` goes: at least
+    ``LANE_CHANGE_MIN_FRACTION`` of a lane off its lane's centre on that side and heading further out."""
+    side = 1.0 if directive is Directive.LEFT else -1.0
+    return (side * road.ego_offset >= LANE_CHANGE_MIN_FRACTION * road.lane_width
+            and side * road.ego_heading > 0.0)
+
+
 def _encode(model: LaneModel, changes: tuple[Change, ...], config: RulesConfig) -> tuple[Directive, ...]:
     if not changes:
         return (Directive.KEEP,)
     directives: list[Directive] = []
-    if changes[0].latest_start >= config.keep_lead:
+    # No KEEP before a change the ego is already driving: the planner would realize the KEEP first and so
+    # restart the change at the lane centre in every plan.
+    if changes[0].latest_start >= config.keep_lead and not changing_towards(model.road, changes[0].directive):
         directives.append(Directive.KEEP)
     position = 0.0
     for index, change in enumerate(changes):
@@ -115,8 +131,10 @@ def _clearance(model: LaneModel, changes: tuple[Change, ...]) -> float:
     return min(worst, model.road.lane_width)
 
 
-def lane_paths(model: LaneModel, config: RulesConfig) -> list[LanePath]:
-    """Every lane-level path to the goal with at most ``max_changes`` changes and at most 6 directives."""
+def lane_paths(model: LaneModel, config: RulesConfig, past_goal_lane: bool = False) -> list[LanePath]:
+    """Every lane-level path to the goal with at most ``max_changes`` changes and at most 6 directives; a path
+    that has reached the goal lane is extended further only with ``past_goal_lane`` (the speed incentive
+    weighs lanes beyond it)."""
     start = model.start()
     if start is None:
         return []
@@ -132,7 +150,7 @@ def lane_paths(model: LaneModel, config: RulesConfig) -> list[LanePath]:
             in_goal_lane = state.lane == model.road.goal_lane
             if len(directives) <= MAX_DIRECTIVES:
                 found.append(LanePath(changes, _clearance(model, changes), directives, in_goal_lane))
-            if in_goal_lane:
+            if in_goal_lane and not past_goal_lane:
                 return
         if len(changes) >= config.max_changes:
             return
@@ -152,8 +170,31 @@ def _rank(path: LanePath) -> tuple:
             0 if first is Directive.LEFT else 1, [c.start for c in path.changes])
 
 
-def best_path(paths: list[LanePath]) -> LanePath | None:
-    return min(paths, key=_rank, default=None)
+def best_path(paths: list[LanePath], lane_class=None) -> LanePath | None:
+    """The best-ranked path; ``lane_class(lane)`` (+1 faster, 0, -1 slower than the ego lane, the follow
+    decision's speed incentive) ranks before everything else when given."""
+    if lane_class is None:
+        return min(paths, key=_rank, default=None)
+    return min(paths, key=lambda p: (-lane_class(_end_lane(p)), *_rank(p)), default=None)
+
+
+def _end_lane(path: LanePath) -> int | None:
+    return path.changes[-1].to_lane if path.changes else None
+
+
+def speed_incentive(model: LaneModel, gain: float):
+    """``lane -> +1 / 0 / -1``: whether the traffic ahead in ``lane`` (None: the ego lane) moves at least ``gain``
+    faster, within ``gain`` of, or at least ``gain`` slower than the ego lane's
+    (:meth:`~afsp.decision.scene.LaneModel.lane_speed`)."""
+    own = model.lane_speed(model.road.ego_lane)
+
+    def lane_class(lane: int | None) -> int:
+        if lane is None:
+            return 0
+        difference = model.lane_speed(lane) - own
+        return 1 if difference >= gain else -1 if difference <= -gain else 0
+
+    return lane_class
 
 
 class RulesDecisionMaker:
@@ -175,12 +216,16 @@ class RulesDecisionMaker:
             lines.append(_motion(model))
         paths = lane_paths(model, config)
         relaxed = False
+        lane_class = None
         if not paths and model.moving:
             follow_model = LaneModel(request.topology, road, config.geometry, follow=True)
-            paths = lane_paths(follow_model, config)
+            incentive = math.isfinite(config.faster_lane_gain)
+            paths = lane_paths(follow_model, config, past_goal_lane=incentive)
             if paths:
                 model = follow_model
                 lines.append(_follow_note(model))
+                if incentive:
+                    lane_class = speed_incentive(model, config.faster_lane_gain)
         if not paths:
             for follow in (False, True) if model.moving else (False,):
                 relaxed_model = LaneModel(request.topology, road, config.relaxed, follow=follow)
@@ -191,13 +236,16 @@ class RulesDecisionMaker:
                     if follow:
                         lines.append(_follow_note(model))
                     break
-        chosen = best_path(paths)
+        chosen = best_path(paths, lane_class)
         if chosen is None:
             lines.append(f"No lane-level path to goal lane {road.goal_lane} is free: "
                          "keep the lane and slow down.")
             return DrivePlan.make((Directive.KEEP,), Style.CONSERVATIVE, request.target_speed, self.speeds,
                                   " ".join(lines))
-        lines.append(_explain(model, paths, chosen))
+        if lane_class is not None:
+            lines.append(_incentive_note(model, chosen, lane_class))
+        lines.append(_explain(model, paths, chosen, faster=lane_class is not None and chosen.changes
+                              and lane_class(_end_lane(chosen)) > 0))
         style, why = _style(model, chosen, relaxed, config)
         lines.append(f"Style {style.value}: {why}.")
         return DrivePlan.make(chosen.directives, style, request.target_speed, self.speeds, " ".join(lines))
@@ -275,9 +323,27 @@ def _follow_note(model: LaneModel) -> str:
             f"{model.geometry.front_time_gap:g} s headway.")
 
 
-def _explain(model: LaneModel, paths: list[LanePath], chosen: LanePath) -> str:
+def _incentive_note(model: LaneModel, chosen: LanePath, lane_class) -> str:
+    """The follow decision's lane speeds, and why the chosen lane."""
+    road = model.road
+    speeds = ", ".join(f"lane {lane} {model.lane_speed(lane):.1f} m/s" for lane in range(road.lanes)
+                       if abs(lane - road.ego_lane) <= 1)
+    lane = _end_lane(chosen)
+    if lane is not None and lane_class(lane) > 0:
+        why = f"lane {lane} is faster: move there and follow"
+    elif lane is None:
+        why = "no reachable lane is faster: stay"
+    else:
+        why = f"lane {lane} is as fast"
+    return f"Speed of the traffic ahead: {speeds}; {why}."
+
+
+def _explain(model: LaneModel, paths: list[LanePath], chosen: LanePath, faster: bool = False) -> str:
     road = model.road
     blocker = model.blocking_object(road.ego_lane, 0.0)
+    if faster:
+        return (f"Return to goal lane {road.goal_lane} in a later plan. "
+                f"Plan: {', '.join(d.value.upper() for d in chosen.directives)}.")
     if not chosen.in_goal_lane:
         lane = chosen.changes[-1].to_lane if chosen.changes else road.ego_lane
         return (f"Goal lane {road.goal_lane} cannot be reached with the gaps now, and the goal at "

@@ -345,6 +345,16 @@ class LaneModel:
                  and 0.0 < o.s <= self.road.goal_distance]
         return min(ahead, key=lambda o: o.s, default=None)
 
+    def lane_speed(self, lane: int) -> float:
+        """The speed [m/s] the ego could drive at in ``lane``: that of the nearest object ahead in it within the
+        prediction horizon's distance (0 for one at rest), at most the drive speed, which a lane with nothing
+        ahead gives (MOBIL's view: only the immediate leader counts)."""
+        reach = _horizon_distance(self.road, self.geometry)
+        ahead = [o for o in self.objects if lane in o.lanes and 0.0 < o.s <= reach]
+        lead = min(ahead, key=lambda o: o.s, default=None)
+        speed = self.road.drive_speed
+        return speed if lead is None else min(lead.ground_speed, speed)
+
     def time_gaps(self, lane: int) -> tuple[float, float]:
         """Front and rear time gaps [s] in ``lane`` now: the bumper-to-bumper distance to the nearest object
         ahead over the ego's drive speed, and to the nearest one behind over that object's speed (inf when
