@@ -13,7 +13,7 @@ from test_semantic_astar_properties import brute_force
 
 from afsp.planning import DEFAULT_COSTS, PlannerParams, build_grid, plan_path, plan_scenario
 from afsp.planning.grid import Prediction
-from afsp.scenario import Scenario, load_scenario
+from afsp.scenario import Directive, Scenario, load_scenario
 
 EXACT = Prediction(0.0, 0.0, 0.0, 0.0, horizon=math.inf)
 """No growth, no horizon: the blocking geometry alone (the horizon has tests of its own)."""
@@ -192,18 +192,23 @@ def test_dijkstra_on_the_time_indexed_grid_returns_the_brute_force_minimum(cars,
         assert math.isclose(result.cost, min(complete), rel_tol=1e-9, abs_tol=1e-9)
 
 
+def first_return(plan) -> int:
+    """The first row back in lane 1 after the path has left it."""
+    lanes = [j for _, j in plan.result.cells]
+    out = next(i for i, j in enumerate(lanes) if j != 1)
+    return next(i for i in range(out, len(lanes)) if lanes[i] == 1)
+
+
 def test_past_a_slower_car_the_plan_returns_to_the_goal_lane_only_beyond_the_horizon():
-    # Ego 4 m/s on 3 m rows (0.75 s each): the 8 s horizon ends at row 10, so rows from 11 on pay the goal-lane
-    # deviation. A 1 m/s car 12 m ahead is passed within the horizon; a plan that paid the deviation from row 0
-    # went back to lane 1 as soon as it was past (a return a later plan may not need at all).
+    # Ego 4 m/s on 3 m rows (0.75 s each): the 8 s horizon ends at row 10, so with directives rows from 11 on
+    # pay the goal-lane deviation. A 1 m/s car 12 m ahead is passed within the horizon; [LEFT] (a decision that
+    # leaves the return to a later plan) used to go back to lane 1 as soon as it was past.
     world = scene(car(12.0, 1, 1.0), goal_x=300.0)
     grid = build_grid(world)
     assert grid.cell_length == pytest.approx(3.0) and grid.deviation_from_row == 11
-    plan = plan_scenario(world, vanilla=True)
-    lanes = [j for _, j in plan.result.cells]
-    out = next(i for i, j in enumerate(lanes) if j != 1)
-    back = next(i for i in range(out, len(lanes)) if lanes[i] == 1)
-    assert back >= grid.deviation_from_row
+    assert first_return(plan_scenario(world, (Directive.LEFT,))) >= grid.deviation_from_row
+    # Vanilla A* keeps its route-lane cost on every row: it returns as soon as it is past.
+    assert first_return(plan_scenario(world, vanilla=True)) < grid.deviation_from_row
     # At rest, or with the goal within the horizon, every row pays it as before.
     assert build_grid(scene(car(12.0, 1), goal_x=300.0)).deviation_from_row == 0
     assert build_grid(scene(car(12.0, 1, 1.0), goal_x=30.0)).deviation_from_row == 0

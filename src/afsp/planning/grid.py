@@ -294,10 +294,11 @@ class LaneGrid:
     moving: tuple[int, ...] = ()
     """Indices of the obstacles with a speed, blocked where they will be (module docstring)."""
     deviation_from_row: int = 0
-    """The first row that pays the planner's goal-lane deviation (``PlannerParams.w_dev``): 0, or with moving
-    obstacles and the goal beyond the prediction horizon the first row past the horizon. Nothing is predicted
-    beyond it, so within it a path need not head back to the goal lane: a later plan returns, as the decision
-    layer has it (``LaneModel.goal_beyond_horizon``). Charged from row 0, every plan that changed lanes to pass
+    """The first row that pays the planner's goal-lane deviation (``PlannerParams.w_dev``) in a search with
+    directives: 0, or with moving obstacles and the goal beyond the prediction horizon the first row past the
+    horizon. Nothing is predicted beyond it, so within it a path need not head back to the goal lane: a later
+    plan returns, as the decision layer has it (``LaneModel.goal_beyond_horizon``). Vanilla A* (no directives)
+    pays it on every row, the baseline's definition. Charged from row 0, every plan that changed lanes to pass
     or follow returned to the goal lane at once, where the road was highway-env's start lane a kilometre and more
     ahead, and the reference dropped the change and its return as a pair no car can drive (highway-v0 dense,
     docs/traffic-benchmark.md)."""

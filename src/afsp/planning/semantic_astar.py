@@ -338,7 +338,8 @@ def move_span(move: Move, previous: Move, transition_rows: int, rows_done: int =
     return transition_rows - rows_done, max(transition_rows // 2 - rows_done, 0)
 
 
-def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> list[list[tuple]]:
+def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic,
+                deviation_from: int = 0) -> list[list[tuple]]:
     """For every cell index c = i·lanes + j and previous move m: at ``c·3 + m`` the cells a move reaches as
     (move, c', geometric cost, h(c'), lane of c'); spans as :func:`move_span` says.
 
@@ -346,17 +347,18 @@ def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> 
     both lanes over a lane change's whole span instead would close every slalom of the paper's scenes; how
     close the smooth step passes an obstacle is judged on the reference by the refiner's acceptance and kept
     clear by the MPC.) A lane change costs the chord sqrt((rows·Δx)² + W²) plus w_dev for each row it spans, in
-    the lane the path reports for that row, so a long move pays the same deviation as the rows it replaces.
+    the lane the path reports for that row, so a long move pays the same deviation as the rows it replaces;
+    rows before ``deviation_from`` pay none (``LaneGrid.deviation_from_row``, for a search with directives).
 
     The table depends only on the grid and the (resolved) parameters, so it is built once per grid and reused
     by every search on it (like a graph library's adjacency structure)."""
-    cache_key = ("successors", heuristic, params)
+    cache_key = ("successors", heuristic, params, deviation_from)
     table = grid.cache.get(cache_key)
     if table is not None:
         return table
     n = params.transition_rows
     assert n is not None, "resolve PlannerParams before searching"
-    moves_from = _move_builder(grid, params, heuristic)
+    moves_from = _move_builder(grid, params, heuristic, deviation_from)
     spans = [[move_span(m, p, n) for m in Move] for p in Move]
     table = [moves_from(i, j, spans[previous]) for i in range(grid.rows) for j in range(grid.lanes)
              for previous in Move]
@@ -364,11 +366,11 @@ def _successors(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic) -> 
     return table
 
 
-def _move_builder(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic):
+def _move_builder(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic, deviation_from: int = 0):
     """``moves_from(i, j, spans)``: the successor entries of cell (i, j) when move m spans ``spans[m]`` (rows,
     rows in the old lane), as :func:`_successors` lists them. Kept in the grid's cache, like the table: a start
     under way rebuilds the start's entry for every span and prefix the search tries."""
-    cache_key = ("moves_from", heuristic, params)
+    cache_key = ("moves_from", heuristic, params, deviation_from)
     cached = grid.cache.get(cache_key)
     if cached is not None:
         return cached
@@ -376,11 +378,10 @@ def _move_builder(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic):
     h = _heuristic_table(grid, params, heuristic).tolist()
     blocked = grid.blocked.tolist()
     deviation = params.w_dev * grid.lane_width
-    first_paying = grid.deviation_from_row
 
     def paying(a: int, b: int) -> int:
-        """How many of rows a..b pay the goal-lane deviation."""
-        return max(0, b - max(a, first_paying) + 1)
+        """How many of rows a..b pay the goal-lane deviation (those from row ``deviation_from`` on)."""
+        return max(0, b - max(a, deviation_from) + 1)
 
     def moves_from(i: int, j: int, spans: Sequence[tuple[int, int]]) -> list[tuple]:
         successors = []
@@ -405,7 +406,8 @@ _DIRECTIVE_MOVE = {Directive.LEFT: Move.FL, Directive.RIGHT: Move.FR}
 
 
 def _with_start_under_way(grid: LaneGrid, params: PlannerParams, heuristic: Heuristic, table: list[list[tuple]],
-                          under_way: LaneChangeUnderWay | None, commit: bool = False) -> list[list[tuple]]:
+                          under_way: LaneChangeUnderWay | None, commit: bool = False,
+                          deviation_from: int = 0) -> list[list[tuple]]:
     """``table`` with the start state's moves replaced by those of a start part of the way into ``under_way``:
     its move then spans only the rows left (:func:`move_span`). No state but the start is on row 0, so only
     its entry changes. A continued change costs the chord of its remaining rows, like any lane change.
@@ -419,7 +421,7 @@ def _with_start_under_way(grid: LaneGrid, params: PlannerParams, heuristic: Heur
     spans = [move_span(m, Move.F, n, done if m is under_way.move else 0) for m in Move]
     si, sj = grid.start
     table = list(table)
-    successors = _move_builder(grid, params, heuristic)(si, sj, spans)
+    successors = _move_builder(grid, params, heuristic, deviation_from)(si, sj, spans)
     if commit:
         successors = [entry for entry in successors if entry[0] == int(under_way.move)]
     table[(si * grid.lanes + sj) * 3 + Move.F] = successors
@@ -512,6 +514,10 @@ def plan_path(
             spans.append(1)
     total = len(directives)
     expansions = 0
+    # With directives the decision owns the return to the goal lane (a later plan makes it when the goal lies
+    # beyond the prediction horizon, LaneGrid.deviation_from_row); vanilla A* keeps its route-lane cost on
+    # every row, the baseline's definition.
+    deviation_from = grid.deviation_from_row if directives else 0
 
     def result(**kwargs: object) -> PlanResult:
         return PlanResult(directives=directives, theta=theta, heuristic=heuristic,
@@ -531,7 +537,8 @@ def plan_path(
         (``commit``: continuing the change under way)."""
         nonlocal expansions
         at = replace(params, transition_rows=span)
-        table = _with_start_under_way(grid, at, heuristic, _successors(grid, at, heuristic), under_way, commit)
+        table = _with_start_under_way(grid, at, heuristic, _successors(grid, at, heuristic, deviation_from),
+                                      under_way, commit, deviation_from)
         moves, cost, more = _search(grid, table, directives[:realizable], theta, at.eps,
                                     heuristic == "default" and not at.legacy, at.legacy)
         expansions += more
