@@ -62,6 +62,7 @@ def test_run_resume_report_and_merge(tmp_path):
         (["--scenarios", "nope-s9"], "nope-s9"),
         (["--scenarios", "paper-s1", "--scenes", "2"], "--scenes: not with --scenarios"),
         (["--scenarios", "paper-s1", "--seed", "3"], "--seed: fixed scenarios"),
+        (["--prediction", "psychic"], "--prediction: expected one of constant-velocity, lane-following"),
     ],
 )
 def test_bad_input_is_one_line(tmp_path, args, message):

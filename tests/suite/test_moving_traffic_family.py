@@ -70,3 +70,21 @@ def test_on_a_fixed_scenario_the_level_replaces_its_own_traffic():
     assert world.traffic.count == count == 7  # 10 x 0.22 km x 3 lanes = 6.6 → 7, its own block replaced
     assert world.traffic.behavior == "idm-mobil" and world.traffic.x == (scene.ego.x, scene.goal.x)
     assert moving_traffic(scene, 0.0)[0].traffic is None
+
+
+def test_a_suite_can_set_the_planners_prediction_in_every_scene(tmp_path, tiny_spec, tiny_settings):
+    from dataclasses import replace
+
+    lane_following = replace(tiny_settings, prediction="lane-following")
+    assert lane_following.start_scene(0).grid.prediction == "lane-following"
+    assert tiny_settings.start_scene(0).grid.prediction == "constant-velocity"
+    # Its own rows: a suite folder keeps both, and a resumed default suite does not count the other's as done.
+    assert lane_following.config_hash() != tiny_settings.config_hash()
+    spec = tiny_spec(families=("moving-traffic",), levels=(("moving-traffic", (40.0,)),), scenes=1,
+                     stacks=("astar",), settings=lane_following)
+    result = run_suite(spec, tmp_path, workers=1)
+    rows = read_rows(tmp_path)
+    assert result.new == 1 and rows[0]["config_hash"] == lane_following.config_hash()
+    assert rows[0]["error"] is None and rows[0]["traffic_vehicles"] > 0
+    with pytest.raises(ValueError, match="--prediction: expected one of constant-velocity, lane-following"):
+        replace(tiny_settings, prediction="psychic")

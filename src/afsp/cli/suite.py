@@ -71,6 +71,9 @@ def suite_run(
     lanes: int = typer.Option(3, "--lanes", help="Lanes of the generated scenes (2..8)."),
     obstacles: int = typer.Option(7, "--obstacles", help="Obstacles per generated scene (0..100)."),
     max_time: float = typer.Option(45.0, "--max-time", help="Give up a run after this much simulated time [s]."),
+    prediction: str | None = typer.Option(None, "--prediction", help="How the planners (A*, AFSP) predict moving "
+                                          "vehicles in every scene: constant-velocity or lane-following "
+                                          "(default: each scene's own, constant velocity)."),
     limit: int | None = typer.Option(None, "--limit", min=1, help="Stop after this many new runs (resume later)."),
     out: Path = typer.Option(Path("afsp-out/suite"), "--out", help="Suite folder (runs.jsonl, runs.parquet)."),
     json_out: bool = typer.Option(False, "--json", help="Print the result as JSON."),
@@ -91,7 +94,7 @@ def suite_run(
         raise UsageError(f"--scenes: expected at least 1 scene, got {scenes}")
     names = parse_names(families, "--families")
     settings = RunSettings(simulator=sim, scene=SceneParams(length=length, lanes=lanes, obstacles=obstacles),
-                           max_time=max_time, scenarios=fixed)
+                           max_time=max_time, scenarios=fixed, prediction=prediction)
     spec = SuiteSpec(families=names, stacks=parse_names(stacks, "--stacks"), scenes=scenes, first_seed=seed,
                      repeats=repeats, levels=parse_levels(levels, names), settings=settings)
     if engine == "ray":

@@ -2,8 +2,9 @@
 
 A run is named by its :class:`RunKey` (family, level, scene seed, stack, repeat, config hash). The config hash
 covers everything else a run depends on (simulator, generated road, time limit, MPC side rule, camera JPEG
-comparison, record version), so a resumed suite skips exactly the runs already made with the same settings,
-and rows made with other settings stay in the folder but never count as done.
+comparison, the planners' prediction when set, record version), so a resumed suite skips exactly the runs
+already made with the same settings, and rows made with other settings stay in the folder but never count as
+done.
 
 Pairing: the closed-loop run seed is a function of (scene seed, repeat) only, so every stack and every level of
 a family drives the same start jitter and noise draws on the same scene.
@@ -29,6 +30,7 @@ from afsp.control import MPCConfig
 from afsp.experiments.metrics import RECORD_VERSION, run_record
 from afsp.runtime import RunConfig, run_closed_loop
 from afsp.scenario import Scenario
+from afsp.scenario.model import PREDICTIONS
 from afsp.stacks import BUILTIN_STACKS
 from afsp.stacks.factory import TRAFFIC_STACKS
 from afsp.suite.families import SceneParams, base_scene, get_family
@@ -57,10 +59,15 @@ class RunSettings:
     """Fixed scenarios (built-in names or YAML files) instead of generated scenes: scene seed i is the i-th."""
     keep_paths: bool = False
     """Rows of repeat 0 also carry the driven path (``trajectory``) and the reference (``reference_xy``)."""
+    prediction: str | None = None
+    """How the planners predict moving vehicles in every scene (the scenario key ``grid.prediction``:
+    ``constant-velocity`` or ``lane-following``); None: each scene's own (constant velocity unless it says)."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_time) and 1.0 <= self.max_time <= 600.0):
             raise ValueError(f"--max-time: expected 1..600 s, got {self.max_time!r}")
+        if self.prediction is not None and self.prediction not in PREDICTIONS:
+            raise ValueError(f"--prediction: expected one of {', '.join(PREDICTIONS)}, got {self.prediction!r}")
         MPCConfig(side_rule=self.mpc_side)  # names the option when the value is bad
 
     @classmethod
@@ -74,7 +81,7 @@ class RunSettings:
         data = asdict(self)
         # The fields added for fixed scenarios enter the hash only when set, so the folders of suites made before
         # them keep their hash and still resume.
-        for name in ("base", "scenarios", "keep_paths"):
+        for name in ("base", "scenarios", "keep_paths", "prediction"):
             data.pop(name)
         settings: dict[str, Any] = {"settings": data, "record_version": RECORD_VERSION}
         if self.base is not None:
@@ -83,6 +90,8 @@ class RunSettings:
             settings["scenarios"] = [_source_identity(source) for source in self.scenarios]
         if self.keep_paths:
             settings["keep_paths"] = True
+        if self.prediction is not None:
+            settings["prediction"] = self.prediction
         text = json.dumps(settings, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:12]
 
@@ -97,12 +106,17 @@ class RunSettings:
         return key.repeat if self.scenarios else run_seed(key.scene_seed, key.repeat)
 
     def start_scene(self, scene_seed: int) -> Scenario:
-        """The scene a family starts from: the generated one of ``scene_seed``, or the fixed scenario it names."""
-        if not self.scenarios:
-            return base_scene(scene_seed, self.scene)
-        from afsp.scenario import load_scenario
+        """The scene a family starts from: the generated one of ``scene_seed``, or the fixed scenario it names
+        (with ``prediction`` when set)."""
+        if self.scenarios:
+            from afsp.scenario import load_scenario
 
-        return load_scenario(self.scenarios[scene_seed])
+            scene = load_scenario(self.scenarios[scene_seed])
+        else:
+            scene = base_scene(scene_seed, self.scene)
+        if self.prediction is None:
+            return scene
+        return scene.with_changes(grid=scene.grid.model_copy(update={"prediction": self.prediction}))
 
 
 def _source_identity(source: str) -> str:
