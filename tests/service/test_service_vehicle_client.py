@@ -180,3 +180,41 @@ def test_an_unreachable_cloud_is_counted_and_the_vehicle_drives_on_its_local_ref
     record = json.loads(result.output)
     assert record["collisions"] == 0 and record["success"]
     assert record["faults"].get("drop", 0) >= 1 and record["z_mean"] == 0.0
+
+
+def test_the_remote_stack_sends_where_the_reference_in_use_is(service):
+    """A lane change the reference in use has begun is continued by the cloud's plan as by the local one
+    (``Observation.tracking`` travels in the slow job's body)."""
+    from dataclasses import replace
+
+    from afsp.planning.scenario_plan import Tracking
+    from afsp.scenario import Directive
+    from afsp.service.remote import RemoteStack
+    from afsp.stacks import RunSetup, StackConfig, make_stack
+
+    world = load_scenario("paper-s1")
+    config = StackConfig("afsp", guide=(Directive.LEFT,), refine=RefineConfig(enabled=False))
+    obs, _ = _in_process(world, "afsp")
+    tracked = replace(obs, tracking=Tracking(0.3, 0.05))  # the reference 0.3 m to the left, heading left
+
+    def plan(stack, observation):
+        stack.setup(RunSetup(world=world, seed=0))
+        try:
+            return stack.plan(observation, job=0)
+        finally:
+            stack.close()
+
+    local, fresh = plan(make_stack(config), tracked), plan(make_stack(config), obs)
+    assert local.plan.result.under_way > 0.0 and fresh.plan.result.under_way == 0.0
+    remote = plan(RemoteStack(config, service.url), tracked)
+    assert remote.error is None
+    assert np.array_equal(remote.reference.as_array(), local.reference.as_array())
+    assert not np.array_equal(remote.reference.as_array(), fresh.reference.as_array())
+
+
+@pytest.mark.parametrize("tracking", [[0.1], [0.1, 7.0], [1e4, 0.0], "left"])
+def test_a_bad_tracking_is_refused(client, tracking):
+    from afsp.service.models import SlowBody
+
+    with pytest.raises(ValueError, match="tracking"):
+        SlowBody.model_validate({"scenario": "paper-s1", "vanilla": True, "tracking": tracking})

@@ -164,9 +164,8 @@ def ego_lane_change(scenario: Scenario, grid: LaneGrid, speed: float,
     (:func:`afsp.planning.reference.lane_change_under_way`); None when it is not changing lanes, or heads for a
     lane the road does not have."""
     ego = scenario.ego
-    if ego.y is None:
-        return None
-    offset = ego.y - grid.lane_y(grid.start[1])
+    # A scenario that gives only the ego's lane puts it on that lane's centre.
+    offset = 0.0 if ego.y is None else ego.y - grid.lane_y(grid.start[1])
     done = None
     if tracking is not None:
         done = lane_change_under_way(offset + tracking.dy, tracking.heading, grid.lane_width, speed,

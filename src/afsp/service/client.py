@@ -40,6 +40,7 @@ from pydantic import BaseModel, ValidationError
 
 from afsp.decision import DecisionRequest, DecisionResult
 from afsp.planning import SemanticCosts
+from afsp.planning.scenario_plan import Tracking
 from afsp.scenario import Directive, Scenario
 from afsp.service.models import HealthReply, PlanReply, RefineReply, SlowReply
 from afsp.stacks import FaultKind, StackFault
@@ -177,15 +178,17 @@ class CloudClient:
     def slow(self, *, request: DecisionRequest | None = None, scenario: Scenario | None = None,
              guide: Sequence[Directive] | None = None, theta: SemanticCosts | None = None, refine: bool = True,
              max_retries: int = 5, vanilla: bool = False, planner_moves: str = "drivable",
-             astar_heuristic: str = "plain") -> CloudReply:
+             astar_heuristic: str = "plain", tracking: Tracking | None = None) -> CloudReply:
         """One slow job in one round trip: decide (unless ``guide``), refine (unless ``theta``), plan, with the
-        stack's planner options."""
+        stack's planner options; ``tracking``: where the reference in use is (``Observation.tracking``)."""
         body = {"request": request.model_dump(mode="json") if request is not None else None,
                 "scenario": scenario.model_dump(mode="json") if scenario is not None else None,
                 "guide": [Directive(d).value for d in guide] if guide is not None else None,
                 "theta": list(theta) if theta is not None else None, "refine": refine,
                 "max_retries": max_retries, "vanilla": vanilla, "planner_moves": planner_moves,
                 "astar_heuristic": astar_heuristic}
+        if tracking is not None:
+            body["tracking"] = [tracking.dy, tracking.heading]
         return self._call("POST", "/v1/slow", body, SlowReply)
 
     def metrics(self) -> dict:

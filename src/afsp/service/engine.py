@@ -241,7 +241,7 @@ class Engine:
             policy = RefinedTheta(lambda scene, directives: self.refine(scene, directives, body.max_retries, planner))
         pipeline = SlowPipeline(decide=self.decide, theta=policy, vanilla=body.vanilla, planner=planner)
         result = pipeline.run(scenario, guide=body.guide, request=None if body.guide is not None else request,
-                              sink=_TimingSink(timing))
+                              sink=_TimingSink(timing), tracking=body.tracked())
         assert result.plan is not None  # the service's sink never ends a job early
         if result.refine_error is not None:
             with self.counters.lock:

@@ -40,6 +40,7 @@ from afsp.planning import (
     build_grid,
     planner_params,
 )
+from afsp.planning.scenario_plan import Tracking
 from afsp.planning.semantic_astar import Category, Move, Realization, SemanticCosts
 from afsp.scenario import Directive, Scenario
 from afsp.scenario import limits as L
@@ -243,8 +244,27 @@ class SlowBody(_PlannerOptions):
     theta: Theta | None = Field(None, description="fixed θ: no refinement")
     refine: bool = True
     max_retries: int = Field(5, ge=0, le=MAX_RETRIES)
+    tracking: list[float] | None = Field(
+        None, min_length=2, max_length=2,
+        description="[dy, heading]: where the reference the vehicle follows is at the ego, its lateral position "
+                    "relative to the ego [m, positive left] and its heading [rad]; a lane change it is part of the "
+                    "way through is continued (default: none)")
 
     _scenario_name = field_validator("scenario", mode="before")(_builtin_or_object)
+
+    @field_validator("tracking")
+    @classmethod
+    def _tracking_in_range(cls, value: list[float] | None) -> list[float] | None:
+        if value is not None:
+            dy, heading = value
+            reach = L.MAX_LANES * L.MAX_LANE_WIDTH_M
+            if not (abs(dy) <= reach and abs(heading) <= L.MAX_HEADING_RAD):
+                raise ValueError(f"expected [dy, heading] with |dy| <= {reach:g} m and |heading| <= 2π rad, "
+                                 f"got {value!r}")
+        return value
+
+    def tracked(self) -> Tracking | None:
+        return Tracking(*self.tracking) if self.tracking is not None else None
 
     @model_validator(mode="after")
     def _inputs(self) -> SlowBody:

@@ -76,7 +76,8 @@ class RemoteStack(BaseStack):
         reply = self.client.slow(request=request, scenario=scene, guide=guide, theta=config.theta,
                                  refine=config.refine.enabled and config.theta is None,
                                  max_retries=config.refine.max_retries, vanilla=not afsp,
-                                 planner_moves=config.planner_moves, astar_heuristic=config.astar_heuristic)
+                                 planner_moves=config.planner_moves, astar_heuristic=config.astar_heuristic,
+                                 tracking=observation.tracking)
         sink.end("cloud", reply.stats.rtt_s or time.perf_counter() - started, like="decision" if afsp else "planning")
         value = reply.value
         result = StackResult(uplink_bytes=reply.stats.uplink_bytes, downlink_bytes=reply.stats.downlink_bytes)
