@@ -25,8 +25,10 @@ overtakes when the target lane has the gaps at the predicted times — the front
 ``Geometry.front_time_gap`` (1.5 s) behind whatever is ahead there and the rear time gap
 ``Geometry.rear_time_gap`` (1.0 s) ahead of a car closing from behind. When no such path exists the search is
 repeated with the ego following every moving object ahead; its plan (usually [KEEP]) is the *follow*
-decision. Only then are the reduced margins tried. The reasoning names the lead's speed and the time gaps now
-in the neighbouring lanes. A scene without moving objects takes exactly the static path above.
+decision; in it a path into a neighbouring lane whose traffic ahead moves at least
+``RulesConfig.faster_lane_gain`` faster than the ego lane's goes first and one that much slower last (MOBIL's
+speed incentive). Only then are the reduced margins tried. The reasoning names the lead's speed and the time
+gaps now in the neighbouring lanes. A scene without moving objects takes exactly the static path above.
 
 It answers in the same schema as the LLM, reasoning text included.
 """
@@ -35,6 +37,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 from afsp.decision.plan import MAX_DIRECTIVES, DrivePlan, Style, StyleSpeeds
@@ -170,7 +173,11 @@ def _rank(path: LanePath) -> tuple:
             0 if first is Directive.LEFT else 1, [c.start for c in path.changes])
 
 
-def best_path(paths: list[LanePath], lane_class=None) -> LanePath | None:
+LaneClass = Callable[[int | None], int]
+"""The follow decision's speed incentive: a lane (None: the ego lane) -> +1 faster, 0, -1 slower."""
+
+
+def best_path(paths: list[LanePath], lane_class: LaneClass | None = None) -> LanePath | None:
     """The best-ranked path; ``lane_class(lane)`` (+1 faster, 0, -1 slower than the ego lane, the follow
     decision's speed incentive) ranks before everything else when given."""
     if lane_class is None:
@@ -182,7 +189,7 @@ def _end_lane(path: LanePath) -> int | None:
     return path.changes[-1].to_lane if path.changes else None
 
 
-def speed_incentive(model: LaneModel, gain: float):
+def speed_incentive(model: LaneModel, gain: float) -> LaneClass:
     """``lane -> +1 / 0 / -1``: whether the traffic ahead in ``lane`` (None: the ego lane) moves at least ``gain``
     faster, within ``gain`` of, or at least ``gain`` slower than the ego lane's
     (:meth:`~afsp.decision.scene.LaneModel.lane_speed`)."""
@@ -216,7 +223,7 @@ class RulesDecisionMaker:
             lines.append(_motion(model))
         paths = lane_paths(model, config)
         relaxed = False
-        lane_class = None
+        lane_class: LaneClass | None = None
         if not paths and model.moving:
             follow_model = LaneModel(request.topology, road, config.geometry, follow=True)
             incentive = math.isfinite(config.faster_lane_gain)
@@ -244,8 +251,8 @@ class RulesDecisionMaker:
                                   " ".join(lines))
         if lane_class is not None:
             lines.append(_incentive_note(model, chosen, lane_class))
-        lines.append(_explain(model, paths, chosen, faster=lane_class is not None and chosen.changes
-                              and lane_class(_end_lane(chosen)) > 0))
+        faster = lane_class is not None and lane_class(_end_lane(chosen)) > 0
+        lines.append(_explain(model, paths, chosen, faster=faster))
         style, why = _style(model, chosen, relaxed, config)
         lines.append(f"Style {style.value}: {why}.")
         return DrivePlan.make(chosen.directives, style, request.target_speed, self.speeds, " ".join(lines))
@@ -323,7 +330,7 @@ def _follow_note(model: LaneModel) -> str:
             f"{model.geometry.front_time_gap:g} s headway.")
 
 
-def _incentive_note(model: LaneModel, chosen: LanePath, lane_class) -> str:
+def _incentive_note(model: LaneModel, chosen: LanePath, lane_class: LaneClass) -> str:
     """The follow decision's lane speeds, and why the chosen lane."""
     road = model.road
     speeds = ", ".join(f"lane {lane} {model.lane_speed(lane):.1f} m/s" for lane in range(road.lanes)

@@ -141,18 +141,19 @@ def plan_scenario(
 class Tracking:
     """The reference the ego follows, where the ego is along it: its lateral position relative to the ego's
     ``dy`` [m] (positive left) and its ``heading`` [rad]. A plan made while that reference is part of the way
-    through a lane change continues the change from there (:func:`ego_lane_change`):
-    the ego lags its reference, and judged from the ego's pose alone a change is seen only once the ego is 5 % of
-    a lane across, so in traffic that re-plans every 0.3-0.7 s each plan restarted the change at the lane centre
-    and it was never driven (highway-v0 dense, docs/traffic-benchmark.md)."""
+    through a lane change continues the change from there (:func:`ego_lane_change`). The ego lags its reference,
+    and judged from the ego's pose alone a change is seen only once the ego is 5 % of a lane across, so in traffic
+    that re-plans every 0.3-0.7 s each plan restarted the change at the lane centre and it was never driven
+    (highway-v0 dense, docs/traffic-benchmark.md)."""
 
     dy: float
     heading: float
 
 
 TRACKED_MIN_FRACTION = 0.005
-"""A reference this far across its step (0.5 % of a lane, 2 cm on a 4 m lane) is changing lanes: below it the
-continued step would start within one row of where a new one would."""
+"""A reference this far across its step (0.5 % of a lane, 2 cm on a 4 m lane) and heading further out is changing
+lanes. A reference has no tracking error, so the threshold only keeps rounding off its lane's centre from
+counting; the pose's 5 % is for a car's tracking error."""
 
 
 def ego_lane_change(scenario: Scenario, grid: LaneGrid, speed: float,
