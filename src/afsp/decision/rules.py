@@ -193,12 +193,14 @@ def speed_incentive(model: LaneModel, gain: float) -> LaneClass:
     """``lane -> +1 / 0 / -1``: whether the traffic ahead in ``lane`` (None: the ego lane) moves at least ``gain``
     faster, within ``gain`` of, or at least ``gain`` slower than the ego lane's
     (:meth:`~afsp.decision.scene.LaneModel.lane_speed`)."""
-    own = model.lane_speed(model.road.ego_lane)
+    # Once per lane: the ranking asks for every path it compares.
+    speeds = [model.lane_speed(lane) for lane in range(model.road.lanes)]
+    own = speeds[model.road.ego_lane]
 
     def lane_class(lane: int | None) -> int:
         if lane is None:
             return 0
-        difference = model.lane_speed(lane) - own
+        difference = speeds[lane] - own
         return 1 if difference >= gain else -1 if difference <= -gain else 0
 
     return lane_class

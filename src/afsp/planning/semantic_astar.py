@@ -567,17 +567,17 @@ def plan_path(
     # one nothing is reverted); only then, where nothing is drivable, the one-row moves of the last resort.
     drivable = [span for span in spans if span > 1 or not derived or spans[0] == 1]
     last_resort = [span for span in spans if span not in drivable]
-    order = [(span, total) for span in drivable]
-    order += [(span, k) for k in range(total - 1, -1, -1) for span in drivable]
-    order += [(span, k) for span in last_resort for k in range(total, -1, -1)]
+    order = [(span, total, False) for span in drivable]
+    order += [(span, k, False) for k in range(total - 1, -1, -1) for span in drivable]
+    order += [(span, k, False) for span in last_resort for k in range(total, -1, -1)]
     # A change under way that the first directive asks for is continued: only if no complete path continues it
     # is it left (the car steered back). As one option among others the search took the car back whenever an F
     # move was marginally cheaper (a small C_DELAY after refinement, a heuristic's potential near the next car)
     # and started the change again later, and in traffic that re-plans every half second it was never driven.
     if under_way is not None and directives and _DIRECTIVE_MOVE.get(directives[0]) is under_way.move:
         order = [(span, total, True) for span in drivable] + order
-    for span, realizable, *commit in order:
-        found = attempt(span, realizable, *commit)
+    for span, realizable, commit in order:
+        found = attempt(span, realizable, commit)
         if found is not None:
             return replace(found, directives=directives, expansions=expansions,
                            time_ms=(time.perf_counter() - started) * 1e3)
