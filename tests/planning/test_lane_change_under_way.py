@@ -151,7 +151,21 @@ def test_a_change_under_way_that_the_first_directive_asks_for_is_continued():
 
 
 def test_without_a_directive_for_it_the_change_under_way_stays_an_option():
-    # The same car with [KEEP] first: the search may take it back (the vanilla A* and a KEEP decision).
+    # The same car with [KEEP] alone, or a KEEP before the other way: the search may take it back.
+    scenario = mid_change(0.35).with_changes(goal=mid_change(0.35).goal.model_copy(update={"lane": 0}))
+    for directives in ((Directive.KEEP,), (Directive.KEEP, Directive.RIGHT)):
+        planned = plan_scenario(scenario, directives, SemanticCosts(c_delay=0.05))
+        assert planned.result.found and planned.result.under_way == 0.0, directives
+        assert planned.result.directives == directives
+
+
+def test_a_keep_before_the_change_under_way_was_driven_and_the_change_is_continued():
+    # [KEEP, LEFT] while the car is 35 % into a change to the left: the KEEP came before the change began (the
+    # decision re-planned while the change started), so the change is continued as for [LEFT]. Searched as given,
+    # the KEEP steered the car back to its lane centre on every re-plan and the change was never driven.
     scenario = mid_change(0.35).with_changes(goal=mid_change(0.35).goal.model_copy(update={"lane": 0}))
     planned = plan_scenario(scenario, (Directive.KEEP, Directive.LEFT), SemanticCosts(c_delay=0.05))
-    assert planned.result.found and planned.result.under_way == 0.0
+    assert planned.result.complete and planned.result.directives == (Directive.LEFT,)
+    assert planned.result.moves[0] is Move.FL and planned.result.under_way == pytest.approx(0.35, abs=1e-6)
+    at_rest = plan_scenario(mid_change(0.0), (Directive.KEEP, Directive.LEFT), SemanticCosts(c_delay=0.05))
+    assert at_rest.result.directives == (Directive.KEEP, Directive.LEFT) and at_rest.result.moves[0] is Move.F

@@ -212,3 +212,31 @@ def test_past_a_slower_car_the_plan_returns_to_the_goal_lane_only_beyond_the_hor
     # At rest, or with the goal within the horizon, every row pays it as before.
     assert build_grid(scene(car(12.0, 1), goal_x=300.0)).deviation_from_row == 0
     assert build_grid(scene(car(12.0, 1, 1.0), goal_x=30.0)).deviation_from_row == 0
+
+
+def test_a_pass_that_must_be_driven_slower_than_the_lead_loses_to_following_it():
+    # Two lanes, a 6 m/s car 8 m ahead of the 8 m/s ego: the only paths past it have lane changes shortened to
+    # five rows, drivable at 5.1 m/s, slower than the car itself (it would never be passed). Following it at
+    # 6 m/s is the faster plan.
+    world = scene(car(8.0, 1, 6.0), lanes=2, ego_lane=1, speed=8.0, goal_x=90.0)
+    plan = plan_scenario(world, vanilla=True)
+    assert plan.result.complete and "following vehicle 0 at 6 m/s" in plan.result.reason
+    assert {j for _, j in plan.result.cells} == {1} and plan.grid.planned_speed == 6.0
+    # A lane change shortened to a speed at or above the lead's still passes it (the 24 m of the tests above).
+    past = plan_scenario(scene(car(20.0, 1, 2.0), goal_x=100.0), vanilla=True)
+    assert past.result.complete and "following" not in past.result.reason
+
+
+def test_a_car_behind_in_the_egos_lane_follows_it_and_blocks_none_of_that_lane():
+    # The ego (lane 1, x = 20 m) at 4 m/s with an 8 m/s car 15 m behind in its lane: at constant velocity it
+    # catches up over rows 3-10, but it adapts its speed to the ego's (traffic rules, IDM), so the ego's lane
+    # stays open and the plan keeps it. The same car in the next lane blocks the rows where it passes the ego.
+    def behind(lane: int) -> Scenario:
+        world = scene(car(5.0, lane, 8.0), goal_x=100.0)
+        return world.with_changes(ego=world.ego.model_copy(update={"x": 20.0}))
+
+    follower = build_grid(behind(1))
+    assert not follower.blocked.any() and np.isinf(follower.cell_clearance[:, 1]).all()
+    assert {j for _, j in plan_scenario(behind(1), vanilla=True).result.cells} == {1}
+    passing = build_grid(behind(0))
+    assert passing.blocked[:, 0].any() and not passing.blocked[:, 1:].any()

@@ -23,7 +23,8 @@ cell's drivable line. The prediction is grown, because neither the object's spee
 exactly, by ``Prediction``: along its heading by the distance it covers while the ego crosses one row plus
 ``longitudinal_growth``·t_i (capped at ``max_longitudinal``), across by ``lateral_growth``·t_i (capped at
 ``max_lateral``). Row 0 is where the ego is now: a moving object never blocks it (keeping the distance to a
-lead car close ahead is the controller's headway, not a reason to have no plan). The prediction looks
+lead car close ahead is the controller's headway, not a reason to have no plan), and a moving car behind the ego
+in the ego's lane blocks none of that lane (:func:`is_follower`: it adapts its speed to the ego's). The prediction looks
 ``Prediction.horizon`` ahead (8 s, :data:`afsp.scenario.limits.PREDICTION_HORIZON_S`): a moving obstacle blocks
 the rows the ego reaches within it, and past it only the rest of a conflict already under way at the horizon
 (the rows it keeps blocking without a break), so a slower car a minute ahead neither blocks the goal nor closes
@@ -34,6 +35,7 @@ before, so a scene without speeds gives the same grid at every planned speed.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -330,6 +332,17 @@ class LaneGrid:
                 "blocked": [list(c) for c in self.blocked_cells()]}
 
 
+def is_follower(scenario: Scenario, obstacle: Obstacle) -> bool:
+    """Whether a moving ``obstacle`` follows the ego: its centre is behind the ego's and in the ego's lane. It adapts
+    its speed to the ego's (traffic rules; highway-env's IDM does), so it blocks none of the ego's lane, where a
+    plan that follows a slower lead would otherwise meet it catching up and find no way but out of the lane (the
+    decision layer's rule too, :func:`afsp.decision.scene.free_intervals`). In the lanes the ego moves into it
+    blocks as predicted."""
+    width = scenario.road.lane_width
+    return (obstacle.speed != 0.0 and obstacle.x < scenario.ego.x
+            and abs(obstacle.y_world(width) - scenario.ego.lane * width) < 0.5 * width)
+
+
 def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Prediction = DEFAULT_PREDICTION,
                followed: int | None = None) -> LaneGrid:
     """The lane grid of a scenario with its planner-side perturbation applied, moving obstacles predicted at the
@@ -353,11 +366,11 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
     hits: dict[tuple[int, int], list[int]] = {}
     row_x = origin_x + np.arange(rows) * cell_length
 
-    def block(f: Footprint, rows_to_test: range) -> bool:
+    def block(f: Footprint, rows_to_test: range, lanes_to_test: Sequence[int] = range(lanes)) -> bool:
         hit = False
         for i in rows_to_test:
             cx = float(row_x[i])
-            for j in range(lanes):
+            for j in lanes_to_test:
                 if f.overlaps_segment(cx - 0.5 * cell_length, cx + 0.5 * cell_length, dy + j * lane_width, margin):
                     blocked[i, j] = hit = True
                     hits.setdefault((i, j), []).append(f.index)
@@ -365,6 +378,9 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
 
     moving = [o.speed != 0.0 for o in scenario.obstacles]
     lanes_of = [lane_centres(scenario, o) for o in scenario.obstacles]
+    ego_lane = scenario.ego.lane
+    other_lanes = [j for j in range(lanes) if j != ego_lane]
+    followers = {k for k, o in enumerate(scenario.obstacles) if moving[k] and is_follower(scenario, o)}
     # The last row at which each moving obstacle is predicted (its clearance counts up to there).
     predicted_until: dict[int, int] = {}
     for f, moves in zip(inflated, moving, strict=True):
@@ -383,7 +399,7 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
                 if i * cell_time > prediction.horizon and not hit:
                     break  # past the horizon only a conflict under way is kept, to its end
                 hit = block(predicted_footprint(f, v, i * cell_time, sweep, exact, lanes_of[f.index]),
-                            range(i, i + 1))
+                            range(i, i + 1), other_lanes if f.index in followers else range(lanes))
                 if hit or i * cell_time <= prediction.horizon:
                     last = i
             predicted_until[f.index] = last
@@ -406,6 +422,8 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
                               for i in range(n)])
             distance = np.full((rows, lanes), np.inf)
             distance[:n] = f.distance_field(xs[:n], ys[:n], poses[:, :1], poses[:, 1:2], poses[:, 2:])
+            if f.index in followers:
+                distance[:, ego_lane] = np.inf
             clearance = np.minimum(clearance, distance)
         else:
             clearance = np.minimum(clearance, f.distance_field(xs, ys))

@@ -91,7 +91,8 @@ def plan_scenario(
 
     Moving obstacles block the cells where they will be when the ego gets there (:mod:`afsp.planning.grid`), so
     the search passes a slower car where a gap lets it. Where none does (no complete plan) and a slower car is
-    ahead in the ego's lane, the plan follows it: grid and search again at the lead's speed, and the reference
+    ahead in the ego's lane, or where the only paths past it must be driven slower than it (lane changes
+    shortened to fit), the plan follows it: grid and search again at the lead's speed, and the reference
     carries a speed profile (:func:`afsp.planning.reference.follow_profile`): never above the style speed, and
     wherever it runs behind the lead in its lane, a bumper gap of at least ``standstill_gap + time_headway·v``
     (1.5 s) to the lead predicted at the time the ego gets there (``reason`` says it follows). Plans that do not
@@ -112,15 +113,29 @@ def plan_scenario(
         return plan_path(on, () if vanilla else directives, theta=None if vanilla else theta, heuristic=heuristic,
                          params=params, speed=at, reference_params=reference_params, under_way=under_way)
 
+    derived = params.transition_rows is None and not params.legacy
+
+    def pace(found: PlanResult, at: float) -> float:
+        """The speed a found path can be driven at: ``at``, or less where only shorter lane changes fit; 0 for
+        the one-row lane changes of the search's last resort, which no speed makes drivable."""
+        if found.speed is not None:
+            return min(at, found.speed)
+        return 0.0 if derived else at
+
     result = search(grid, planned_speed)
-    lead = lead_vehicle(scenario, planned_speed, prediction) if grid.moving and not result.complete else None
+    lead = lead_vehicle(scenario, planned_speed, prediction) if grid.moving else None
+    # A complete path that only lane changes slower than the lead itself make drivable gains nothing on following
+    # it (highway-v0 dense seed 2: a [KEEP] path through three lane changes at 11 m/s behind a 21.6 m/s lead).
+    if lead is not None and result.complete and pace(result, planned_speed) >= lead[1]:
+        lead = None
     if lead is not None:
         # No way past the slower car ahead at the planned speed (no gap): follow it at its speed instead.
         index, lead_speed = lead
         follow_speed = max(lead_speed, MIN_FOLLOW_SPEED)
         follow_grid = build_grid(scenario, speed=follow_speed, prediction=prediction, followed=index)
         following = search(follow_grid, follow_speed)
-        if following.found and (following.complete or not result.found):
+        faster = following.complete and pace(following, follow_speed) > pace(result, planned_speed)
+        if following.found and (not result.complete and (following.complete or not result.found) or faster):
             why = (f"following vehicle {index} at {follow_speed:g} m/s: no gap to pass it at {planned_speed:g} m/s"
                    + (f"; {following.reason}" if following.reason else ""))
             grid, result, planned_speed, followed = follow_grid, replace(following, reason=why), follow_speed, index

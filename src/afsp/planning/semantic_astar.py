@@ -489,12 +489,19 @@ def plan_path(
     Never raises on an infeasible request: the result says why, and when the path can realize only the first k'
     directives it is the best path for those k' (the rest dropped). ``under_way``: the car starts part of the
     way through a lane change, which the first move may continue over the rows left (:class:`LaneChangeUnderWay`;
-    the result's ``under_way`` says whether the path does).
+    the result's ``under_way`` says whether the path does); a leading KEEP before a directive for that change is
+    already driven and is dropped (the result's ``directives`` are those searched).
     """
     started = time.perf_counter()
     directives = tuple(directives)
     if theta is None and directives:
         raise ValueError("directives need semantic costs: pass theta=SemanticCosts() or no directives")
+    if (under_way is not None and len(directives) > 1 and directives[0] is Directive.KEEP
+            and _DIRECTIVE_MOVE.get(directives[1]) is under_way.move):
+        # The KEEP was driven before the change it precedes began: the change is under way. Searched again, the
+        # KEEP took the car back to its lane centre to be realized, and a decision that re-planned every half
+        # second ([KEEP, RIGHT] while the change began) was never driven (highway-v0 dense seed 2).
+        directives = directives[1:]
     if heuristic not in ("default", "none"):
         raise ValueError(f"heuristic: expected 'default' or 'none', got {heuristic!r}")
     derived = params.transition_rows is None and not params.legacy
