@@ -240,3 +240,15 @@ def test_a_car_behind_in_the_egos_lane_follows_it_and_blocks_none_of_that_lane()
     assert {j for _, j in plan_scenario(behind(1), vanilla=True).result.cells} == {1}
     passing = build_grid(behind(0))
     assert passing.blocked[:, 0].any() and not passing.blocked[:, 1:].any()
+
+
+def test_a_car_passing_in_the_next_lane_before_the_ego_reaches_row_1_blocks_row_1_there():
+    # At 0.5 m/s a 3 m row takes 6 s, and row i stands for [t_i - 3 s, t_i + 3 s]: a 6 m/s car 1 m behind the ego
+    # in lane 2 passes it within the first 3 s, which belonged to row 0 (never blocked), so a lane change into
+    # lane 2 at once looked free (highway-v0 dense seed 8: the ego crept into a car passing it). Row 1 of the
+    # other lanes now also covers [0, t_1].
+    world = scene(car(19.0, 2, 6.0), speed=0.5, goal_x=100.0)
+    world = world.with_changes(ego=world.ego.model_copy(update={"x": 20.0}))
+    grid = build_grid(world)
+    assert grid.blocked[1, 2] and not grid.blocked[1, 1] and not grid.blocked[1, 0]
+    assert grid.blocked_by[(1, 2)] == (0,)

@@ -400,6 +400,11 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
                     break  # past the horizon only a conflict under way is kept, to its end
                 hit = block(predicted_footprint(f, v, i * cell_time, sweep, exact, lanes_of[f.index]),
                             range(i, i + 1), other_lanes if f.index in followers else range(lanes))
+                if i == 1 and rows > 1:
+                    # Row i stands for the moments [t_i - τ/2, t_i + τ/2], so [0, τ/2] belongs to row 0, which is
+                    # never blocked; in the other lanes the ego enters them then, so row 1 there also covers it.
+                    early = predicted_footprint(f, v, 0.75 * cell_time, 1.5 * sweep, exact, lanes_of[f.index])
+                    hit = block(early, range(1, 2), other_lanes) or hit
                 if hit or i * cell_time <= prediction.horizon:
                     last = i
             predicted_until[f.index] = last
