@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from test_semantic_astar_properties import brute_force
 
 from afsp.planning import DEFAULT_COSTS, PlannerParams, build_grid, plan_path, plan_scenario
-from afsp.planning.grid import Prediction
+from afsp.planning.grid import Prediction, arrival_time
 from afsp.scenario import Directive, Scenario, load_scenario
 
 EXACT = Prediction(0.0, 0.0, 0.0, 0.0, horizon=math.inf)
@@ -252,3 +252,33 @@ def test_a_car_passing_in_the_next_lane_before_the_ego_reaches_row_1_blocks_row_
     grid = build_grid(world)
     assert grid.blocked[1, 2] and not grid.blocked[1, 1] and not grid.blocked[1, 0]
     assert grid.blocked_by[(1, 2)] == (0,)
+
+
+def test_arrival_time_brakes_to_the_planned_speed_before_driving_at_it():
+    # 10 -> 2 m/s at 2 m/s² takes 4 s over (100 - 4) / 4 = 24 m; 9 m into it v² = 100 - 36, v = 8 m/s after 1 s.
+    assert arrival_time(9.0, 10.0, 2.0) == pytest.approx(1.0)
+    assert arrival_time(24.0, 10.0, 2.0) == pytest.approx(4.0)
+    assert arrival_time(34.0, 10.0, 2.0) == pytest.approx(9.0)
+    assert arrival_time(10.0, 1.0, 2.0) == pytest.approx(5.0)  # a slower ego is given the planned speed
+
+
+@given(distance=st.floats(0.0, 500.0), start=st.floats(0.0, 40.0), planned=st.floats(0.5, 40.0))
+def test_an_ego_faster_than_the_plan_arrives_no_later_than_the_plan_says(distance, start, planned):
+    t = arrival_time(distance, start, planned)
+    assert 0.0 <= t <= distance / planned + 1e-9
+    assert arrival_time(distance + 1.0, start, planned) > t  # later rows are reached later
+
+
+def test_a_car_from_behind_in_the_next_lane_blocks_the_rows_a_braking_ego_reaches_beside_it():
+    # Planned at 2 m/s, a 3 m row takes 1.5 s and the 8 m/s car 2 m behind in lane 2 is past by row 2. An ego
+    # still at 10 m/s brakes for 4 s over 24 m (row 8) and has the car beside it until t = 2.7 s (row 6.6, where
+    # 18 + 8t = 20 + 10t - t²): a plan made for the crawl into lane 2 there runs into the car.
+    rows_blocked = {}
+    for ego_speed in (2.0, 10.0):
+        world = scene(car(18.0, 2, 8.0), speed=2.0, goal_x=80.0)
+        world = world.with_changes(ego=world.ego.model_copy(update={"speed": ego_speed, "x": 20.0}))
+        grid = build_grid(world, speed=2.0)
+        assert not grid.blocked[:, :2].any()
+        rows_blocked[ego_speed] = [i for i in range(grid.rows) if grid.blocked[i, 2]]
+    assert rows_blocked[2.0] == [1]
+    assert set(range(1, 8)) <= set(rows_blocked[10.0]) and max(rows_blocked[10.0]) < 10

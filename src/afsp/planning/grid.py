@@ -17,7 +17,11 @@ car block three lanes (0.99 m half-width + 1.0 m ego half-width > 1.5 m half-lan
 Touching is not overlapping.
 
 Moving obstacles (space–time blocking). The ego reaches row i at t_i = i·Δx / v, v the planned speed (the
-scenario's target speed unless the caller names another), so a row is also a moment. An obstacle with a speed
+scenario's target speed unless the caller names another), so a row is also a moment. An ego driving faster than
+v brakes to it first, at the comfortable :data:`~afsp.scenario.limits.COMFORT_DECEL_MPS2` (:func:`arrival_time`):
+a plan that follows a crawling lead is driven by an ego still at speed, which reaches its first rows seconds
+before i·Δx / v, while a car from behind is still beside it. The followed lead itself keeps i·Δx / v: how close
+the ego comes to it while braking is the follow profile's headway, not the grid's. An obstacle with a speed
 blocks cell (i, j) when its footprint *predicted at t_i* (constant velocity along its heading) overlaps the
 cell's drivable line. The prediction is grown, because neither the object's speed nor its lane is known
 exactly, by ``Prediction``: along its heading by the distance it covers while the ego crosses one row plus
@@ -41,7 +45,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from afsp.scenario.categories import ObjectKind
-from afsp.scenario.limits import PREDICTION_HORIZON_S
+from afsp.scenario.limits import COMFORT_DECEL_MPS2, PREDICTION_HORIZON_S
 from afsp.scenario.model import LANE_FOLLOWING, Obstacle, Scenario
 
 VEHICLE_INFLATION = 1.1
@@ -343,6 +347,18 @@ def is_follower(scenario: Scenario, obstacle: Obstacle) -> bool:
             and abs(obstacle.y_world(width) - scenario.ego.lane * width) < 0.5 * width)
 
 
+def arrival_time(distance: float, start_speed: float, planned: float, decel: float = COMFORT_DECEL_MPS2) -> float:
+    """[s] The ego takes to drive ``distance`` [m] at ``planned`` [m/s] from ``start_speed`` [m/s]: braking at
+    ``decel`` [m/s²] down to ``planned`` first when it is faster, at ``planned`` throughout otherwise (a slower ego
+    is given the planned speed from the start, as every plan assumed before it braked)."""
+    if start_speed <= planned:
+        return distance / planned
+    braking = (start_speed**2 - planned**2) / (2.0 * decel)
+    if distance >= braking:
+        return (start_speed - planned) / decel + (distance - braking) / planned
+    return (start_speed - math.sqrt(start_speed**2 - 2.0 * decel * distance)) / decel
+
+
 def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Prediction = DEFAULT_PREDICTION,
                followed: int | None = None) -> LaneGrid:
     """The lane grid of a scenario with its planner-side perturbation applied, moving obstacles predicted at the
@@ -360,6 +376,8 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
     origin_x = scenario.ego.x + dx
     margin = 0.5 * scenario.ego.width
     cell_time = cell_length / planned
+    nominal = [i * cell_time for i in range(rows)]
+    braking = [arrival_time(i * cell_length, scenario.ego.speed, planned) for i in range(rows)]
     true_shapes = true_footprints(scenario)
     inflated = tuple(planner_footprint(k, o, scenario) for k, o in enumerate(scenario.obstacles))
     blocked = np.zeros((rows, lanes), dtype=bool)
@@ -388,7 +406,7 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
         if moves:
             exact = (replace(prediction, longitudinal_growth=0.0, max_longitudinal=0.0, lateral_growth=0.0,
                              max_lateral=0.0) if f.index == followed else prediction)
-            sweep = cell_time
+            sweep, times = cell_time, nominal if f.index == followed else braking
             if f.index == followed and v != 0.0:
                 # The ego follows it at the planned speed: over a row it sweeps only what it gains or loses on
                 # the ego (nothing at its own speed), or a lead a few metres ahead would block every row.
@@ -396,16 +414,18 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
                 sweep = cell_time * abs(v * math.cos(heading) - planned) / abs(v)
             last, hit = 0, False
             for i in range(1, rows):
-                if i * cell_time > prediction.horizon and not hit:
+                if times[i] > prediction.horizon and not hit:
                     break  # past the horizon only a conflict under way is kept, to its end
-                hit = block(predicted_footprint(f, v, i * cell_time, sweep, exact, lanes_of[f.index]),
+                hit = block(predicted_footprint(f, v, times[i], sweep, exact, lanes_of[f.index]),
                             range(i, i + 1), other_lanes if f.index in followers else range(lanes))
                 if i == 1 and rows > 1:
                     # Row i stands for the moments [t_i - τ/2, t_i + τ/2], so [0, τ/2] belongs to row 0, which is
-                    # never blocked; in the other lanes the ego enters them then, so row 1 there also covers it.
-                    early = predicted_footprint(f, v, 0.75 * cell_time, 1.5 * sweep, exact, lanes_of[f.index])
+                    # never blocked; in the other lanes the ego enters them then, so row 1 there also covers it
+                    # (from t = 0 to half a row past t_1).
+                    reach = times[1] / cell_time
+                    early = predicted_footprint(f, v, 0.75 * times[1], 1.5 * sweep * reach, exact, lanes_of[f.index])
                     hit = block(early, range(1, 2), other_lanes) or hit
-                if hit or i * cell_time <= prediction.horizon:
+                if hit or times[i] <= prediction.horizon:
                     last = i
             predicted_until[f.index] = last
             continue
@@ -423,7 +443,8 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
         if moves:  # where the object is when the ego gets there (its true footprint, not grown)
             v = scenario.obstacles[f.index].speed
             n = predicted_until[f.index] + 1
-            poses = np.array([predicted_pose(f.x, f.y, f.heading, v, i * cell_time, prediction, lanes_of[f.index])
+            times = nominal if f.index == followed else braking
+            poses = np.array([predicted_pose(f.x, f.y, f.heading, v, times[i], prediction, lanes_of[f.index])
                               for i in range(n)])
             distance = np.full((rows, lanes), np.inf)
             distance[:n] = f.distance_field(xs[:n], ys[:n], poses[:, :1], poses[:, 1:2], poses[:, 2:])
@@ -432,7 +453,7 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
             clearance = np.minimum(clearance, distance)
         else:
             clearance = np.minimum(clearance, f.distance_field(xs, ys))
-    horizon_rows = math.floor(prediction.horizon / cell_time) if math.isfinite(prediction.horizon) else rows
+    horizon_rows = sum(t <= prediction.horizon for t in braking[1:]) if math.isfinite(prediction.horizon) else rows
     deviation_from_row = horizon_rows + 1 if any(moving) and goal_row > horizon_rows else 0
     return LaneGrid(rows=rows, lanes=lanes, cell_length=cell_length, lane_width=lane_width, origin_x=origin_x,
                     lateral_offset=dy, start=(0, scenario.ego.lane), goal=(goal_row, scenario.goal.lane),

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from afsp.planning.grid import LaneGrid, lateral_position
-from afsp.scenario.limits import LANE_CHANGE_MIN_FRACTION
+from afsp.scenario.limits import COMFORT_DECEL_MPS2, LANE_CHANGE_MIN_FRACTION
 from afsp.scenario.reference import Reference
 
 SMOOTHSTEP_PEAK_CURVATURE = 10.0 / math.sqrt(3.0)
@@ -57,7 +57,7 @@ class ReferenceParams:
     """Following: the time gap [s] kept to the lead car at every sample (issue 15: at least 1.5 s)."""
     standstill_gap: float = 2.0
     """Following: the bumper gap [m] kept on top of the time gap (the MPC's ``standstill_gap``)."""
-    follow_decel: float = 2.0
+    follow_decel: float = COMFORT_DECEL_MPS2
     """Following: the largest deceleration along the profile [m/s²] (comfortable braking)."""
     follow_accel: float = 1.0
     """Following: the largest acceleration along the profile [m/s²]."""

@@ -33,6 +33,9 @@ PREDICTION_HORIZON_S = 8.0
 8 s forecasts of nuPlan and the Waymo Open Motion Dataset). A conflict that begins later is left to a later
 plan: the slow layer re-plans every second or so while anything moves, and a car predicted a minute ahead at
 constant speed says nothing about where it will be."""
+COMFORT_DECEL_MPS2 = 2.0
+"""[m/s²] The comfortable braking the planners assume: a follow profile slows at most this hard, and a grid
+planned slower than the ego is driving times its rows with the ego braking at it (:mod:`afsp.planning.grid`)."""
 MIN_FOLLOW_SPEED_MPS = 0.5
 """The slowest lead [m/s] that planner and decision layer follow: a slower one (a car stopped in the lane, a
 crash ahead) is passed or braked for, since following it means standing behind it."""
