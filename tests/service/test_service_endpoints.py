@@ -12,6 +12,7 @@ import pytest
 from afsp.decision import DecisionRequest, make_decision_maker
 from afsp.planning import PlannerParams, SemanticCosts, plan_scenario
 from afsp.planning.refinement import MemoryRow, refine_theta
+from afsp.planning.scenario_plan import Tracking
 from afsp.scenario import Directive, load_scenario
 from afsp.service.client import CloudClient
 from afsp.service.models import PlanReply
@@ -54,6 +55,26 @@ def test_plan_reference_is_bit_identical_to_plan_scenario(client):
     rebuilt = reply.to_scenario_plan(scenario)
     assert rebuilt.result.cost == pytest.approx(local.result.cost, abs=0.0)
     assert rebuilt.result.realized == local.result.realized
+
+
+def test_plan_replies_carry_the_drivable_speed_and_the_change_under_way(client):
+    """The two fields of the `afsp plan --json` form a vehicle needs to drive a plan as the library made it:
+    paper-s2's lane change is drivable only below its 4.2 m/s target, and a slow job whose reference in use
+    already steers right continues that change."""
+    scenario = load_scenario("paper-s2")
+    local = plan_scenario(scenario)
+    assert local.result.speed < scenario.target_speed  # the case this test is about
+    reply = client.plan(scenario).value
+    assert reply.speed == local.result.speed
+    assert reply.to_scenario_plan(scenario).result.speed == local.result.speed
+
+    scenario, tracking = load_scenario("paper-s1"), Tracking(-0.1, -0.01)
+    local = plan_scenario(scenario, scenario.guide, SemanticCosts(), tracking=tracking)
+    assert 0.0 < local.result.under_way < 0.5  # the change is under way
+    plan = client.slow(scenario=scenario, guide=scenario.guide, theta=SemanticCosts(), tracking=tracking).value.plan
+    assert plan.under_way == local.result.under_way
+    assert plan.to_scenario_plan(scenario).result.under_way == local.result.under_way
+    assert np.array_equal(plan.reference_samples(), local.reference.as_array())
 
 
 def test_plan_vanilla_has_no_semantic_costs(client):

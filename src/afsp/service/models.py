@@ -350,6 +350,11 @@ class PlanReply(_Reply):
         description="[[x, y, psi, kappa, v], …] in the world frame (SI); empty when no path was found")
     reference_max_curvature: float | None = None
     reference_transition_length: float | None = None
+    speed: float | None = Field(None, description="[m/s] the speed the path's lane changes are drivable at "
+                                                  "(the reference runs at it); null when the lane-change length "
+                                                  "was fixed or only one-row lane changes leave a path")
+    under_way: float = Field(0.0, ge=0.0, lt=1.0, description="the fraction of its step the first lane change "
+                                                              "had driven before the start (0: a new step)")
 
     @classmethod
     def from_plan(cls, plan: ScenarioPlan) -> PlanReply:
@@ -363,6 +368,7 @@ class PlanReply(_Reply):
                                     clearance=None if math.isinf(x.clearance) else x.clearance)
                       for x in r.realized],
             expansions=r.expansions, time_ms=r.time_ms, heuristic=r.heuristic,  # type: ignore[arg-type]
+            speed=r.speed, under_way=r.under_way,
             params=PlanParamsModel(theta=tuple(r.theta) if r.theta is not None else None, eps=r.params.eps,
                                    w_dev=r.params.w_dev, w_goal=r.params.w_goal, w_rep=r.params.w_rep,
                                    influence=r.params.influence, route_lane=g.route_lane),
@@ -390,6 +396,7 @@ class PlanReply(_Reply):
             realized=tuple(Realization(x.directive, x.index, x.cell, x.xy,
                                        math.inf if x.clearance is None else x.clearance) for x in self.realized),
             expansions=self.expansions, time_ms=self.time_ms, heuristic=self.heuristic,
+            speed=self.speed, under_way=self.under_way,
             params=PlannerParams(eps=p.eps, w_dev=p.w_dev, w_goal=p.w_goal, w_rep=p.w_rep, influence=p.influence))
         samples = self.reference_samples()
         reference = None
