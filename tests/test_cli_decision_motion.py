@@ -36,7 +36,7 @@ def test_decide_overtakes_a_slow_car_and_follows_one_at_the_target_speed(tmp_pat
     assert data["directives"] == ["right", "keep", "left"] and data["verification"] == "verified"
     assert data["topology"]["nodes"][0]["speed"] == -1.7
     prompt = json.loads((tmp_path / "slow" / "prompt.json").read_text())
-    assert prompt["version"] == "v2" and "speed: -1.7 m/s" in prompt["messages"][-1]["content"]
+    assert prompt["version"] == "v3" and "speed: -1.7 m/s" in prompt["messages"][-1]["content"]
 
     same = runner.invoke(app, ["decide", "-s", scenario(tmp_path, 4.2), "--no-noise"])
     assert same.exit_code == 0, same.output
@@ -51,5 +51,5 @@ def test_the_papers_prompt_stays_selectable_and_a_bad_version_is_one_line(tmp_pa
     assert json.loads((out / "prompt.json").read_text())["version"] == "v1"
     bad = runner.invoke(app, ["decide", "-s", "paper-s1", "--prompt-version", "v7"])
     assert bad.exit_code == 2 and bad.output.strip().splitlines() == [
-        "error: --prompt-version: expected one of auto, v1, v2, got 'v7'"]
+        "error: --prompt-version: expected one of auto, v1, v2, v3, got 'v7'"]
     assert "--prompt-version" in runner.invoke(app, ["decide", "--help"]).output

@@ -1,5 +1,5 @@
 """Decisions with motion: the predicted lane model, overtake-or-follow, verification at the predicted times and
-the v2 prompt. Scenes are built by hand; expected values are worked out from the rule text."""
+the v2 and v3 prompts. Scenes are built by hand; expected values are worked out from the rule text."""
 
 from __future__ import annotations
 
@@ -316,10 +316,10 @@ def test_auto_asks_static_scenes_with_the_papers_prompt_unchanged():
     assert PromptBuilder().build(static).version == "v1"
 
 
-def test_auto_asks_moving_scenes_with_v2_that_explains_the_speeds():
+def test_auto_asks_moving_scenes_with_v3_that_explains_the_speeds():
     moving = request(SLOW_LEAD, node(-10.0, -3.0, 1.8))
     prompt = PromptBuilder().build(moving)
-    assert prompt.version == "v2"
+    assert prompt.version == "v3"
     system, last = prompt.messages[0]["content"], prompt.messages[-1]["content"]
     assert "1.5 s" in system and "closing from behind" in system and "driving planner" in system
     assert "at 4.2 m/s" in last and "speed: -1.7 m/s" in last and "relative to the ego" in last
@@ -338,8 +338,9 @@ def test_old_versions_stay_selectable_and_v2_inherits_what_it_does_not_redefine(
         PromptBuilder("v9")
 
 
-def test_v2_examples_come_from_moving_traffic_and_carry_the_rules_plans():
-    examples = load_examples("v2")
+@pytest.mark.parametrize("version", ["v2", "v3"])
+def test_motion_examples_come_from_moving_traffic_and_carry_the_rules_plans(version):
+    examples = load_examples(version)
     moving = [e for e in examples if any(n.moving for n in e.request.topology.nodes)]
     assert len(moving) >= 3
     plans = {e.plan.directives for e in moving}
@@ -347,6 +348,24 @@ def test_v2_examples_come_from_moving_traffic_and_carry_the_rules_plans():
     for example in examples:
         derived = RulesDecisionMaker().plan(example.request)
         assert (derived.directives, derived.style) == (example.plan.directives, example.plan.style)
+
+
+def test_v3_adds_the_speed_incentive_to_v2_and_shows_it_among_the_examples_asked():
+    # v3 is v2 plus the follow decision's faster lane: its own chain of thought and examples, v2's request.
+    assert template_text("v3", "request.txt") == template_text("v2", "request.txt")
+    cot = template_text("v3", "cot.txt")
+    assert "1 m/s faster" in cot and "1 m/s faster" not in template_text("v2", "cot.txt")
+    # The incentive's example is a follow decision that changes lanes: no lane has the gaps to overtake the
+    # lead, and without the incentive the same scene is a plain follow.
+    off = RulesDecisionMaker(RulesConfig(faster_lane_gain=math.inf))
+    shown = load_examples("v3")[:PromptBuilder().n_examples]
+    incentive = [e for e in shown if e.plan.directives != off.plan(e.request).directives]
+    assert len(incentive) == 1 and "is faster: move there and follow" in incentive[0].plan.reasoning
+    # v2 stays selectable and asks as it did.
+    moving = request(SLOW_LEAD)
+    assert PromptBuilder("v2").build(moving).version == "v2"
+    assert "1 m/s faster" not in PromptBuilder("v2").build(moving).messages[0]["content"]
+    assert "1 m/s faster" in PromptBuilder().build(moving).messages[0]["content"]
 
 
 class OneAnswer:
@@ -366,7 +385,7 @@ class OneAnswer:
 def test_the_llm_maker_records_the_version_it_asked_with():
     chat = OneAnswer()
     result = LLMDecisionMaker(chat).decide(request(SLOW_LEAD))
-    assert result.prompt_version == "v2" and result.source == "llm"
+    assert result.prompt_version == "v3" and result.source == "llm"
     assert result.verification.status.value == "verified"  # following the slow lead is a safe plan
     assert LLMDecisionMaker(chat).decide(DecisionRequest.from_scenario(load_scenario("paper-s1"))
                                           ).prompt_version == "v1"

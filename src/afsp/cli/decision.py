@@ -84,8 +84,9 @@ def decide(
     record: bool = _RECORD,
     on_miss: str = _ON_MISS,
     prompt_version: str = typer.Option("auto", "--prompt-version",
-                                       help="LLM prompt: auto (v1 = the paper's for static scenes, v2 with "
-                                            "speeds when an object moves), v1 or v2."),
+                                       help="LLM prompt: auto (v1 = the paper's for static scenes, v3 when an "
+                                            "object moves: v2's speeds and gaps plus the faster-lane "
+                                            "incentive), v1, v2 or v3."),
     noise: bool = typer.Option(True, "--noise/--no-noise", help="Oracle detector noise (paper Table I)."),
     seed: int = typer.Option(0, "--seed", min=0, help="Seed of the detector noise and of the vehicles a "
                              "scenario's traffic: block spawns (docs/traffic.md)."),

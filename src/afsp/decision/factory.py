@@ -7,7 +7,7 @@ optionally recording an ``openai`` backend). Options, all optional:
 * ``rules``: ``rules_config`` (:class:`RulesConfig`);
 * ``openai`` and ``replay``: ``model``, ``base_url``, ``api_key_env``, ``timeout_s``, ``max_retries``,
   ``temperature``, ``max_tokens``, ``answer_format`` (``text`` | ``json``; ``json`` also asks for JSON mode),
-  ``prompt_version`` (``auto`` (default): ``v1`` for static scenes, ``v2`` with moving objects; or a version),
+  ``prompt_version`` (``auto`` (default): ``v1`` for static scenes, ``v3`` with moving objects; or a version),
   ``n_examples``, ``verify`` (bool), ``repair`` (bool), ``budget_s`` (real time one decision
   may wait in all, e.g. a runtime's job timeout);
 * ``replay``: ``cassette`` (path, required), ``record`` (bool: wrap an ``openai`` backend and append its

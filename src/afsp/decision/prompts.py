@@ -17,9 +17,12 @@ Templates use ``string.Template`` placeholders (``$name``), so JSON braces need 
 Versions (:data:`PROMPT_VERSIONS`): ``v1`` is the paper's prompt. ``v2`` adds moving traffic — the request
 states the ego's speed and explains the topology's relative speeds, the chain of thought asks to overtake or
 follow by the lead's speed and the front/rear time gaps at the predicted times, and its examples come from
-moving traffic; it inherits the parts it does not redefine (role, formats, repair) from ``v1``. The default,
-``auto``, asks with ``v1`` — exactly the paper's prompt, byte for byte as before — unless some object in the
-request moves, and with ``v2`` then; either version can be named instead. An example row may replace the
+moving traffic; it inherits the parts it does not redefine (role, formats, repair) from ``v1``. ``v3`` adds the
+rules decider's speed incentive to ``v2``'s chain of thought (follow in a neighbouring lane whose traffic
+ahead moves at least 1 m/s faster, ``RulesConfig.faster_lane_gain``) and an example of it; the rest is
+``v2``'s. The default, ``auto``, asks with ``v1`` — exactly the paper's prompt, byte for byte as before —
+unless some object in the request moves, and with the newest motion version (``v3``) then; any version can be
+named instead, so a prompt recorded with ``v2`` is asked again unchanged. An example row may replace the
 scenario's obstacles (``obstacles``) to show moving traffic on a built-in road.
 """
 
@@ -39,12 +42,12 @@ from afsp.scenario.model import Directive
 
 PROMPT_VERSION = "v1"
 """The paper's prompt."""
-MOTION_PROMPT_VERSION = "v2"
-"""The prompt with speeds and examples from moving traffic."""
+MOTION_PROMPT_VERSION = "v3"
+"""The prompt with speeds, examples from moving traffic and the follow decision's speed incentive."""
 AUTO_PROMPT_VERSION = "auto"
-"""Pick per request: v1 for a static scene, v2 when an object moves."""
+"""Pick per request: v1 for a static scene, the motion version when an object moves."""
 DEFAULT_PROMPT_VERSION = AUTO_PROMPT_VERSION
-PROMPT_VERSIONS: dict[str, str | None] = {"v1": None, "v2": "v1"}
+PROMPT_VERSIONS: dict[str, str | None] = {"v1": None, "v2": "v1", "v3": "v2"}
 """Every registered version and the version whose template files it falls back to for parts it lacks."""
 AnswerFormat = Literal["text", "json"]
 Message = dict[str, str]
@@ -64,7 +67,7 @@ def template_text(version: str, part: str) -> str:
 
 
 def resolve_version(version: str, request: DecisionRequest) -> str:
-    """The concrete version a request is asked with (``auto``: v2 when an object moves, else v1)."""
+    """The concrete version a request is asked with (``auto``: v3 when an object moves, else v1)."""
     if version != AUTO_PROMPT_VERSION:
         return version
     moving = any(node.moving for node in request.topology.nodes)
