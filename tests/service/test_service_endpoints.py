@@ -55,6 +55,7 @@ def test_plan_reference_is_bit_identical_to_plan_scenario(client):
     rebuilt = reply.to_scenario_plan(scenario)
     assert rebuilt.result.cost == pytest.approx(local.result.cost, abs=0.0)
     assert rebuilt.result.realized == local.result.realized
+    assert rebuilt.result.params == local.result.params  # the lane-change span the search used included
 
 
 def test_plan_replies_carry_the_drivable_speed_and_the_change_under_way(client):

@@ -326,6 +326,8 @@ class PlanParamsModel(_Reply):
     w_rep: float
     influence: float
     route_lane: int
+    transition_rows: int | None = Field(None, description="rows a lane change spans in this plan")
+    legacy: bool = Field(False, description="the paper's original one-row moves (--planner-moves legacy)")
 
 
 class PlanReply(_Reply):
@@ -371,7 +373,8 @@ class PlanReply(_Reply):
             speed=r.speed, under_way=r.under_way,
             params=PlanParamsModel(theta=tuple(r.theta) if r.theta is not None else None, eps=r.params.eps,
                                    w_dev=r.params.w_dev, w_goal=r.params.w_goal, w_rep=r.params.w_rep,
-                                   influence=r.params.influence, route_lane=g.route_lane),
+                                   influence=r.params.influence, route_lane=g.route_lane,
+                                   transition_rows=r.params.transition_rows, legacy=r.params.legacy),
             grid=GridModel(rows=g.rows, lanes=g.lanes, cell_length=g.cell_length, lane_width=g.lane_width,
                            origin=(g.origin_x, g.lateral_offset), start=g.start, goal=g.goal,
                            blocked=g.blocked_cells()),
@@ -397,7 +400,8 @@ class PlanReply(_Reply):
                                        math.inf if x.clearance is None else x.clearance) for x in self.realized),
             expansions=self.expansions, time_ms=self.time_ms, heuristic=self.heuristic,
             speed=self.speed, under_way=self.under_way,
-            params=PlannerParams(eps=p.eps, w_dev=p.w_dev, w_goal=p.w_goal, w_rep=p.w_rep, influence=p.influence))
+            params=PlannerParams(eps=p.eps, w_dev=p.w_dev, w_goal=p.w_goal, w_rep=p.w_rep, influence=p.influence,
+                                 transition_rows=p.transition_rows, legacy=p.legacy))
         samples = self.reference_samples()
         reference = None
         if samples is not None:
