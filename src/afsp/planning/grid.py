@@ -398,7 +398,7 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
     lanes_of = [lane_centres(scenario, o) for o in scenario.obstacles]
     ego_lane = scenario.ego.lane
     other_lanes = [j for j in range(lanes) if j != ego_lane]
-    followers = {k for k, o in enumerate(scenario.obstacles) if moving[k] and is_follower(scenario, o)}
+    followers = {k for k, o in enumerate(scenario.obstacles) if is_follower(scenario, o)}
     # The last row at which each moving obstacle is predicted (its clearance counts up to there).
     predicted_until: dict[int, int] = {}
     for f, moves in zip(inflated, moving, strict=True):
@@ -418,7 +418,7 @@ def build_grid(scenario: Scenario, *, speed: float | None = None, prediction: Pr
                     break  # past the horizon only a conflict under way is kept, to its end
                 hit = block(predicted_footprint(f, v, times[i], sweep, exact, lanes_of[f.index]),
                             range(i, i + 1), other_lanes if f.index in followers else range(lanes))
-                if i == 1 and rows > 1:
+                if i == 1:
                     # Row i stands for the moments [t_i - τ/2, t_i + τ/2], so [0, τ/2] belongs to row 0, which is
                     # never blocked; in the other lanes the ego enters them then, so row 1 there also covers it
                     # (from t = 0 to half a row past t_1).

@@ -326,7 +326,7 @@ class PlanParamsModel(_Reply):
     w_rep: float
     influence: float
     route_lane: int
-    transition_rows: int | None = Field(None, description="rows a lane change spans in this plan")
+    transition_rows: int | None = Field(None, ge=1, description="rows a lane change spans in this plan")
     legacy: bool = Field(False, description="the paper's original one-row moves (--planner-moves legacy)")
 
 
@@ -352,9 +352,10 @@ class PlanReply(_Reply):
         description="[[x, y, psi, kappa, v], …] in the world frame (SI); empty when no path was found")
     reference_max_curvature: float | None = None
     reference_transition_length: float | None = None
-    speed: float | None = Field(None, description="[m/s] the speed the path's lane changes are drivable at "
-                                                  "(the reference runs at it); null when the lane-change length "
-                                                  "was fixed or only one-row lane changes leave a path")
+    speed: float | None = Field(None, gt=0.0, le=L.MAX_SPEED_MPS, allow_inf_nan=False,
+                                 description="[m/s] the speed the path's lane changes are drivable at (the "
+                                             "reference runs at it); null when the lane-change length was fixed "
+                                             "or only one-row lane changes leave a path")
     under_way: float = Field(0.0, ge=0.0, lt=1.0, description="the fraction of its step the first lane change "
                                                               "had driven before the start (0: a new step)")
 
