@@ -38,6 +38,25 @@ def test_episode_metrics_by_hand():
     assert m["mean_speed"] == pytest.approx(25.0) and m["collision"] == 0
 
 
+def test_a_collision_records_how_it_happened_and_a_standing_ego_is_counted_apart():
+    # The ego stands; a car 5 m ahead backs into it at 1.5 m/s (a highway-env IDM car behind a closed-up queue),
+    # another is 4 m over in the next lane.
+    standing = Snapshot(2.0, VehicleState(100.0, 4.0, 0.0, 0.0), (car(0, 105.0, 4.0, -1.5), car(1, 101.0, 8.0, 20.0)))
+    impact = episode_metrics([standing, standing], 4.0, collided=True)["impact"]
+    assert impact == {"ego_speed": 0.0, "other": "ahead", "other_speed": -1.5, "dx": 5.0, "dy": 0.0}
+    # Driving into the back of a slower car beside it on the right (1 m off along x: beside, half a car is 2.5 m).
+    rear_end = Snapshot(2.0, VehicleState(100.0, 4.0, 0.0, 20.0), (car(0, 101.0, 2.0, 10.0),))
+    moving = episode_metrics([rear_end, rear_end], 4.0, collided=True)
+    assert moving["impact"]["other"] == "beside" and moving["impact"]["ego_speed"] == 20.0
+    assert episode_metrics([rear_end, rear_end], 4.0, collided=False)["impact"] is None
+    quiet = {"collision": 0, "mean_speed": 20.0, "distance": 1.0, "lane_changes_per_km": 0.0, "min_ttc": 2.0,
+             "impact": None}
+    struck = dict(quiet, collision=1, impact=impact)
+    crashed = dict(quiet, collision=1, impact=moving["impact"])
+    s = summarise([quiet, struck, crashed])
+    assert s["collisions"] == 2 and s["collisions_standing"] == 1
+
+
 def test_nothing_closing_gives_the_cap():
     history = [Snapshot(0.0, VehicleState(0.0, 0.0, 0.0, 20.0), (car(0, 30.0, 0.0, 25.0),))] * 2
     assert episode_metrics(history, 4.0, collided=True)["min_ttc"] == TTC_CAP
@@ -170,3 +189,17 @@ def test_only_a_stack_the_mpc_drives_has_the_mpc_drawn_on_its_frames(stack, monk
         header = gif[0, :48].reshape(-1, 3).astype(int)
         red = np.all(np.abs(header - np.array(PREDICTION_RGB)) <= 8, axis=1).sum()
         assert (red > 0) == overlays
+
+
+def test_the_table_names_each_collision(capsys):
+    from afsp.cli.traffic import print_traffic
+    from afsp.experiments.traffic import assemble
+
+    row = {"collision": 0, "mean_speed": 20.0, "distance": 700.0, "lane_changes_per_km": 0.0, "min_ttc": 3.0,
+           "time": 40.0, "seed": 7, "impact": None}
+    struck = dict(row, collision=1, seed=8, time=23.5,
+                  impact={"ego_speed": 0.0, "other": "ahead", "other_speed": -1.45, "dx": 5.0, "dy": 0.0})
+    print_traffic(assemble("highway-v0", {"vehicles_density": 2}, 25.0, {"mpc": [row, struck]}))
+    out = capsys.readouterr().out
+    assert "collision: MPC, seed 8, t = 23.5 s: ego at 0.0 m/s, the vehicle ahead at -1.4 m/s" in out
+    assert "seed 7" not in out

@@ -77,5 +77,11 @@ def print_traffic(result: dict) -> None:
         table.add_row(stack_label(name), str(s["episodes"]), cell(s, "collision_rate"), cell(s, "mean_speed", ".1f"),
                       cell(s, "distance", ".0f"), cell(s, "lane_changes_per_km", ".1f"), cell(s, "min_ttc"))
     Console(width=150).print(table)
+    for name, rows in result["episodes"].items():
+        for e in rows:
+            if e.get("impact"):
+                i = e["impact"]
+                typer.echo(f"collision: {stack_label(name)}, seed {e['seed']}, t = {e['time']:.1f} s: ego at "
+                           f"{i['ego_speed']:.1f} m/s, the vehicle {i['other']} at {i['other_speed']:.1f} m/s")
     for key, met in result["target"].items():
         typer.echo(f"target {key}: {'met' if met else 'NOT met'}")

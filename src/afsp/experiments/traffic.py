@@ -9,9 +9,11 @@ Per episode (:func:`episode_metrics`): ``collision`` (0/1), ``mean_speed`` [m/s]
 ``distance`` [m] along the road, ``lane_changes_per_km`` (changes of the lane the ego's centre is in, per km
 driven) and ``min_ttc`` [s]: the smallest time to collision with any vehicle whose footprint overlaps the ego's
 laterally, ahead or behind, while closing (gap / closing speed along x), capped at ``TTC_CAP`` s (no
-closing vehicle gives the cap). Per stack (:func:`summarise`): the mean of each over episodes with a 95 %
-interval: Student's t for the continuous metrics, Wilson's score interval for ``collision_rate`` (a
-proportion; a t interval of 0 collisions in 5 would be [0, 0]).
+closing vehicle gives the cap); ``impact`` says how a collision happened (:func:`collision_impact`: the ego's
+speed, where the vehicle it touched was and that vehicle's speed), None without one. Per stack
+(:func:`summarise`): the mean of each over episodes with a 95 % interval: Student's t for the continuous
+metrics, Wilson's score interval for ``collision_rate`` (a proportion; a t interval of 0 collisions in 5 would be
+[0, 0]), and ``collisions_standing``, the collisions in which the ego stood (below ``STANDING_SPEED``).
 
 Speeds: highway-env's ego starts at 25 m/s; every stack drives at ``target_speed`` (the IDM ego's target
 speed too). The MPC's horizon is a time (H dt = 3 s, 75 m at 25 m/s) and its obstacle slots are raised for
@@ -43,6 +45,9 @@ METRICS = ("collision_rate", "mean_speed", "distance", "lane_changes_per_km", "m
 TTC_CAP = 10.0
 """Per-episode min TTC is capped at this [s]: above it nothing is closing in any useful sense."""
 MAX_EPISODES = 200
+STANDING_SPEED = 0.5
+"""[m/s] A collision with the ego slower than this is counted apart (``collisions_standing``): it was struck
+where it stood (in highway-env, by a car backing up or one from behind) rather than driving into something."""
 
 
 def highway_mpc_config(base: MPCConfig = MPCConfig()) -> MPCConfig:
@@ -109,7 +114,24 @@ def episode_metrics(history: Sequence[Snapshot], lane_width: float, collided: bo
                 min_ttc = min(min_ttc, max(gap, 0.0) / closing)
     return {"collision": int(collided), "mean_speed": float(ego[:, 3].mean()), "distance": distance,
             "lane_changes": changes, "lane_changes_per_km": changes / max(distance / 1000.0, 1e-3),
-            "min_ttc": min_ttc, "time": float(history[-1].time)}
+            "min_ttc": min_ttc, "time": float(history[-1].time),
+            "impact": collision_impact(history[-1]) if collided else None}
+
+
+def collision_impact(snap: Snapshot) -> dict | None:
+    """How a collision happened, from the last snapshot: the ego's speed, and the vehicle nearest to it (the
+    smallest gap between the two boxes along the road's axes, the ego 5 m x 2 m: the one it touches): where it was (``ahead``, ``behind``, ``beside``: no more than half a car
+    length off along x) and its speed along the road (negative: backing up, as highway-env's IDM cars do when a
+    queue closes up: their speed may go down to −40 m/s). None when nothing was observed."""
+    e = snap.ego
+    if not snap.objects:
+        return None
+    other = min(snap.objects, key=lambda o: max(abs(o.x - e.x) - 0.5 * (5.0 + o.length),
+                                                 abs(o.y - e.y) - 0.5 * (2.0 + o.width)))
+    dx = other.x - e.x
+    where = "beside" if abs(dx) <= 0.5 * other.length else "ahead" if dx > 0 else "behind"
+    return {"ego_speed": float(e.v), "other": where, "other_speed": float(other.speed * math.cos(other.heading)),
+            "dx": float(dx), "dy": float(other.y - e.y)}
 
 
 def run_episode(stack_name: str, seed: int, config: TrafficConfig, record_frames: bool = False):
@@ -151,7 +173,8 @@ def summarise(episodes: Sequence[dict]) -> dict:
     n = len(episodes)
     collisions = sum(e["collision"] for e in episodes)
     ci = stats.binomtest(collisions, n).proportion_ci(0.95, method="wilson")
-    out: dict = {"episodes": n, "collisions": collisions,
+    standing = sum(1 for e in episodes if (e.get("impact") or {}).get("ego_speed", math.inf) < STANDING_SPEED)
+    out: dict = {"episodes": n, "collisions": collisions, "collisions_standing": standing,
                  "collision_rate": {"mean": collisions / n, "ci95": [float(ci.low), float(ci.high)],
                                     "interval": "wilson"}}
     for key in METRICS[1:]:
