@@ -120,9 +120,10 @@ def episode_metrics(history: Sequence[Snapshot], lane_width: float, collided: bo
 
 def collision_impact(snap: Snapshot) -> dict | None:
     """How a collision happened, from the last snapshot: the ego's speed, and the vehicle nearest to it (the
-    smallest gap between the two boxes along the road's axes, the ego 5 m x 2 m: the one it touches): where it was (``ahead``, ``behind``, ``beside``: no more than half a car
-    length off along x) and its speed along the road (negative: backing up, as highway-env's IDM cars do when a
-    queue closes up: their speed may go down to −40 m/s). None when nothing was observed."""
+    smallest gap between the two boxes along the road's axes, the ego 5 m x 2 m: the one it touches): where it
+    was (``ahead``, ``behind``, ``beside``: no more than half a car length off along x) and its speed along the
+    road (negative: backing up, as highway-env's IDM cars do when a queue closes up: their speed may go down to
+    −40 m/s). None when nothing was observed."""
     e = snap.ego
     if not snap.objects:
         return None
