@@ -45,6 +45,8 @@ METRICS = ("collision_rate", "mean_speed", "distance", "lane_changes_per_km", "m
 TTC_CAP = 10.0
 """Per-episode min TTC is capped at this [s]: above it nothing is closing in any useful sense."""
 MAX_EPISODES = 200
+EGO_LENGTH, EGO_WIDTH = 5.0, 2.0
+"""[m] The ego's box in the metrics (highway-env's vehicle)."""
 STANDING_SPEED = 0.5
 """[m/s] A collision with the ego slower than this is counted apart (``collisions_standing``): it was struck
 where it stood (in highway-env, by a car backing up or one from behind) rather than driving into something."""
@@ -104,11 +106,11 @@ def episode_metrics(history: Sequence[Snapshot], lane_width: float, collided: bo
         e = snap.ego
         ve = e.v * math.cos(e.psi)
         for o in snap.objects:
-            if abs(o.y - e.y) >= 0.5 * (2.0 + o.width):  # no lateral overlap (ego 2 m wide)
+            if abs(o.y - e.y) >= 0.5 * (EGO_WIDTH + o.width):  # no lateral overlap
                 continue
             vo = o.speed * math.cos(o.heading)
             dx = o.x - e.x
-            gap = abs(dx) - 0.5 * (5.0 + o.length)
+            gap = abs(dx) - 0.5 * (EGO_LENGTH + o.length)
             closing = (ve - vo) if dx > 0 else (vo - ve)
             if closing > 1e-6:
                 min_ttc = min(min_ttc, max(gap, 0.0) / closing)
@@ -120,15 +122,15 @@ def episode_metrics(history: Sequence[Snapshot], lane_width: float, collided: bo
 
 def collision_impact(snap: Snapshot) -> dict | None:
     """How a collision happened, from the last snapshot: the ego's speed, and the vehicle nearest to it (the
-    smallest gap between the two boxes along the road's axes, the ego 5 m x 2 m: the one it touches): where it
-    was (``ahead``, ``behind``, ``beside``: no more than half a car length off along x) and its speed along the
-    road (negative: backing up, as highway-env's IDM cars do when a queue closes up: their speed may go down to
-    −40 m/s). None when nothing was observed."""
+    smallest gap between the two boxes along the road's axes, the ego's ``EGO_LENGTH`` x ``EGO_WIDTH``: the one
+    it touches): where it was (``ahead``, ``behind``, ``beside``: no more than half a car length off along x) and
+    its speed along the road (negative: backing up, as highway-env's IDM cars do when a queue closes up: their
+    speed may go down to −40 m/s). None when nothing was observed."""
     e = snap.ego
     if not snap.objects:
         return None
-    other = min(snap.objects, key=lambda o: max(abs(o.x - e.x) - 0.5 * (5.0 + o.length),
-                                                 abs(o.y - e.y) - 0.5 * (2.0 + o.width)))
+    other = min(snap.objects, key=lambda o: max(abs(o.x - e.x) - 0.5 * (EGO_LENGTH + o.length),
+                                                 abs(o.y - e.y) - 0.5 * (EGO_WIDTH + o.width)))
     dx = other.x - e.x
     where = "beside" if abs(dx) <= 0.5 * other.length else "ahead" if dx > 0 else "behind"
     return {"ego_speed": float(e.v), "other": where, "other_speed": float(other.speed * math.cos(other.heading)),
